@@ -45,6 +45,7 @@ POSITION = (X, Y, Z)
 VELOCITY = (DX, DY, DZ)
 ANGLES = (PHI, THETA, PSI)
 RATES = (DPHI, DTHETA, DPSI)
+DDX_ROWS = (DX, DY, DZ)  # rows of ds/dt holding the linear accelerations x'', y'', z''
 
 # Layout of VehicleParams.kernel_constants().
 _M, _IXX, _IYY, _IZZ, _L1, _L2, _L3, _L4, _L5, _L6 = range(10)

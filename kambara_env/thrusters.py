@@ -1,0 +1,174 @@
+"""Kambara's five thrusters: normalised command in [-1, 1]^5 -> thrust in newtons.
+
+The chain, per thruster i::
+
+    command c -> clip to [-1, 1] (counted) -> deadband -> target thrust
+    (forward_max[i] or reverse_max[i] times the rescaled command) -> failure
+    (dead / stuck / scaled) -> saturation -> first-order lag  tau T' = T_target - T
+
+The lag is integrated exactly over a step h with the target held:
+T <- T_target + (T - T_target) exp(-h / tau). An instantaneous thrust step
+destabilises integration in peer simulators; the lag gives the plant a continuous
+input. Limits, deadband and time constants default to :class:`VehicleParams`'.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numba
+import numpy as np
+
+from kambara_env.dynamics import N_THRUST, THRUSTER_NAMES
+from kambara_env.params import VehicleParams
+
+FAILURE_MODES = ("ok", "dead", "stuck", "scaled")
+
+
+@numba.njit(cache=True)
+def thrust_target_kernel(command, forward_max, reverse_max, deadband, scale, stuck, stuck_value,
+                         out):
+    """Write each thruster's target thrust [N] into ``out``; return how many of the
+    five commands were outside [-1, 1] (and clipped)."""
+    n_clipped = 0
+    for i in range(command.shape[0]):
+        c = command[i]
+        if c > 1.0:
+            c = 1.0
+            n_clipped += 1
+        elif c < -1.0:
+            c = -1.0
+            n_clipped += 1
+        mag = abs(c)
+        if mag <= deadband[i]:
+            t = 0.0
+        else:
+            frac = (mag - deadband[i]) / (1.0 - deadband[i])
+            t = frac * forward_max[i] if c > 0 else -frac * reverse_max[i]
+        t *= scale[i]
+        if stuck[i]:
+            t = stuck_value[i]
+        if t > forward_max[i]:
+            t = forward_max[i]
+        elif t < -reverse_max[i]:
+            t = -reverse_max[i]
+        out[i] = t
+    return n_clipped
+
+
+@numba.njit(cache=True)
+def thrust_lag_kernel(thrust, target, decay):
+    """thrust <- target + (thrust - target) * decay, in place; decay = exp(-h / tau)."""
+    for i in range(thrust.shape[0]):
+        thrust[i] = target[i] + (thrust[i] - target[i]) * decay[i]
+
+
+class Thrusters:
+    """Command-to-thrust model with per-thruster limits, deadband, lag and failures.
+
+    Parameters
+    ----------
+    params
+        Source of the default limits (``thrust_forward_max``, ``thrust_reverse_max``
+        [N]), ``thruster_deadband`` (fraction) and ``thruster_time_constant`` [s].
+
+    Attributes
+    ----------
+    thrust : ndarray, shape (5,)
+        The thrust the thrusters deliver now [N].
+    n_clipped : int
+        Command entries outside [-1, 1] seen since :meth:`reset`.
+    """
+
+    def __init__(self, params: VehicleParams | None = None):
+        params = params or VehicleParams.thesis()
+        self.forward_max = np.array(params.thrust_forward_max, dtype=np.float64)
+        self.reverse_max = np.array(params.thrust_reverse_max, dtype=np.float64)
+        self.deadband = np.array(params.thruster_deadband, dtype=np.float64)
+        self.time_constant = np.array(params.thruster_time_constant, dtype=np.float64)
+        self.scale = np.ones(N_THRUST)
+        self.stuck = np.zeros(N_THRUST, dtype=np.bool_)
+        self.stuck_value = np.zeros(N_THRUST)
+        self.thrust = np.zeros(N_THRUST)
+        self.target = np.zeros(N_THRUST)
+        self.n_clipped = 0
+        self._decay_cache: tuple[float, np.ndarray] | None = None
+
+    # ---- failures -----------------------------------------------------------------
+    def set_failure(self, thruster: int, mode: str, value: float | None = None) -> None:
+        """Inject a failure on thruster index ``thruster`` (0 = T1 ... 4 = T5).
+
+        ``mode`` is ``"dead"`` (no thrust), ``"stuck"`` (delivers ``value`` newtons
+        whatever the command), ``"scaled"`` (thrust times ``value``, e.g. 0.5 for a
+        fouled propeller) or ``"ok"`` (clears the failure).
+        """
+        if not (isinstance(thruster, (int, np.integer)) and 0 <= thruster < N_THRUST):
+            raise ValueError(f"thruster = {thruster!r}; expected an index 0..4 "
+                             f"({', '.join(THRUSTER_NAMES)})")
+        if mode not in FAILURE_MODES:
+            raise ValueError(f"failure mode = {mode!r}; expected one of {FAILURE_MODES}")
+        needs_value = mode in ("stuck", "scaled")
+        if needs_value and (value is None or not math.isfinite(value)):
+            raise ValueError(f"failure mode {mode!r} on {THRUSTER_NAMES[thruster]} needs a "
+                             f"finite value, got {value!r}")
+        if mode == "scaled" and value < 0:
+            raise ValueError(f"scaled failure on {THRUSTER_NAMES[thruster]}: value = {value!r}; "
+                             "expected a factor >= 0")
+        self.stuck[thruster] = mode == "stuck"
+        self.stuck_value[thruster] = value if mode == "stuck" else 0.0
+        self.scale[thruster] = 0.0 if mode == "dead" else (value if mode == "scaled" else 1.0)
+
+    def clear_failures(self) -> None:
+        """Every thruster back to healthy."""
+        self.scale[:] = 1.0
+        self.stuck[:] = False
+        self.stuck_value[:] = 0.0
+
+    # ---- dynamics -----------------------------------------------------------------
+    def reset(self, thrust=None) -> None:
+        """Zero the counters and set the delivered thrust (default 0 N)."""
+        self.thrust[:] = 0.0 if thrust is None else check_command(thrust, "thrust")
+        self.target[:] = self.thrust
+        self.n_clipped = 0
+
+    def set_command(self, command) -> np.ndarray:
+        """Compute and store the target thrust for ``command``; returns the target [N].
+
+        Raises ``ValueError`` on a wrong shape or non-finite entry (out-of-range finite
+        entries are clipped and counted in :attr:`n_clipped`).
+        """
+        cmd = check_command(command, "command")
+        self.n_clipped += thrust_target_kernel(
+            cmd, self.forward_max, self.reverse_max, self.deadband, self.scale, self.stuck,
+            self.stuck_value, self.target,
+        )
+        return self.target
+
+    def decay(self, h: float) -> np.ndarray:
+        """exp(-h / tau) per thruster, cached for the last h (the env's substep)."""
+        if self._decay_cache is None or self._decay_cache[0] != h:
+            self._decay_cache = (h, np.exp(-h / self.time_constant))
+        return self._decay_cache[1]
+
+    def advance(self, h: float) -> np.ndarray:
+        """Let the delivered thrust approach the target for ``h`` seconds; returns it."""
+        thrust_lag_kernel(self.thrust, self.target, self.decay(h))
+        return self.thrust
+
+    def step(self, command, dt: float) -> np.ndarray:
+        """``set_command`` then ``advance(dt)``; returns a copy of the delivered thrust."""
+        self.set_command(command)
+        return self.advance(dt).copy()
+
+
+def check_command(command, name: str) -> np.ndarray:
+    """Validate a 5-vector: shape (5,) and finite; ``ValueError`` names the entries."""
+    arr = np.asarray(command, dtype=np.float64)
+    if arr.shape != (N_THRUST,):
+        raise ValueError(f"{name} has shape {arr.shape}, expected ({N_THRUST},) "
+                         f"(one entry per thruster {', '.join(THRUSTER_NAMES)})")
+    bad = np.flatnonzero(~np.isfinite(arr))
+    if bad.size:
+        entries = ", ".join(f"{THRUSTER_NAMES[i]}={arr[i]!r}" for i in bad)
+        raise ValueError(f"{name} has non-finite entries: {entries}")
+    return arr

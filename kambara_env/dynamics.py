@@ -112,7 +112,7 @@ def _as_vector(value, length: int, name: str) -> np.ndarray:
     bad = np.flatnonzero(~np.isfinite(arr))
     if bad.size:
         labels = STATE_NAMES if length == N_STATE and name == "state" else THRUSTER_NAMES
-        entries = ", ".join(f"{labels[i]}={arr[i]!r}" for i in bad)
+        entries = ", ".join(f"{labels[i]}={float(arr[i])!r}" for i in bad)
         raise ValueError(f"{name} has non-finite entries: {entries}")
     return arr
 

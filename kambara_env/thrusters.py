@@ -169,6 +169,6 @@ def check_command(command, name: str) -> np.ndarray:
                          f"(one entry per thruster {', '.join(THRUSTER_NAMES)})")
     bad = np.flatnonzero(~np.isfinite(arr))
     if bad.size:
-        entries = ", ".join(f"{THRUSTER_NAMES[i]}={arr[i]!r}" for i in bad)
+        entries = ", ".join(f"{THRUSTER_NAMES[i]}={float(arr[i])!r}" for i in bad)
         raise ValueError(f"{name} has non-finite entries: {entries}")
     return arr

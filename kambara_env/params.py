@@ -10,6 +10,7 @@ stated next to each field.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -198,18 +199,30 @@ class VehicleParams:
         ``inertia_scale`` multiply M and (Ixx, Iyy, Izz): that is how the env randomises
         the plant per episode without a new parameter set.
         """
+        if mass_scale == 1.0 and inertia_scale == 1.0:
+            return self._nominal_constants
         require_positive(mass_scale, key="mass_scale", where="VehicleParams.kernel_constants")
         require_positive(inertia_scale, key="inertia_scale",
                          where="VehicleParams.kernel_constants")
-        ixx, iyy, izz = (i * inertia_scale for i in self.inertia)
-        return np.array(
+        scaled = self._nominal_constants.copy()
+        scaled[0] *= mass_scale
+        scaled[1:4] *= inertia_scale
+        return scaled
+
+    @functools.cached_property
+    def _nominal_constants(self) -> np.ndarray:
+        # Computed once per (frozen) instance; read-only so no caller can corrupt it.
+        ixx, iyy, izz = self.inertia
+        out = np.array(
             [
-                self.mass * mass_scale, ixx, iyy, izz, self.l1, self.l2, self.l3, self.l4, self.l5,
+                self.mass, ixx, iyy, izz, self.l1, self.l2, self.l3, self.l4, self.l5,
                 self.l6, self.mu_x, self.mu_y, self.mu_z, self.mu_phi, self.mu_theta,
                 self.mu_psi, self.g,
             ],
             dtype=np.float64,
         )
+        out.setflags(write=False)
+        return out
 
     # ---- construction -------------------------------------------------------------
     @classmethod

@@ -119,6 +119,7 @@ class FilterBookkeeping:
         self.resets: list[ResetEvent] = []
         self.nis = float("nan")
         self._x_good = self.x.copy()
+        self._x_initial = self.x.copy()
 
     @property
     def last_reset(self) -> ResetEvent | None:
@@ -140,7 +141,10 @@ class FilterBookkeeping:
             if not_pd_matrix is not None:
                 raise CovarianceNotPositiveDefinite(name, step, matrix_name, not_pd_matrix)
             raise FilterDivergedError(f"{name}.{step}: {reason}")
-        np.copyto(self.x, self._x_good)
+        # the estimate before the failing step; entries that were already
+        # non-finite (state poisoned from outside) fall back to x0
+        good = np.where(np.isfinite(self._x_good), self._x_good, self._x_initial)
+        np.copyto(self.x, good)
         np.copyto(self.P, self.P0_reset)
         self.n_resets += 1
         self.resets.append(ResetEvent(self.n_steps, step, reason))

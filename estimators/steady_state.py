@@ -46,12 +46,13 @@ def _names(names, n):
 def describe_direction(v: np.ndarray, names, tol: float = 1e-6) -> str:
     """Readable form of a direction in state space, e.g. ``"0.707*x - 0.707*y"``.
 
-    The vector is scaled so that its largest entry is +1 when it has a single
-    non-negligible entry (then only the name is returned).
+    The vector is normalised to unit length with its first non-negligible entry
+    positive; a single non-negligible entry returns just the state name.
     """
     v = np.asarray(v, dtype=float)
-    k = int(np.argmax(np.abs(v)))
-    v = v * np.sign(v[k]) / np.linalg.norm(v)
+    v = v / np.linalg.norm(v)
+    k = int(np.flatnonzero(np.abs(v) > tol)[0])
+    v = v * np.sign(v[k])
     terms = [(i, c) for i, c in enumerate(v) if abs(c) > tol]
     if len(terms) == 1:
         return names[terms[0][0]]

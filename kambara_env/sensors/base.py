@@ -1,0 +1,248 @@
+"""The common part of every sensor: config keys, corruption parameters and the
+measurement model the estimator uses (h, Jacobians, linearisation, R).
+
+Keys every sensor accepts (``{u}`` is the unit suffix of the output group: ``_deg`` for
+angles, ``_deg_s`` for angular rates, nothing for SI; MotionPak prefixes ``gyro_`` and
+``accel_``). Vector keys take a scalar (all components) or one value per component.
+
+==========================  =============================================================
+``type``                    sensor type (``depth``, ``accelerometer``, ``tcm2``, ...)
+``enabled``                 false drops the sensor from the suite
+``rate_hz``                 sampling rate on the simulation clock (> 0)
+``latency_s``               delay from measurement to delivery (>= 0)
+``noise_std{u}``            white noise standard deviation
+``bias{u}``                 constant bias
+``bias_walk{u}``            drift: random-walk density [unit/sqrt(s)]
+``bias_tau_s``              drift correlation time; null = pure random walk, else
+                            first-order Gauss-Markov with stationary std walk*sqrt(tau/2)
+``bias_limit{u}``           clip the drift to +-limit (0 = unbounded)
+``range{u}``                [min, max] (digital sensors; analog ones derive it)
+``resolution{u}``           quantisation step (digital sensors; analog ones: A/D LSB)
+``dropout_prob``            probability a sample is lost (valid False, value NaN)
+``spike_prob``              probability of an outlier: +-``spike_magnitude{u}`` added
+``stuck_time_s``            from this time the output is stuck ...
+``stuck_value{u}``          ... at this value, or (null) at the last good value
+``bias_step_time_s``        from this time ``bias_step{u}`` is added
+``filter_model``            what the filter believes: ``noise_scale`` (x noise_std in R),
+                            ``bias{u}`` (default: the plant's constant bias)
+==========================  =============================================================
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from kambara_env.dynamics import STATE_NAMES, check_state, check_thrust, derivative_kernel
+from kambara_env.sensors import _kernels as K
+from kambara_env.sensors._reader import UNIT_FACTORS, Reader
+
+
+class Sensor:
+    """One instrument. Subclasses set the class attributes and ``_specific``."""
+
+    TYPE = ""
+    CODE = -1
+    OUTPUT_NAMES: tuple[str, ...] = ()
+    GROUPS: tuple[tuple[str, str, int, int], ...] = ()   # (prefix, unit suffix, start, stop)
+    ANGLES: tuple[int, ...] = ()
+    OBSERVES: tuple[str, ...] = ()
+    DIGITAL = True
+    RATE_RANGE: tuple[float, float] | None = None
+    DEFAULTS: dict = {}
+
+    def __init__(self, name: str, cfg: dict, source: str, kernel_constants: np.ndarray):
+        self.name = name
+        self.source = source
+        self._c = kernel_constants
+        r = Reader(cfg, source, name)
+        D = self.DEFAULTS
+        r.raw("type", None)
+        self.enabled = r.flag("enabled", True)
+        self.rate_hz = r.number("rate_hz", D["rate_hz"], positive=True)
+        if self.RATE_RANGE and not self.RATE_RANGE[0] <= self.rate_hz <= self.RATE_RANGE[1]:
+            raise r.error("rate_hz", cfg.get("rate_hz"),
+                          f"a rate in [{self.RATE_RANGE[0]}, {self.RATE_RANGE[1]}] Hz "
+                          f"({self.TYPE} datasheet)")
+        self.latency_s = r.number("latency_s", D.get("latency_s", 0.0), lo=0.0)
+        tau = r.number("bias_tau_s", D.get("bias_tau_s"), positive=True, allow_none=True)
+        self.dim = m = len(self.OUTPUT_NAMES)
+        comp = np.zeros((K.N_COMP, K.MAX_DIM))
+        comp[K.C_LO] = -np.inf
+        comp[K.C_HI] = np.inf
+        comp[K.C_LP] = 1.0
+        comp[K.C_ANGLE, list(self.ANGLES)] = 1.0
+        lvl = np.zeros(K.N_LVL)
+        lvl[K.L_RATE] = self.rate_hz
+        lvl[K.L_LATENCY] = self.latency_s
+        lvl[K.L_DROP_P] = r.probability("dropout_prob", D.get("dropout_prob", 0.0))
+        lvl[K.L_SPIKE_P] = r.probability("spike_prob", D.get("spike_prob", 0.0))
+        stuck_t = r.number("stuck_time_s", None, lo=0.0, allow_none=True)
+        lvl[K.L_STUCK_T] = np.inf if stuck_t is None else stuck_t
+        bstep_t = r.number("bias_step_time_s", None, lo=0.0, allow_none=True)
+        lvl[K.L_BSTEP_T] = np.inf if bstep_t is None else bstep_t
+        walk = np.zeros(K.MAX_DIM)
+        stuck_has = True
+        fm_cfg = r.raw("filter_model", {})
+        fm = Reader(fm_cfg if fm_cfg is not None else {}, source, f"{name}.filter_model")
+        self.filter_noise_scale = fm.number("noise_scale", 1.0, lo=0.0)
+        self.filter_bias = np.zeros(m)
+        for prefix, suffix, a, b in self.GROUPS:
+            f, n = UNIT_FACTORS[suffix], b - a
+
+            def key(base, prefix=prefix, suffix=suffix):
+                return f"{prefix}{base}{suffix}"
+
+            def vec(base, default=0.0, nonneg=False, allow_none=False, k=key, n=n, f=f):
+                return r.vector(k(base), n, D.get(k(base), default), f, nonneg=nonneg,
+                                allow_none=allow_none)
+
+            comp[K.C_NOISE, a:b] = vec("noise_std", nonneg=True)
+            comp[K.C_BIAS, a:b] = vec("bias")
+            walk[a:b] = vec("bias_walk", nonneg=True)
+            comp[K.C_LIMIT, a:b] = vec("bias_limit", nonneg=True)
+            comp[K.C_SPIKE, a:b] = vec("spike_magnitude", nonneg=True)
+            comp[K.C_BSTEP, a:b] = vec("bias_step")
+            stuck = vec("stuck_value", None, allow_none=True)
+            if stuck is None:
+                stuck_has = False
+            else:
+                comp[K.C_STUCK, a:b] = stuck
+            if self.DIGITAL:
+                rng = r.ranges(key("range"), n, D[key("range")], f)
+                comp[K.C_LO, a:b], comp[K.C_HI, a:b] = rng[:, 0], rng[:, 1]
+                comp[K.C_Q, a:b] = vec("resolution", nonneg=True)
+            fb = fm.vector(key("bias"), n, None, f, allow_none=True)
+            self.filter_bias[a:b] = comp[K.C_BIAS, a:b] if fb is None else fb
+        lvl[K.L_STUCK_HAS] = 1.0 if stuck_has else 0.0
+        self.sp = np.zeros(K.N_SP)
+        self.comp, self.lvl = comp, lvl
+        self._specific(r)
+        r.finish()
+        fm.finish()
+        # drift per sample: b <- a b + q w
+        h = 1.0 / self.rate_hz
+        if tau is None:
+            lvl[K.L_DRIFT_A] = 1.0
+            comp[K.C_DRIFT_Q] = walk * math.sqrt(h)
+        else:
+            a_ = math.exp(-h / tau)
+            lvl[K.L_DRIFT_A] = a_
+            comp[K.C_DRIFT_Q] = walk * math.sqrt(0.5 * tau * (1.0 - a_ * a_))
+        self.bias_tau_s = tau
+
+    def _specific(self, r: Reader) -> None:
+        """Read the type's own keys; fill ``self.sp`` (and range/quantisation if analog)."""
+
+    # ---- the noise-free model (same kernel that generates the data) ------------------
+    def true_reading(self, state, deriv, thrust) -> tuple[np.ndarray, bool]:
+        """Ideal reading from a state and its time derivative (no bias, no noise, no
+        saturation), and the instrument's own validity (TCM2 field range)."""
+        out = np.empty(K.MAX_DIM)
+        ok = K.true_value(self.CODE, self.sp, np.asarray(state, float),
+                          np.asarray(deriv, float), np.asarray(thrust, float), out)
+        return out[: self.dim].copy(), bool(ok)
+
+    def h(self, state, thrust) -> np.ndarray:
+        """Expected reading as the filter models it: the true reading (accelerations from
+        the dynamics with the suite's vehicle constants) plus the filter's believed bias;
+        angles wrapped to [-pi, pi). No saturation or quantisation."""
+        s, u = check_state(state), check_thrust(thrust)
+        d = np.empty(12)
+        derivative_kernel(s, u, self._c, d)
+        z, _ = self.true_reading(s, d, u)
+        z += self.filter_bias
+        for j in self.ANGLES:
+            z[j] = K.wrap_angle(z[j])
+        return z
+
+    def _diff(self, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+        out = a - b
+        for j in self.ANGLES:
+            out[j] = K.wrap_angle(out[j])
+        return out
+
+    def jacobian_fd(self, state, thrust, eps: float = 1e-6) -> tuple[np.ndarray, np.ndarray]:
+        """Central finite differences of :meth:`h`: (H (dim, 12), D (dim, 5))."""
+        s, u = check_state(state), check_thrust(thrust)
+        H = np.empty((self.dim, 12))
+        D = np.empty((self.dim, 5))
+        for M, x, other, first in ((H, s, u, True), (D, u, s, False)):
+            for i in range(x.shape[0]):
+                e = eps * max(1.0, abs(x[i]))
+                xp, xm = x.copy(), x.copy()
+                xp[i] += e
+                xm[i] -= e
+                hp = self.h(xp, other) if first else self.h(other, xp)
+                hm = self.h(xm, other) if first else self.h(other, xm)
+                M[:, i] = self._diff(hp, hm) / (2.0 * e)
+        return H, D
+
+    def _analytic(self, s: np.ndarray, u: np.ndarray) -> np.ndarray | None:
+        """Analytic dh/ds where the subclass has one (then dh/du = 0), else None."""
+        return None
+
+    def jacobian(self, state, thrust) -> np.ndarray:
+        """dh/ds (dim, 12): analytic where available, else central differences."""
+        s, u = check_state(state), check_thrust(thrust)
+        H = self._analytic(s, u)
+        return self.jacobian_fd(s, u)[0] if H is None else H
+
+    def jacobian_thrust(self, state, thrust) -> np.ndarray:
+        """dh/du (dim, 5)."""
+        s, u = check_state(state), check_thrust(thrust)
+        if self._analytic(s, u) is not None:
+            return np.zeros((self.dim, 5))
+        return self.jacobian_fd(s, u)[1]
+
+    def linearize(self, state0, thrust0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(H, D, z0) with h(s, u) ~= z0 + H (s - s0) + D (u - u0)."""
+        s, u = check_state(state0), check_thrust(thrust0)
+        H = self._analytic(s, u)
+        if H is None:
+            H, D = self.jacobian_fd(s, u)
+        else:
+            D = np.zeros((self.dim, 5))
+        return H, D, self.h(s, u)
+
+    @property
+    def R(self) -> np.ndarray:
+        """Noise covariance the filter believes: (filter noise_scale x noise_std)^2 plus
+        the quantisation noise LSB^2/12. Drift and faults are not in R."""
+        m = self.dim
+        q = self.comp[K.C_Q, :m]
+        sig = self.filter_noise_scale * self.comp[K.C_NOISE, :m]
+        return np.diag(sig**2 + q**2 / 12.0)
+
+    @property
+    def noise_std(self) -> np.ndarray:
+        """Plant white-noise std per output (SI), before the suite's noise_scale."""
+        return self.comp[K.C_NOISE, : self.dim].copy()
+
+    @property
+    def resolution(self) -> np.ndarray:
+        """Quantisation step per output (SI); 0 = none."""
+        return self.comp[K.C_Q, : self.dim].copy()
+
+    @property
+    def output_range(self) -> np.ndarray:
+        """(dim, 2) saturation limits (SI)."""
+        return np.stack([self.comp[K.C_LO, : self.dim], self.comp[K.C_HI, : self.dim]], 1)
+
+    @property
+    def observes(self) -> tuple[str, ...]:
+        """Names of the state components h depends on directly."""
+        return self.OBSERVES
+
+    @property
+    def observes_idx(self) -> tuple[int, ...]:
+        return tuple(STATE_NAMES.index(n) for n in self.OBSERVES)
+
+    @property
+    def angle_components(self) -> tuple[int, ...]:
+        """Output indices that are angles (wrap innovations to [-pi, pi))."""
+        return self.ANGLES
+
+    def __repr__(self) -> str:
+        return f"{type(self).__name__}(name={self.name!r}, rate_hz={self.rate_hz})"

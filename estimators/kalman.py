@@ -164,6 +164,8 @@ class KalmanFilter(FilterBookkeeping):
         u = np.asarray(u, dtype=np.float64)
         if u.shape != (self.m,):
             u = as_vector("u", u, self.m, "the number of columns of B")
+        if not u.flags.c_contiguous:  # one compiled specialisation only
+            u = np.ascontiguousarray(u)
         return u
 
     # -- filter steps ----------------------------------------------------------------
@@ -231,6 +233,8 @@ class KalmanFilter(FilterBookkeeping):
         z = np.asarray(z, dtype=np.float64)
         if z.shape != (l,):
             z = as_vector("z", z, l, "the number of rows of H")
+        if not z.flags.c_contiguous:
+            z = np.ascontiguousarray(z)
         u = self._input(u)
         y, S, K = self._buffers(l)
         self.y, self.S, self.K = y, S, K

@@ -216,3 +216,19 @@ def test_bad_update_and_predict_arguments():
     # a rejected call leaves the filter untouched
     np.testing.assert_array_equal(kf.x, np.zeros(12))
     np.testing.assert_array_equal(kf.P, np.eye(12))
+
+
+def test_strided_inputs_and_list_inputs_give_the_same_result():
+    rng = np.random.default_rng(6)
+    F, B, H, D, Q, R = _random_model(rng)
+    a = KalmanFilter(F, B, H, Q, R, np.zeros(4), np.eye(4), D=D)
+    b = KalmanFilter(F, B, H, Q, R, np.zeros(4), np.eye(4), D=D)
+    U = rng.standard_normal((2, 2)).T.copy(order="C").T  # Fortran order: strided rows
+    Z = np.asfortranarray(rng.standard_normal((2, 3)))
+    for k in range(2):
+        a.predict(U[k])
+        a.update(Z[k], U[k])
+        b.predict(U[k].tolist())
+        b.update(Z[k].tolist(), U[k].tolist())
+    np.testing.assert_array_equal(a.x, b.x)
+    np.testing.assert_array_equal(a.P, b.P)

@@ -40,6 +40,9 @@ def _analog_chain(comp, a, b, offset_v, volts_per_unit, out_lo_v, out_hi_v, bits
     lo = max(phys_lo, (max(out_lo_v, adc_lo) - offset_v) / volts_per_unit, q0)
     hi = min(phys_hi, (min(out_hi_v, adc_hi) - offset_v) / volts_per_unit,
              q0 + (2**bits - 1) * q)
+    # snap the limits onto the code grid: saturated readings are the end codes
+    lo = q0 + math.ceil((lo - q0) / q - 1e-9) * q
+    hi = q0 + math.floor((hi - q0) / q + 1e-9) * q
     comp[K.C_LO, a:b], comp[K.C_HI, a:b] = lo, hi
     comp[K.C_Q, a:b], comp[K.C_Q0, a:b] = q, q0
 

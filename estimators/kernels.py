@@ -282,13 +282,16 @@ def kf_update(x, P, z, H, D, u, R, y, S, K, work, gate, joseph, symmetrize):
                 for k in range(n):
                     s -= W[i, k] * H[c, k]
                 M[i, c] = s
-        # P = W + M K' = (I-KH) P (I-KH)' + K R K'
+        # P = W + M K' = (I-KH) P (I-KH)' + K R K'; the exact result is symmetric, so
+        # only the upper triangle is computed and then mirrored
         for i in range(n):
-            for j in range(n):
+            for j in range(i, n):
                 s = W[i, j]
                 for c in range(l):
                     s += M[i, c] * K[j, c]
                 P[i, j] = s
+                P[j, i] = s
+        return nis, kf_health(x, P, work)
     else:
         for i in range(n):
             for j in range(n):

@@ -88,7 +88,7 @@ def make_work(n: int, l: int = 0) -> np.ndarray:
     return np.zeros((3, w, w))
 
 
-@numba.njit(cache=True, fastmath=_FM)
+@numba.njit(cache=True, fastmath=_FM, error_model="numpy")
 def _cholesky_lower(A, k):
     """In-place lower Cholesky factor of ``A[:k, :k]``; False if not PD."""
     for j in range(k):
@@ -107,7 +107,7 @@ def _cholesky_lower(A, k):
     return True
 
 
-@numba.njit(cache=True, fastmath=_FM)
+@numba.njit(cache=True, fastmath=_FM, error_model="numpy")
 def kf_health(x, P, work):
     """Return a status code for the state ``x`` and covariance ``P``."""
     n = x.shape[0]
@@ -132,7 +132,7 @@ def kf_health(x, P, work):
     return STATUS_OK
 
 
-@numba.njit(cache=True, fastmath=_FM)
+@numba.njit(cache=True, fastmath=_FM, error_model="numpy")
 def kf_predict(x, P, F, B, u, GQGt, work):
     """Time update in place; see the module docstring for shapes."""
     n = x.shape[0]
@@ -171,7 +171,7 @@ def kf_predict(x, P, F, B, u, GQGt, work):
     return kf_health(x, P, work)
 
 
-@numba.njit(cache=True, fastmath=_FM)
+@numba.njit(cache=True, fastmath=_FM, error_model="numpy")
 def kf_update(x, P, z, H, D, u, R, y, S, K, work, gate, joseph, symmetrize):
     """Measurement update in place; see the module docstring for shapes."""
     n = x.shape[0]

@@ -23,7 +23,8 @@ G = 9.81
 C = VehicleParams().kernel_constants()
 
 
-def const_nodes(state, deriv=None, thrust=np.zeros(5), k=2):
+def const_nodes(state, deriv=None, thrust=None, k=2):
+    thrust = np.zeros(5) if thrust is None else thrust
     s = np.asarray(state, float)
     d = np.empty(12)
     if deriv is None:
@@ -37,7 +38,8 @@ def one_sensor(cfg):
     return SensorSuite({"sensors": {"s": cfg}}, source="test.yaml")
 
 
-def first_sample(suite, state, deriv=None, thrust=np.zeros(5), name=None):
+def first_sample(suite, state, deriv=None, thrust=None, name=None):
+    thrust = np.zeros(5) if thrust is None else thrust
     nodes, derivs = const_nodes(state, deriv, thrust)
     suite.reset()
     out = suite.step(0.0, 0.05, nodes, derivs, thrust, np.random.default_rng(0))

@@ -108,6 +108,9 @@ def true_value(typ, sp, s, d, u, out):
     """
     if typ == T_DEPTH:
         # depth of the sensor port: z + (R r)_z, third row of R = Rz Ry Rx
+        if sp[P_R] == 0.0 and sp[P_R + 1] == 0.0 and sp[P_R + 2] == 0.0:
+            out[0] = s[4]
+            return True
         sphi, cphi = math.sin(s[6]), math.cos(s[6])
         sth, cth = math.sin(s[8]), math.cos(s[8])
         out[0] = s[4] - sth * sp[P_R] + cth * sphi * sp[P_R + 1] + cth * cphi * sp[P_R + 2]
@@ -191,11 +194,59 @@ def _finish_component(y, comp_i, j):
     return y, sat
 
 
+# Packed layout: the suite keeps its arrays as views into one float64 buffer F and one
+# int64 buffer I (so the kernel call dispatches 14 arguments, not 28). I[0] = number of
+# sensors n, I[1] = latency ring capacity, I[2:2 + len(F_FIELDS) + len(I_FIELDS)] = the
+# offsets of the fields below, in this order.
+F_FIELDS = ("lvl", "comp", "sp", "drift", "lpv", "last", "pend_t", "pend_v", "pend_ok",
+            "scratch")
+I_FIELDS = ("typ", "dims", "ticks", "flags", "pend_meta", "counters", "pos")
+N_SCRATCH = 2 * 12 + 2 * MAX_DIM
+
+
+def field_shapes(n, cap):
+    """Shapes of the packed fields (same order as F_FIELDS + I_FIELDS)."""
+    return {"lvl": (n, N_LVL), "comp": (n, N_COMP, MAX_DIM), "sp": (n, N_SP),
+            "drift": (n, MAX_DIM), "lpv": (n, MAX_DIM), "last": (n, MAX_DIM),
+            "pend_t": (n, cap), "pend_v": (n, cap, MAX_DIM), "pend_ok": (n, cap),
+            "scratch": (N_SCRATCH,), "typ": (n,), "dims": (n,), "ticks": (n,),
+            "flags": (n, 2), "pend_meta": (n, 2), "counters": (n, N_COUNTERS), "pos": (2,)}
+
+
 @numba.njit(cache=True)
-def suite_kernel(t0, dt, nodes, derivs, thrust, typ, dims, lvl, comp, sp,
-                 ticks, drift, lpv, flags, last, pend_t, pend_v, pend_ok, pend_meta,
-                 counters, normals, unif, pos, noise_scale,
+def suite_kernel(t0, dt, nodes, derivs, thrust, F, I, normals, unif, noise_scale,
                  out_sensor, out_t, out_value, out_valid):
+    """Unpack the buffers (views, no copies) and run :func:`_suite_body`."""
+    n, cap = I[0], I[1]
+    o = I[2:]
+    lvl = F[o[0]:o[0] + n * N_LVL].reshape((n, N_LVL))
+    comp = F[o[1]:o[1] + n * N_COMP * MAX_DIM].reshape((n, N_COMP, MAX_DIM))
+    sp = F[o[2]:o[2] + n * N_SP].reshape((n, N_SP))
+    drift = F[o[3]:o[3] + n * MAX_DIM].reshape((n, MAX_DIM))
+    lpv = F[o[4]:o[4] + n * MAX_DIM].reshape((n, MAX_DIM))
+    last = F[o[5]:o[5] + n * MAX_DIM].reshape((n, MAX_DIM))
+    pend_t = F[o[6]:o[6] + n * cap].reshape((n, cap))
+    pend_v = F[o[7]:o[7] + n * cap * MAX_DIM].reshape((n, cap, MAX_DIM))
+    pend_ok = F[o[8]:o[8] + n * cap].reshape((n, cap))
+    scratch = F[o[9]:o[9] + N_SCRATCH]
+    typ = I[o[10]:o[10] + n]
+    dims = I[o[11]:o[11] + n]
+    ticks = I[o[12]:o[12] + n]
+    flags = I[o[13]:o[13] + 2 * n].reshape((n, 2))
+    pend_meta = I[o[14]:o[14] + 2 * n].reshape((n, 2))
+    counters = I[o[15]:o[15] + n * N_COUNTERS].reshape((n, N_COUNTERS))
+    pos = I[o[16]:o[16] + 2]
+    return _suite_body(t0, dt, nodes, derivs, thrust, typ, dims, lvl, comp, sp, ticks, drift,
+                       lpv, flags, last, pend_t, pend_v, pend_ok, pend_meta, counters,
+                       normals, unif, pos, noise_scale, scratch, out_sensor, out_t,
+                       out_value, out_valid)
+
+
+@numba.njit(cache=True)
+def _suite_body(t0, dt, nodes, derivs, thrust, typ, dims, lvl, comp, sp,
+                ticks, drift, lpv, flags, last, pend_t, pend_v, pend_ok, pend_meta,
+                counters, normals, unif, pos, noise_scale, scratch,
+                out_sensor, out_t, out_value, out_valid):
     """Sample every sensor in [t0, t0 + dt) and write the delivered samples, sorted by
     time, into the ``out_*`` arrays; returns their number (-1: latency buffer full).
 
@@ -206,10 +257,10 @@ def suite_kernel(t0, dt, nodes, derivs, thrust, typ, dims, lvl, comp, sp,
     k = nodes.shape[0] - 1
     hsub = dt / k
     end = t0 + dt
-    s = np.empty(12)
-    d = np.empty(12)
-    tv = np.empty(MAX_DIM)
-    y = np.empty(MAX_DIM)
+    s = scratch[0:12]
+    d = scratch[12:24]
+    tv = scratch[24:24 + MAX_DIM]
+    y = scratch[24 + MAX_DIM:24 + 2 * MAX_DIM]
     n_out = 0
     cap = pend_t.shape[1]
     for i in range(typ.shape[0]):
@@ -298,7 +349,7 @@ def suite_kernel(t0, dt, nodes, derivs, thrust, typ, dims, lvl, comp, sp,
                     return -1
                 slot = (head + cnt) % cap
                 pend_t[i, slot] = t + lat
-                pend_ok[i, slot] = valid
+                pend_ok[i, slot] = 1.0 if valid else 0.0
                 for j in range(m):
                     pend_v[i, slot, j] = y[j]
                 pend_meta[i, 1] = cnt + 1
@@ -316,7 +367,7 @@ def suite_kernel(t0, dt, nodes, derivs, thrust, typ, dims, lvl, comp, sp,
                     break
                 out_sensor[n_out] = i
                 out_t[n_out] = pend_t[i, head]
-                out_valid[n_out] = pend_ok[i, head]
+                out_valid[n_out] = pend_ok[i, head] > 0.5
                 for j in range(MAX_DIM):
                     out_value[n_out, j] = pend_v[i, head, j] if j < m else np.nan
                 n_out += 1

@@ -139,13 +139,27 @@ class SensorSuite:
         self.sensors = sensors
         self.names = tuple(s.name for s in sensors)
         n = len(sensors)
-        self._typ = np.array([s.CODE for s in sensors], dtype=np.int64)
-        self._dims = np.array([s.dim for s in sensors], dtype=np.int64)
-        self._lvl = np.array([s.lvl for s in sensors]).reshape(n, K.N_LVL)
-        self._comp = np.array([s.comp for s in sensors]).reshape(n, K.N_COMP, K.MAX_DIM)
-        self._sp = np.array([s.sp for s in sensors]).reshape(n, K.N_SP)
-        self._pend_cap = max([int(math.ceil(s.latency_s * s.rate_hz)) + 64
-                              for s in sensors] + [1])
+        self._pend_cap = cap = max([int(math.ceil(s.latency_s * s.rate_hz)) + 64
+                                    for s in sensors] + [1])
+        # one float64 and one int64 buffer; the attributes below are views into them
+        shapes = K.field_shapes(n, cap)
+        sizes = {k: int(np.prod(v)) for k, v in shapes.items()}
+        f_off = np.cumsum([0] + [sizes[k] for k in K.F_FIELDS])
+        i_head = 2 + len(K.F_FIELDS) + len(K.I_FIELDS)
+        i_off = i_head + np.cumsum([0] + [sizes[k] for k in K.I_FIELDS])
+        self._F = np.zeros(int(f_off[-1]))
+        self._I = np.zeros(int(i_off[-1]), np.int64)
+        self._I[0], self._I[1] = n, cap
+        self._I[2:i_head] = np.concatenate([f_off[:-1], i_off[:-1]])
+        for name, off in zip(K.F_FIELDS, f_off[:-1], strict=True):
+            view = self._F[off:off + sizes[name]].reshape(shapes[name])
+            setattr(self, "_" + name, view)
+        for name, off in zip(K.I_FIELDS, i_off[:-1], strict=True):
+            view = self._I[off:off + sizes[name]].reshape(shapes[name])
+            setattr(self, "_" + name, view)
+        for i, s in enumerate(sensors):
+            self._typ[i], self._dims[i] = s.CODE, s.dim
+            self._lvl[i], self._comp[i], self._sp[i] = s.lvl, s.comp, s.sp
         self._dt_cache: float | None = None
         self._need = (0, 0, 0)
         self.out_sensor = np.zeros(0, np.int32)
@@ -154,7 +168,6 @@ class SensorSuite:
         self.out_valid = np.zeros(0, np.bool_)
         self._normals = np.zeros(0)
         self._unif = np.zeros(0)
-        self._pos = np.zeros(2, np.int64)
         self.reset()
 
     # ---- construction -------------------------------------------------------------
@@ -177,23 +190,14 @@ class SensorSuite:
         """Clear drift, filters, latency queues, stuck memory and counters; the next
         samples are the first ticks at or after ``t0``. Discards buffered random numbers
         (the next step draws fresh ones from its Generator)."""
-        n = len(self.sensors)
         if noise_scale is not None:
             if not (math.isfinite(noise_scale) and noise_scale >= 0):
                 raise ValueError(f"noise_scale = {noise_scale!r}; expected a number >= 0")
             self.noise_scale = float(noise_scale)
-        rates = self._lvl[:, K.L_RATE] if n else np.zeros(0)
-        self._ticks = np.ceil((t0 - K.TIME_TOL) * rates).astype(np.int64)
-        self._drift = np.zeros((n, K.MAX_DIM))
-        self._lpv = np.zeros((n, K.MAX_DIM))
-        self._flags = np.zeros((n, 2), np.int64)
-        self._last = np.zeros((n, K.MAX_DIM))
-        cap = self._pend_cap
-        self._pend_t = np.zeros((n, cap))
-        self._pend_v = np.zeros((n, cap, K.MAX_DIM))
-        self._pend_ok = np.zeros((n, cap), np.bool_)
-        self._pend_meta = np.zeros((n, 2), np.int64)
-        self._counters = np.zeros((n, K.N_COUNTERS), np.int64)
+        self._ticks[:] = np.ceil((t0 - K.TIME_TOL) * self._lvl[:, K.L_RATE])
+        for arr in (self._drift, self._lpv, self._flags, self._last, self._pend_t,
+                    self._pend_v, self._pend_ok, self._pend_meta, self._counters):
+            arr[...] = 0
         self._pos[:] = (len(self._normals), len(self._unif))
 
     @property
@@ -241,12 +245,9 @@ class SensorSuite:
                 self._unif = np.empty(max(4096, 16 * nu))
             rng.random(out=self._unif)
             pos[1] = 0
-        n = K.suite_kernel(
-            t0, dt, node_states, node_derivs, thrust, self._typ, self._dims, self._lvl,
-            self._comp, self._sp, self._ticks, self._drift, self._lpv, self._flags,
-            self._last, self._pend_t, self._pend_v, self._pend_ok, self._pend_meta,
-            self._counters, self._normals, self._unif, pos, self.noise_scale,
-            self.out_sensor, self.out_t, self.out_value, self.out_valid)
+        n = K.suite_kernel(t0, dt, node_states, node_derivs, thrust, self._F, self._I,
+                           self._normals, self._unif, self.noise_scale, self.out_sensor,
+                           self.out_t, self.out_value, self.out_valid)
         if n < 0:
             raise RuntimeError("sensor latency queue overflow (step longer than expected)")
         return n

@@ -3,6 +3,7 @@
 (a) estimators.KalmanFilter (validated Python API over the compiled kernels),
 (b) the raw kernels estimators.kernels.kf_predict/kf_update called from Python,
 (b') the same kernels called from inside a numba loop (what an env step pays),
+(b'') the same with the sparse structure of the Kambara model (F from integrator pairs),
 (c) a plain numpy reference implementation (Joseph form),
 (d) filterpy.kalman.KalmanFilter (dev/bench dependency only).
 
@@ -41,6 +42,34 @@ def make_problem(seed=0):
     us = rng.standard_normal((64, m))
     zs = rng.standard_normal((64, l))
     return F, B, H, D, Q, R, us, zs
+
+
+def thesis_structured_problem():
+    """Sparse F, H, B, D like the Kambara model (integrator pairs, 7 measurements)."""
+    import scipy.linalg
+
+    n, l, m = N_STATES, N_MEAS, N_INPUTS
+    A = np.zeros((n, n))
+    for i in range(0, n, 2):
+        A[i, i + 1] = 1.0
+    A[1, 1] = A[3, 3] = A[5, 5] = -10.0 / 110.0
+    A[7, 6], A[7, 7] = -110 * 9.81 * 0.15 / 9.9294, -10 / 9.9294
+    A[9, 8], A[9, 9] = -110 * 9.81 * 0.15 / 10.4955, -10 / 10.4955
+    A[11, 11] = -10 / 26.1265
+    Bc = np.zeros((n, m))
+    Bc[1, 0:2] = 1 / 110
+    Bc[5, 2:5] = -1 / 110
+    Bc[7, 2:4] = [0.03, -0.03]
+    Bc[11, 0:2] = [0.02, -0.02]
+    H = np.zeros((l, n))
+    H[0:3] = A[[1, 3, 5]]
+    H[3, 6] = H[4, 8] = H[5, 10] = H[6, 4] = 1.0
+    D = np.zeros((l, m))
+    D[0:3] = Bc[[1, 3, 5]]
+    E = scipy.linalg.expm(np.block([[A, Bc], [np.zeros((m, n + m))]]) * 0.05)
+    F, B = E[:n, :n], E[:n, n:]
+    F[np.abs(F) < 1e-14] = 0.0
+    return F, B, H, D
 
 
 def numpy_reference(F, B, H, D, Q, R):
@@ -113,6 +142,12 @@ def main():
     def run_njit(r):
         _kernel_loop(x2, P2, F, B, us, GQGt, zs, H, D, R, y, S, K, work, r)
 
+    Fs, Bs, Hs, Ds = thesis_structured_problem()
+    x3, P3 = np.zeros(n), np.eye(n)
+
+    def run_njit_sparse(r):
+        _kernel_loop(x3, P3, Fs, Bs, us, GQGt, zs, Hs, Ds, R, y, S, K, work, r)
+
     step = numpy_reference(F, B, H, D, Q, R)
 
     def run_numpy(r):
@@ -141,13 +176,15 @@ def main():
     results["(a) estimators.KalmanFilter (Python API)"] = timeit(run_api, reps)
     results["(b) estimators.kernels from Python"] = timeit(run_raw, reps)
     results["(b') estimators.kernels inside numba loop"] = timeit(run_njit, reps * 5)
+    results["(b'') same, thesis-structured sparse F, H"] = timeit(run_njit_sparse, reps * 5)
     results["(c) numpy reference (Joseph form)"] = timeit(run_numpy, reps // 2)
 
     ref = results.get("(d) filterpy.kalman.KalmanFilter")
-    print(f"one predict+update, n={n} states, m={l} measurements, l={m} inputs "
+    print(f"one predict+update (dense random F, H unless noted), n={n} states, "
+          f"m={l} measurements, l={m} inputs "
           f"(numba {numba.__version__}, numpy {np.__version__}, OPENBLAS_NUM_THREADS="
           f"{os.environ['OPENBLAS_NUM_THREADS']})")
-    for name in sorted(results):
+    for name in sorted(results, key=lambda k: k.replace("'", "~")):
         us_call = results[name]
         ratio = f"{ref / us_call:6.2f}x faster than filterpy" if ref else ""
         print(f"  {name:45s} {us_call:8.2f} us/call  {ratio}")

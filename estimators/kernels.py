@@ -160,14 +160,40 @@ def kf_predict(x, P, F, B, u, GQGt, work):
             if f != 0.0:
                 for j in range(n):
                     W[i, j] += f * P[k, j]
-    # P = W F' + GQG'  (upper triangle, mirrored)
+    nnz = 0
     for i in range(n):
-        for j in range(i, n):
-            s = GQGt[i, j]
+        for k in range(n):
+            if F[i, k] != 0.0:
+                nnz += 1
+    if 2 * nnz < n * n:
+        # sparse F (block structure of sampled mechanical models): P = F W' + GQG',
+        # rows accumulated over the non-zeros of F only, then symmetrised
+        Wt = work[2]
+        for i in range(n):
+            for j in range(n):
+                Wt[j, i] = W[i, j]
+        for i in range(n):
+            for j in range(n):
+                P[i, j] = GQGt[i, j]
             for k in range(n):
-                s += W[i, k] * F[j, k]
-            P[i, j] = s
-            P[j, i] = s
+                f = F[i, k]
+                if f != 0.0:
+                    for j in range(n):
+                        P[i, j] += f * Wt[k, j]
+        for i in range(n):
+            for j in range(i + 1, n):
+                a = 0.5 * (P[i, j] + P[j, i])
+                P[i, j] = a
+                P[j, i] = a
+    else:
+        # dense F: P = W F' + GQG', upper triangle computed and mirrored
+        for i in range(n):
+            for j in range(i, n):
+                s = GQGt[i, j]
+                for k in range(n):
+                    s += W[i, k] * F[j, k]
+                P[i, j] = s
+                P[j, i] = s
     return kf_health(x, P, work)
 
 
@@ -272,15 +298,16 @@ def kf_update(x, P, z, H, D, u, R, y, S, K, work, gate, joseph, symmetrize):
                 for j in range(n):
                     W[i, j] -= kr * HP[r, j]
     if joseph:
-        # M = K R - W H'   (n, l), stored in work[2] (K' is no longer needed)
+        # M = K R - W H'   (n, l), stored in work[2] (K' is no longer needed).
+        # W H' = P H' - K H P H' = (H P)' - K (S - R) holds for any K, so
+        # M = K S - (H P)': the residual of the gain equation K S = P H', which is what
+        # makes the Joseph form first-order insensitive to errors in K.
         M = work[2]
         for i in range(n):
             for c in range(l):
-                s = 0.0
+                s = -HP[c, i]
                 for r in range(l):
-                    s += K[i, r] * R[r, c]
-                for k in range(n):
-                    s -= W[i, k] * H[c, k]
+                    s += K[i, r] * S[r, c]
                 M[i, c] = s
         # P = W + M K' = (I-KH) P (I-KH)' + K R K'; the exact result is symmetric, so
         # only the upper triangle is computed and then mirrored

@@ -105,7 +105,7 @@ def discretize(a, b, c, d, dt: float):
     return ad, bd, cd, dd
 
 
-def _rotation_and_partials(phi: float, theta: float, psi: float):
+def rotation_and_partials(phi: float, theta: float, psi: float):
     """R = Rz Ry Rx and its partial derivatives dR/dphi, dR/dtheta, dR/dpsi."""
     sf, cf = math.sin(phi), math.cos(phi)
     st, ct = math.sin(theta), math.cos(theta)
@@ -137,7 +137,7 @@ def linearize(params: VehicleParams, state0, thrust0):
     ixx, iyy, izz = params.inertia
     k = m * params.g * params.l6
     fwd, up = u[0] + u[1], u[2] + u[3] + u[4]
-    rot, d_phi, d_theta, d_psi = _rotation_and_partials(s[PHI], s[THETA], s[PSI])
+    rot, d_phi, d_theta, d_psi = rotation_and_partials(s[PHI], s[THETA], s[PSI])
 
     a = np.zeros((N_STATE, N_STATE))
     for pos in range(0, N_STATE, 2):

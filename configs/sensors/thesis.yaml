@@ -29,5 +29,9 @@ sensors:
     inclination_deg: -66.0
     declination_deg: 12.0
     hard_iron_per_amp_ut: [0.5, 0.5, 2.0]
+    # The heading is hard-iron calibrated (the thesis' chapter 5 plans continuous
+    # calibration); the raw field still drives the 80 uT out-of-range flag. Set true to
+    # let thruster current bend the heading (a robustness study, not the default).
+    heading_from_field: false
     amps_per_newton: 0.5
     field_limit_ut: 80.0

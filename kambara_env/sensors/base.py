@@ -131,6 +131,9 @@ class Sensor:
             lvl[K.L_DRIFT_A] = a_
             comp[K.C_DRIFT_Q] = walk * math.sqrt(0.5 * tau * (1.0 - a_ * a_))
         self.bias_tau_s = tau
+        self.bias_walk = walk[:m].copy()
+        """Drift density per output [unit/sqrt(s)] (random walk, or Gauss-Markov with
+        ``bias_tau_s``): what a filter that estimates the bias needs."""
 
     def _specific(self, r: Reader) -> None:
         """Read the type's own keys; fill ``self.sp`` (and range/quantisation if analog)."""

@@ -1,0 +1,354 @@
+"""KambaraEnv: the Gymnasium environment with the estimator inside the observation pipeline."""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+
+from kambara_env import env_config
+from kambara_env.dynamics import (
+    N_STATE,
+    N_THRUST,
+    PHI,
+    PSI,
+    STATE_NAMES,
+    THETA,
+    Z,
+    derivative_kernel,
+    rk4_kernel,
+)
+from kambara_env.estimation import StateEstimator
+from kambara_env.observation import N_TASK_OBS, task_bounds, task_observation
+from kambara_env.tasks import make_task, wrap_angle
+from kambara_env.thrusters import Thrusters, check_command
+
+RESET_OPTIONS = ("initial_state", "target", "initial_estimate", "initial_std")
+
+
+class KambaraEnv(gym.Env):
+    """The AUV Kambara with its thesis sensor suite and a Kalman filter.
+
+    ## Description
+    The ground-frame nonlinear 6-DOF model of the AUV Kambara (thesis section 4.2.2.1)
+    driven by five thrusters, measured by the thesis' sensors (depth transmitter, Summit
+    accelerometer, TCM2 compass; others by config), each sampled at its own rate between
+    control steps, and estimated by a Kalman filter (``kf``, the thesis' linear filter;
+    ``ekf`` or ``ukf`` on the nonlinear model). The controller may see the truth, the
+    filtered estimate (optionally with its standard deviations) or the raw sensors;
+    the task is always scored on the truth.
+
+    ## Action Space
+    ``Box(-1, 1, (5,), float32)``: normalised commands of T1, T2 (forward, port and
+    starboard), T3, T4 (vertical, fore), T5 (vertical, aft). Commands outside [-1, 1]
+    are clipped and counted (``info["counters"]["clipped_actions"]``); thrusters add a
+    deadband, limits (20 N forward, 15 N reverse by default) and a 0.1 s lag.
+
+    ## Observation Space
+    ``truth``, ``filtered``: 14 float32 in one task-relative layout
+    (:mod:`kambara_env.observation`): target error in body axes, body velocity, roll,
+    pitch, sin/cos of the heading error, Euler rates, depth. ``filtered_uncertainty``
+    appends the estimate's 12 standard deviations (26). ``sensors``: the latest valid
+    sample of every sensor (zero-order hold; SI), then the target [x, y, z, sin(psi),
+    cos(psi)].
+
+    ## Rewards
+    Per task (on the true state), see :mod:`kambara_env.tasks`:
+    StationKeeping 0.6 exp(-(d/0.5)^2) + 0.4 exp(-(e_psi/0.35)^2) - 0.02 mean(a^2);
+    DepthHeading 0.6 exp(-(e_z/0.3)^2) + 0.4 exp(-(e_psi/0.35)^2) - 0.01 |rates|^2 -
+    0.02 mean(a^2); Waypoint: progress [m] per step, +5 per waypoint reached.
+
+    ## Starting State
+    StationKeeping: within ``initial_position_m`` (0.5 m) and ``initial_heading_deg``
+    (30 deg) of a target at 1-2 m depth. DepthHeading: depth U(0.5, 2.5) m, any heading,
+    target depth U(0.5, 2.5) m, any heading. Waypoint: 1.5 m depth, three waypoints in
+    [-5, 5]^2 x [0.5, 2.5] m. The initial estimate is the truth plus a draw from the
+    filter's initial covariance. ``reset(options=...)`` pins ``initial_state`` (12,),
+    ``target`` (task-shaped), ``initial_estimate`` (12,) and ``initial_std`` (12,).
+
+    ## Episode End
+    Terminated when the vehicle breaks the surface (z < 0), passes ``max_depth``
+    (3.0 m: the depth sensor saturates at about 3.4 m), rolls or pitches past
+    ``attitude_limit_deg`` (60 deg), or (Waypoint) reaches the last waypoint.
+    Truncated by ``max_episode_steps`` (TimeLimit): 600 (30 s), 600, 1800.
+
+    ## Arguments
+    ``task``, ``observation`` (truth | sensors | filtered | filtered_uncertainty),
+    ``estimator`` (kf | ekf | ukf), ``sensors`` (config name, YAML path or mapping),
+    ``vehicle`` ("thesis", YAML path or mapping), ``control_period`` [s], ``substeps``
+    (RK4 steps per control period), ``randomize`` (per-episode ranges: noise_scale,
+    mass_scale, inertia_scale; initial_position_m, initial_heading_deg),
+    ``estimator_mismatch`` (what the filter believes: mass_scale, inertia_scale,
+    noise_scale), ``estimator_config`` (:class:`EstimatorSettings` fields),
+    ``thruster_failures`` (list of {thruster, mode, value}), ``max_depth``,
+    ``attitude_limit_deg``, ``config`` (a YAML under ``configs/env/`` with these keys),
+    ``render_mode``.
+
+    ## Version History
+    * v0: first release.
+    """
+
+    metadata = {"render_modes": ["rgb_array", "human"], "render_fps": 20}
+
+    def __init__(self, task=None, observation=None, estimator=None, sensors=None, vehicle=None,
+                 control_period=None, substeps=None, randomize=None, estimator_mismatch=None,
+                 estimator_config=None, thruster_failures=None, max_depth=None,
+                 attitude_limit_deg=None, config=None, render_mode=None):
+        given = dict(task=task, observation=observation, estimator=estimator, sensors=sensors,
+                     vehicle=vehicle, control_period=control_period, substeps=substeps,
+                     randomize=randomize, estimator_mismatch=estimator_mismatch,
+                     estimator_config=estimator_config, thruster_failures=thruster_failures,
+                     max_depth=max_depth, attitude_limit_deg=attitude_limit_deg)
+        s = self.settings = env_config.resolve_settings(given, config)
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise ValueError(f"render_mode = {render_mode!r}; expected one of "
+                             f"{self.metadata['render_modes']} or None")
+        self.render_mode = render_mode
+        rnd = s["randomize"]
+        self.task = make_task(s["task"], **{k: rnd[k] for k in ("initial_position_m",
+                                                                "initial_heading_deg") if k in rnd})
+        self.params = env_config.load_vehicle(s["vehicle"])
+        self.dt = float(s["control_period"])
+        self.substeps = int(s["substeps"])
+        self.h = self.dt / self.substeps
+        self.suite = env_config.load_suite(s["sensors"], self.params)
+        mm = s["estimator_mismatch"]
+        believed = self.params
+        self._filter_constants_scale = (mm.get("mass_scale", 1.0), mm.get("inertia_scale", 1.0))
+        self.estimator = StateEstimator(s["estimator"], self.suite, believed,
+                                        env_config.estimator_settings(s))
+        if self._filter_constants_scale != (1.0, 1.0):
+            self.estimator._c = believed.kernel_constants(*self._filter_constants_scale)
+        self.plant_thrusters = Thrusters(self.params)
+        self.filter_thrusters = Thrusters(self.params)
+        for failure in s["thruster_failures"]:
+            if not isinstance(failure, dict) or "thruster" not in failure or "mode" not in failure:
+                raise ValueError(f"thruster_failures entry {failure!r}; expected a mapping with "
+                                 "'thruster' (0-4), 'mode' and optionally 'value'")
+            self.plant_thrusters.set_failure(failure["thruster"], failure["mode"],
+                                             failure.get("value"))
+        self.max_depth = float(s["max_depth"])
+        self.attitude_limit = math.radians(s["attitude_limit_deg"])
+        self.action_space = spaces.Box(-1.0, 1.0, (N_THRUST,), np.float32)
+        self.observation_space = self._make_observation_space(s["observation"])
+        self._nodes = np.zeros((self.substeps + 1, N_STATE))
+        self._derivs = np.zeros((self.substeps + 1, N_STATE))
+        self._filter_thrust = np.zeros((1, N_THRUST))
+        self._work = np.empty((5, N_STATE))
+        self.state = np.zeros(N_STATE)
+        self._renderer = None
+
+    # ---- spaces --------------------------------------------------------------------
+    def _make_observation_space(self, source: str) -> spaces.Box:
+        if source == "sensors":
+            self._sensor_slices, lows, highs, start = [], [], [], 0
+            for sensor in self.suite.sensors:
+                rng = sensor.output_range
+                lows.append(rng[:, 0])
+                highs.append(rng[:, 1])
+                self._sensor_slices.append(slice(start, start + sensor.dim))
+                start += sensor.dim
+            lows.append([-1e3, -1e3, -1e3, -1.0, -1.0])
+            highs.append([1e3, 1e3, 1e3, 1.0, 1.0])
+            low, high = np.concatenate(lows), np.concatenate(highs)
+            self._sensor_low, self._sensor_high = low, high
+            self._held = np.zeros(start)
+            return spaces.Box(low.astype(np.float32), high.astype(np.float32), dtype=np.float32)
+        low, high = task_bounds(with_std=source == "filtered_uncertainty")
+        return spaces.Box(low, high, dtype=np.float32)
+
+    # ---- episode -------------------------------------------------------------------
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        super().reset(seed=seed)
+        options = dict(options or {})
+        bad = sorted(set(options) - set(RESET_OPTIONS))
+        if bad:
+            raise ValueError(f"reset options {bad} unknown; valid: {list(RESET_OPTIONS)}")
+        rng = self.np_random
+        rnd = self.settings["randomize"]
+        scales = {k: (rng.uniform(*rnd[k]) if k in rnd else 1.0)
+                  for k in ("noise_scale", "mass_scale", "inertia_scale")}
+        self.episode_scales = scales
+        self._c = self.params.kernel_constants(scales["mass_scale"], scales["inertia_scale"])
+        self.task.reset(rng, options.get("target"))
+        if "initial_state" in options:
+            self.state = _state_option(options["initial_state"], "initial_state")
+        else:
+            self.state = self.task.initial_state(rng)
+        self.task.update(self.state)
+        self.plant_thrusters.reset()
+        self.filter_thrusters.reset()
+        self.suite.reset(0.0, noise_scale=self.suite_base_noise * scales["noise_scale"])
+        std = (np.asarray(self.settings["estimator_config"].get(
+            "initial_std", self.estimator.settings.initial_std), dtype=np.float64)
+            if "initial_std" not in options else _std_option(options["initial_std"]))
+        if "initial_estimate" in options:
+            x0 = _state_option(options["initial_estimate"], "initial_estimate")
+        else:
+            x0 = self.state + std * rng.standard_normal(N_STATE)
+            x0[PSI] = wrap_angle(x0[PSI])
+        self.estimator.reset(x0, np.diag(std**2))
+        self.t = 0.0
+        self.n_steps = 0
+        self.counters = dict(clipped_actions=0, dropouts=0, spikes=0, gated_updates=0,
+                             divergence_resets=0, invalid_compass=0, sensor_samples=0)
+        if self.settings["observation"] == "sensors":
+            self._held[:] = 0.0
+        self._last_samples = (np.zeros(0, np.int32), np.zeros(0), np.zeros((0, 6)),
+                              np.zeros(0, bool))
+        self._nis = (float("nan"), 0)
+        if self._renderer is not None:
+            self._renderer.reset()
+        return self._observation(), self._info()
+
+    @property
+    def suite_base_noise(self) -> float:
+        if not hasattr(self, "_suite_base_noise"):
+            self._suite_base_noise = self.suite.noise_scale
+        return self._suite_base_noise
+
+    def step(self, action):
+        command = check_command(action, "action")
+        n_clip = self.plant_thrusters.n_clipped
+        self.plant_thrusters.set_command(command)
+        self.filter_thrusters.set_command(command)
+        self.counters["clipped_actions"] += self.plant_thrusters.n_clipped - n_clip
+        self._integrate()
+        n = self.suite.step_arrays(self.t, self.dt, self._nodes, self._derivs,
+                                   self.plant_thrusters.thrust, self.np_random)
+        self._fuse(n)
+        self.t += self.dt
+        self.n_steps += 1
+        self.task.update(self.state)
+        applied = np.clip(command, -1.0, 1.0)
+        reward = float(self.task.reward(self.state, applied))
+        terminated = self._terminated() or self.task.done_success
+        if self.render_mode == "human":
+            self.render()
+        return self._observation(), reward, terminated, False, self._info()
+
+    def _integrate(self) -> None:
+        """RK4 over the control period with the thrust held (the lag is advanced once per
+        control step), so the node derivatives the sensors interpolate are continuous."""
+        s, c, h = self.state, self._c, self.h
+        thrust = self.plant_thrusters.advance(self.dt)
+        self._filter_thrust[:] = self.filter_thrusters.advance(self.dt)
+        self._nodes[0] = s
+        derivative_kernel(s, thrust, c, self._derivs[0])
+        for j in range(self.substeps):
+            rk4_kernel(s, thrust, c, h, self._work)
+            self._nodes[j + 1] = s
+            derivative_kernel(s, thrust, c, self._derivs[j + 1])
+        if not np.all(np.isfinite(s)):
+            raise ValueError(f"the plant state became non-finite at t = {self.t:.3f} s: "
+                             f"{dict(zip(STATE_NAMES, s.tolist()))}")
+        s[PSI] = wrap_angle(s[PSI])
+
+    def _fuse(self, n: int) -> None:
+        """Fuse every valid sample at its own time: predict to it, update, and finally
+        predict to the end of the control step."""
+        suite, est = self.suite, self.estimator
+        idx, times = suite.out_sensor[:n], suite.out_t[:n]
+        values, valid = suite.out_value[:n], suite.out_valid[:n]
+        self._last_samples = (idx.copy(), times.copy(), values.copy(), valid.copy())
+        self.counters["sensor_samples"] += n
+        resets_before, gated_before = est.n_resets, est.n_gated
+        thrust = self._filter_thrust[0]
+        t_filter, hold = self.t, self.settings["observation"] == "sensors"
+        for r in range(n):
+            if not valid[r]:
+                continue
+            if times[r] > t_filter + 1e-12:
+                est.predict(thrust, times[r] - t_filter)
+                t_filter = times[r]
+            i = int(idx[r])
+            dim = suite.sensors[i].dim
+            est.update(i, values[r, :dim], thrust)
+            if hold:
+                self._held[self._sensor_slices[i]] = values[r, :dim]
+        est.predict(thrust, self.t + self.dt - t_filter)
+        self.counters["gated_updates"] += est.n_gated - gated_before
+        self.counters["divergence_resets"] += est.n_resets - resets_before
+        self._nis = est.step_nis()
+        c = suite.counters
+        self.counters["dropouts"] = sum(v["dropouts"] for v in c.values())
+        self.counters["spikes"] = sum(v["spikes"] for v in c.values())
+        self.counters["invalid_compass"] = sum(
+            v["invalid"] for name, v in c.items() if suite[name].TYPE == "tcm2")
+
+    def _terminated(self) -> bool:
+        s = self.state
+        return bool(s[Z] < 0.0 or s[Z] > self.max_depth or abs(s[PHI]) > self.attitude_limit
+                    or abs(s[THETA]) > self.attitude_limit)
+
+    # ---- outputs -------------------------------------------------------------------
+    def _observation(self) -> np.ndarray:
+        source = self.settings["observation"]
+        ref = self.task.reference()
+        if source == "truth":
+            return task_observation(self.state, ref)
+        if source == "filtered":
+            return task_observation(self.estimator.x, ref)
+        if source == "filtered_uncertainty":
+            return task_observation(self.estimator.x, ref, self.estimator.std)
+        obs = np.concatenate([self._held, self.task.target_vector()])
+        return np.clip(obs, self._sensor_low, self._sensor_high).astype(np.float32)
+
+    def _info(self) -> dict[str, Any]:
+        x, std = self.estimator.x.copy(), self.estimator.std
+        error = x - self.state
+        error[PSI] = wrap_angle(error[PSI])
+        nis_sum, dof = self._nis
+        return {
+            "state": self.state.copy(),
+            "estimate": x,
+            "estimate_std": std,
+            "estimation_error": error,
+            "nis": nis_sum if dof else float("nan"),
+            "nis_dof": dof,
+            "thrust": self.plant_thrusters.thrust.copy(),
+            "time": self.t,
+            "within_tolerance": bool(self.task.within_tolerance(self.state)),
+            "counters": dict(self.counters),
+        }
+
+    def last_samples(self):
+        """The sensor samples of the last step: (sensor index, time, values, valid)."""
+        return self._last_samples
+
+    def render(self):
+        if self.render_mode is None:
+            gym.logger.warn("render() called without a render_mode; pass render_mode='rgb_array'")
+            return None
+        if self._renderer is None:
+            from kambara_env.render import Renderer
+
+            self._renderer = Renderer(self)
+        return self._renderer.draw(human=self.render_mode == "human")
+
+    def close(self):
+        if self._renderer is not None:
+            self._renderer.close()
+            self._renderer = None
+
+
+def _state_option(value, name: str) -> np.ndarray:
+    arr = np.asarray(value, dtype=np.float64)
+    if arr.shape != (N_STATE,) or not np.all(np.isfinite(arr)):
+        raise ValueError(f"reset option '{name}' = {value!r}; expected {N_STATE} finite numbers "
+                         f"({', '.join(STATE_NAMES)})")
+    return arr.copy()
+
+
+def _std_option(value) -> np.ndarray:
+    arr = np.asarray(value, dtype=np.float64)
+    if arr.shape != (N_STATE,) or not np.all(np.isfinite(arr)) or np.any(arr <= 0):
+        raise ValueError(f"reset option 'initial_std' = {value!r}; expected {N_STATE} positive "
+                         "standard deviations")
+    return arr.copy()
+
+
+_ = N_TASK_OBS  # the layout size, re-exported for readers of this module

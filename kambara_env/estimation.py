@@ -1,0 +1,420 @@
+"""The estimator inside the observation pipeline: sensor samples in, a 12-state estimate out.
+
+Three kinds, all on the ground-frame state of :mod:`kambara_env.dynamics`:
+
+``kf``
+    The thesis' linear Kalman filter (sections 2.2.2-2.2.3), made to work at any heading
+    the way the thesis proposes: the transition is the ZOH-discretised linear model
+    (F = e^{A h}, friction and small-angle restoring moments), and the thrust enters
+    through B rotated by the *estimated* attitude, Bd = (int_0^h e^{A s} ds) B(x_hat).
+    Measurements are brought into the model's frame with the estimated attitude, so
+    every H is constant:
+
+    * depth -> z;  compass (TCM2, DGS3) -> phi, theta, psi (heading innovation wrapped);
+    * accelerometer specific force f at the mount r ->
+      a = R_hat (f - w x (w x r)) + (0, 0, g), modelled as rows DX, DY, DZ of A x + B u;
+    * gyros -> the Euler rates;  DVL -> R_hat (v_b - w x r);  USBL -> p - R_hat r.
+
+    F, H and the process noise do not depend on the state, so neither does the
+    covariance sequence (given the sensor schedule).
+``ekf``, ``ukf``
+    The estimators library's EKF/UKF on the nonlinear model: the transition is RK4 of
+    :func:`~kambara_env.dynamics.rk4_kernel` over one substep, and each sensor's own
+    ``h(state, thrust)`` (the definition that generates its data) with angle residuals
+    wrapped.
+
+Process noise: white acceleration noise of spectral density ``q`` on each degree of
+freedom, discretised exactly for a double integrator, Q = q [[h^3/3, h^2/2], [h^2/2, h]].
+Samples of one sensor inside one substep are averaged (R / n) and fused at its end.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.linalg
+
+from estimators import ExtendedKalmanFilter, KalmanFilter, UnscentedKalmanFilter
+from estimators.extended import wrap_angles, wrap_to_pi
+from estimators.unscented import circular_mean
+from kambara_env.dynamics import (
+    ANGLES,
+    DDX_ROWS,
+    N_STATE,
+    N_THRUST,
+    POSITION,
+    PSI,
+    RATES,
+    STATE_NAMES,
+    rk4_kernel,
+    rotation_matrix,
+)
+from kambara_env.linear import linear_model, linearize, rotation_and_partials
+from kambara_env.params import VehicleParams
+from kambara_env.sensors._kernels import P_R
+
+ESTIMATORS = ("kf", "ekf", "ukf")
+
+
+@dataclass(frozen=True)
+class EstimatorSettings:
+    """How the filter is tuned; every field can be set from the env's ``estimator_config``."""
+
+    q_linear: float = 4.0e-4
+    """Spectral density of unmodelled linear acceleration [(m/s^2)^2 s]."""
+    q_angular: float = 4.0e-4
+    """Spectral density of unmodelled angular acceleration [(rad/s^2)^2 s]."""
+    gate_probability: float | None = 0.9999
+    """Chi-square gate on each update's NIS (None: no gating)."""
+    initial_std: tuple[float, ...] = (0.3, 0.05, 0.3, 0.05, 0.1, 0.05,
+                                      0.05, 0.02, 0.05, 0.02, 0.1, 0.02)
+    """Initial (and reset) standard deviation of each state, thesis order, SI."""
+    noise_scale: float = 1.0
+    """Multiplies every sensor's believed noise std (a global mismatch knob)."""
+
+    def __post_init__(self):
+        for name in ("q_linear", "q_angular", "noise_scale"):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
+                raise ValueError(f"estimator setting '{name}' = {v!r}; expected a positive number")
+        if len(self.initial_std) != N_STATE or not all(s > 0 for s in self.initial_std):
+            raise ValueError(f"estimator setting 'initial_std' = {self.initial_std!r}; expected "
+                             f"{N_STATE} positive standard deviations ({', '.join(STATE_NAMES)})")
+
+
+def process_noise(h: float, q_linear: float, q_angular: float) -> np.ndarray:
+    """Discrete process noise of white acceleration on the six (position, rate) pairs."""
+    q = np.zeros((N_STATE, N_STATE))
+    block = np.array([[h**3 / 3.0, h**2 / 2.0], [h**2 / 2.0, h]])
+    for pair in range(6):
+        i = 2 * pair
+        q[i:i + 2, i:i + 2] = block * (q_linear if pair < 3 else q_angular)
+    return q
+
+
+def _no_default_measurement(x, u):
+    # Every update names its sensor's own h; this default is never used.
+    raise RuntimeError("StateEstimator updates always pass the sensor's measurement model")
+
+
+def _skew(w: np.ndarray) -> np.ndarray:
+    return np.array([[0.0, -w[2], w[1]], [w[2], 0.0, -w[0]], [-w[1], w[0], 0.0]])
+
+
+class _KFModel:
+    """The linear model pieces the ``kf`` kind needs; per-interval matrices are cached
+    (the sensor clock is periodic, so only a handful of distinct intervals occur)."""
+
+    def __init__(self, params: VehicleParams, settings: EstimatorSettings):
+        a, b, _, _ = linear_model(params)
+        self.a, self.b = a, b
+        self.settings = settings
+        self.inv_mass = 1.0 / params.mass
+        self.gravity = np.array([0.0, 0.0, params.g])
+        self.b_c = b.copy()
+        self._cache: dict[float, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
+
+    def interval(self, h: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(F = e^{A h}, Gamma = int_0^h e^{A s} ds, Q(h)) for an interval h [s]."""
+        key = round(h, 12)
+        hit = self._cache.get(key)
+        if hit is None:
+            aug = np.zeros((2 * N_STATE, 2 * N_STATE))
+            aug[:N_STATE, :N_STATE] = self.a
+            aug[:N_STATE, N_STATE:] = np.eye(N_STATE)
+            e = scipy.linalg.expm(aug * key)
+            q = process_noise(key, self.settings.q_linear, self.settings.q_angular)
+            hit = (np.ascontiguousarray(e[:N_STATE, :N_STATE]),
+                   np.ascontiguousarray(e[:N_STATE, N_STATE:]), q)
+            if len(self._cache) < 4096:
+                self._cache[key] = hit
+        return hit
+
+    def angular_acceleration(self, x: np.ndarray, thrust: np.ndarray) -> np.ndarray:
+        """(phi'', theta'', psi'') of the linear model at the estimate."""
+        rows = [r + 1 for r in (6, 8, 10)]
+        return self.a[rows] @ x + self.b[rows] @ thrust
+
+    def rotate_input(self, rot: np.ndarray) -> np.ndarray:
+        """B(x_hat) (continuous): thrust along the estimated body axes."""
+        rows = list(DDX_ROWS)
+        self.b_c[rows, 0] = self.b_c[rows, 1] = rot[:, 0] * self.inv_mass
+        for j in (2, 3, 4):
+            self.b_c[rows, j] = -rot[:, 2] * self.inv_mass
+        return self.b_c
+
+
+class StateEstimator:
+    """Fuses :class:`~kambara_env.sensors.SensorSuite` samples into a state estimate.
+
+    Parameters
+    ----------
+    kind
+        ``"kf"``, ``"ekf"`` or ``"ukf"`` (module docstring).
+    suite
+        The sensors; each sensor's ``R`` is what the filter believes (its
+        ``filter_model`` section sets mismatched beliefs).
+    params
+        The vehicle the filter believes in (may differ from the plant: mismatch).
+    settings
+        Tuning, :class:`EstimatorSettings`.
+    """
+
+    def __init__(self, kind: str, suite, params: VehicleParams,
+                 settings: EstimatorSettings | None = None):
+        if kind not in ESTIMATORS:
+            raise ValueError(f"estimator = {kind!r}; expected one of {list(ESTIMATORS)}")
+        self.kind = kind
+        self.suite = suite
+        self.params = params
+        self.settings = settings or EstimatorSettings()
+        self._c = params.kernel_constants()
+        self.P0 = np.diag(np.square(self.settings.initial_std))
+        self._model = _KFModel(params, self.settings)
+        self._h = 0.0  # the interval of the predict under way (EKF/UKF transition)
+        self._bias_layout()
+        scale2 = self.settings.noise_scale ** 2
+        self._R = [np.ascontiguousarray(s.R * scale2) for s in suite.sensors]
+        self._types = [s.TYPE for s in suite.sensors]
+        self._work = np.empty((5, N_STATE))
+        self._kf_H = [self._kf_measurement_matrix(t, s.dim) for t, s in
+                      zip(self._types, suite.sensors, strict=True)]
+        self._residuals = [wrap_angles(s.angle_components) if s.angle_components else None
+                           for s in suite.sensors]
+        self._means = [circular_mean(s.angle_components) if s.angle_components else None
+                       for s in suite.sensors]
+        self.filter = None
+        self.reset(np.zeros(N_STATE))
+
+    # ---- set-up --------------------------------------------------------------------
+    def _bias_layout(self) -> None:
+        """The ``kf`` kind estimates every drifting sensor output as an extra state.
+
+        A drift the filter ignores makes it overconfident where it hurts most: an
+        accelerometer bias walk of 1e-3 m/s^2/sqrt(s) is, through the friction term,
+        a velocity error of M b / mu, several times the filter's own velocity sigma after
+        a minute. Each output with ``bias_walk > 0`` gets a state b (random walk, or
+        Gauss-Markov with ``bias_tau_s``); the sample reads h(x) + b (body-frame vectors
+        enter as R_hat b after compensation).
+        """
+        self.bias_states: list[np.ndarray] = []
+        self._bias_walk, self._bias_tau = [], []
+        n = N_STATE
+        for sensor in self.suite.sensors:
+            channels = np.flatnonzero(sensor.bias_walk > 0) if self.kind == "kf" else []
+            self.bias_states.append(np.arange(n, n + len(channels)))
+            self._bias_walk.extend(sensor.bias_walk[channels])
+            self._bias_tau.extend([sensor.bias_tau_s or math.inf] * len(channels))
+            n += len(channels)
+        self.n = n
+        self._bias_walk = np.asarray(self._bias_walk)
+        self._bias_tau = np.asarray(self._bias_tau)
+        self._bias_channels = [np.flatnonzero(s.bias_walk > 0) if self.kind == "kf" else
+                               np.zeros(0, int) for s in self.suite.sensors]
+        self._aug_cache: dict[float, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
+
+    def _augmented_interval(self, h: float):
+        """(F, Gamma, Q) of the state with bias states appended."""
+        key = round(h, 12)
+        hit = self._aug_cache.get(key)
+        if hit is None:
+            F, gamma, Q = self._model.interval(h)
+            n = self.n
+            Fa, Ga, Qa = np.eye(n), np.zeros((n, N_STATE)), np.zeros((n, n))
+            Fa[:N_STATE, :N_STATE], Ga[:N_STATE], Qa[:N_STATE, :N_STATE] = F, gamma, Q
+            decay = np.exp(-key / self._bias_tau)
+            b = np.arange(N_STATE, n)
+            Fa[b, b] = decay
+            finite = np.isfinite(self._bias_tau)
+            tau = np.where(finite, self._bias_tau, 1.0)
+            qb = np.where(finite, self._bias_walk**2 * tau / 2 * (1 - decay**2),
+                          self._bias_walk**2 * key)
+            Qa[b, b] = qb
+            hit = (Fa, Ga, Qa)
+            if len(self._aug_cache) < 4096:
+                self._aug_cache[key] = hit
+        return hit
+
+    def _kf_measurement_matrix(self, typ: str, dim: int) -> np.ndarray:
+        a = self._model.a
+        rows = {
+            "depth": [("state", 4)],
+            "tcm2": [("state", i) for i in ANGLES],
+            "dgs3": [("state", i) for i in ANGLES],
+            "accelerometer": [("accel", i) for i in DDX_ROWS],
+            "motionpak": [("state", i) for i in RATES] + [("accel", i) for i in DDX_ROWS],
+            "dvl": [("state", i) for i in DDX_ROWS],
+            "usbl": [("state", i) for i in POSITION],
+        }[typ]
+        H = np.zeros((dim, N_STATE))
+        for r, (what, idx) in enumerate(rows):
+            if what == "state":
+                H[r, idx] = 1.0
+            else:
+                H[r] = a[idx]
+        return H
+
+    def _transition(self, x, u):
+        s = np.array(x, dtype=np.float64)
+        rk4_kernel(s, np.asarray(u, dtype=np.float64), self._c, self._h, self._work)
+        return s
+
+    def _transition_jacobian(self, x, u):
+        a, _ = linearize(self.params, x, u)
+        ah = a * self._h
+        return np.eye(N_STATE) + ah + 0.5 * ah @ ah
+
+    def reset(self, x0, P0=None) -> None:
+        """Start from ``x0`` with covariance ``P0`` (default ``diag(initial_std^2)``)."""
+        x0 = np.asarray(x0, dtype=np.float64)
+        P0 = self.P0 if P0 is None else np.asarray(P0, dtype=np.float64)
+        gate = self.settings.gate_probability
+        F, _, Q = self._model.interval(0.05)  # placeholders: predict() sets them per interval
+        if self.kind == "kf":
+            # Drift starts at zero with the plant, so the bias states start (nearly) known.
+            n = self.n
+            xa = np.zeros(n)
+            xa[:N_STATE] = x0
+            Pa, Pr = np.eye(n) * 1e-12, np.eye(n) * 1e-12
+            Pa[:N_STATE, :N_STATE], Pr[:N_STATE, :N_STATE] = P0, self.P0
+            Fa, _, Qa = self._augmented_interval(0.05)
+            self.filter = KalmanFilter(Fa, np.zeros((n, N_THRUST)), np.zeros((1, n)),
+                                       Qa, np.eye(1), xa, Pa, gate_probability=gate,
+                                       P0_reset=Pr)
+        elif self.kind == "ekf":
+            self.filter = ExtendedKalmanFilter(
+                self._transition, _no_default_measurement, Q, np.eye(1), x0, P0,
+                F_jac=self._transition_jacobian, gate_probability=gate, P0_reset=self.P0)
+        else:
+            self.filter = UnscentedKalmanFilter(
+                self._transition, _no_default_measurement, Q, np.eye(1), x0, P0,
+                alpha=0.3, residual_x=wrap_angles([PSI]), mean_x=circular_mean([PSI]),
+                gate_probability=gate, P0_reset=self.P0)
+        self.nis_sum = 0.0
+        self.nis_dof = 0
+        self.n_updates = 0
+
+    # ---- filtering -----------------------------------------------------------------
+    @property
+    def x(self) -> np.ndarray:
+        """The 12-state estimate (a view; bias states, if any, follow it in the filter)."""
+        return self.filter.x[:N_STATE]
+
+    @property
+    def P(self) -> np.ndarray:
+        return self.filter.P[:N_STATE, :N_STATE]
+
+    @property
+    def std(self) -> np.ndarray:
+        return np.sqrt(np.maximum(np.diag(self.filter.P)[:N_STATE], 0.0))
+
+    @property
+    def n_gated(self) -> int:
+        return self.filter.n_gated
+
+    @property
+    def n_resets(self) -> int:
+        return self.filter.n_resets
+
+    def predict(self, thrust: np.ndarray, h: float) -> None:
+        """Advance the estimate by ``h`` seconds with the thrust the filter believes."""
+        f = self.filter
+        if self.kind == "kf":
+            F, gamma, Q = self._augmented_interval(h)
+            x = f.x
+            f.F = F
+            f.GQGt = Q
+            np.copyto(f.B, gamma @ self._model.rotate_input(rotation_matrix(x[6], x[8], x[10])))
+        else:
+            self._h = h
+            f.Q = self._model.interval(h)[2]
+        f.predict(thrust)
+        f.x[PSI] = wrap_to_pi(f.x[PSI])
+
+    def update(self, index: int, z: np.ndarray, thrust: np.ndarray) -> bool:
+        """Fuse one sample ``z`` of sensor ``index``; False if it was gated."""
+        R = self._R[index]
+        sensor = self.suite.sensors[index]
+        if self.kind == "kf":
+            ok = self._kf_update(index, sensor, z, R, thrust)
+        else:
+            ok = self.filter.update(
+                z, thrust, h=lambda x, u, s=sensor: s.h(x, u),
+                **({"H_jac": lambda x, u, s=sensor: s.jacobian(x, u)} if self.kind == "ekf"
+                   else {}),
+                R=R, **({"residual": self._residuals[index]} if self.kind == "ekf"
+                        else {"residual_z": self._residuals[index],
+                              "mean_z": self._means[index]}))
+            self.filter.x[PSI] = wrap_to_pi(self.filter.x[PSI])
+        nis = self.filter.nis
+        if math.isfinite(nis) and ok:
+            self.nis_sum += nis
+            self.nis_dof += len(z)
+            self.n_updates += 1
+        return ok
+
+    def _kf_update(self, index, sensor, z, R, thrust) -> bool:
+        """Bring the sample into the linear model's frame with the estimated attitude.
+
+        A vector sensor reads a body-frame vector v_b; y = R(x_hat) v_b is the ground-frame
+        quantity the linear model predicts. To first order in the attitude error e,
+        y = R(x) v_b - M e with M[:, k] = dR/d(angle_k) v_b, so the update uses
+        z' = y - M angles_hat and H' = H - M on the angle columns: the attitude error the
+        compensation brings in (g times a milliradian is 1e-2 m/s^2) is then modelled.
+        """
+        x = self.filter.x
+        typ = self._types[index]
+        H = np.zeros((sensor.dim, self.n))
+        H[:, :N_STATE] = self._kf_H[index]
+        bias_cols, channels = self.bias_states[index], self._bias_channels[index]
+        H[channels, bias_cols] = 1.0
+        D = None
+        zk = np.array(z, dtype=np.float64) - sensor.filter_bias
+        if typ in ("tcm2", "dgs3"):
+            for j, idx in enumerate(ANGLES):
+                zk[j] = x[idx] + wrap_to_pi(zk[j] - x[idx])
+            return self.filter.update(zk, thrust, H=H, R=R)
+        rot, *partials = rotation_and_partials(x[6], x[8], x[10])
+        r = sensor.sp[P_R:P_R + 3]  # mount point in body axes
+        if typ == "depth":  # z + (R r)_z: the port sits at r
+            coupling = np.array([dr[2] @ r for dr in partials])
+            H[0, list(ANGLES)] += coupling
+            zk[0] += coupling @ x[list(ANGLES)] - rot[2] @ r
+            return self.filter.update(zk, thrust, H=H, R=R)
+        w = x[list(RATES)]
+        a = 3 if typ == "motionpak" else 0
+        if typ in ("accelerometer", "motionpak"):
+            # f = R^T (a - g) + alpha x r + w x (w x r) (section 2.2.4); alpha from the
+            # filter's own model at the estimate.
+            alpha = self._model.angular_acceleration(x[:N_STATE], thrust)
+            body = zk[a:a + 3] - np.cross(alpha, r) - np.cross(w, np.cross(w, r))
+            offset, sign = self._model.gravity, -1.0
+            D = np.zeros((sensor.dim, N_THRUST))
+            D[a:a + 3] = self._model.rotate_input(rot)[list(DDX_ROWS)]
+        elif typ == "dvl":
+            body, offset, sign = zk - _skew(w) @ r, 0.0, -1.0
+        else:  # usbl: z = p + R r, so y = z - R_hat r = p + M e with M = dR/d(angle) r
+            body, offset, sign = r, None, 1.0
+        coupling = np.stack([dr @ body for dr in partials], axis=1)
+        if offset is None:
+            zk = zk - rot @ r
+        else:
+            zk[a:a + 3] = rot @ body + offset
+            R = R.copy()
+            R[a:a + 3, a:a + 3] = rot @ R[a:a + 3, a:a + 3] @ rot.T
+        H[a:a + 3, list(ANGLES)] += sign * coupling
+        zk[a:a + 3] += sign * coupling @ x[list(ANGLES)]
+        if offset is not None:
+            # a body-frame drift reaches the compensated sample as R_hat b
+            vec = [c for c in range(len(channels)) if a <= channels[c] < a + 3]
+            for c in vec:
+                H[a:a + 3, bias_cols[c]] = rot[:, channels[c] - a]
+        return self.filter.update(zk, thrust, H=H, R=R, D=D)
+
+    def step_nis(self) -> tuple[float, int]:
+        """(sum of NIS, sum of degrees of freedom) since the last call; resets both."""
+        out = (self.nis_sum, self.nis_dof)
+        self.nis_sum, self.nis_dof = 0.0, 0
+        return out

@@ -50,15 +50,19 @@ def wrap_angles(indices: Sequence[int]) -> Callable[[np.ndarray, np.ndarray], np
         :class:`~estimators.UnscentedKalmanFilter` (it also accepts a stack of
         vectors ``a`` of shape ``(k, dim)``).
     """
-    idx = np.asarray(list(indices), dtype=np.intp)
+    return _AngleResidual(indices)
 
-    def residual(a, b):
+
+class _AngleResidual:
+    """Picklable ``a - b`` with the entries ``angle_indices`` wrapped (see wrap_angles)."""
+
+    def __init__(self, indices: Sequence[int]):
+        self.angle_indices = np.asarray(list(indices), dtype=np.intp)
+
+    def __call__(self, a, b):
         d = np.asarray(a, dtype=float) - np.asarray(b, dtype=float)
-        d[..., idx] = wrap_to_pi(d[..., idx])
+        d[..., self.angle_indices] = wrap_to_pi(d[..., self.angle_indices])
         return d
-
-    residual.angle_indices = idx  # type: ignore[attr-defined]
-    return residual
 
 
 def numerical_jacobian(func, x, *args, step=None) -> np.ndarray:

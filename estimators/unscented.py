@@ -51,16 +51,21 @@ def circular_mean(indices: Sequence[int]):
     and 1 deg is 0 deg and not 180 deg. Use as ``mean_x``/``mean_z`` of
     :class:`UnscentedKalmanFilter`.
     """
-    idx = np.asarray(list(indices), dtype=np.intp)
+    return _CircularMean(indices)
 
-    def mean(points, W):
+
+class _CircularMean:
+    """Picklable weighted mean with angular entries (see circular_mean)."""
+
+    def __init__(self, indices: Sequence[int]):
+        self.angle_indices = np.asarray(list(indices), dtype=np.intp)
+
+    def __call__(self, points, W):
         points = np.asarray(points, dtype=float)
         m = W @ points
-        a = points[:, idx]
-        m[idx] = np.arctan2(W @ np.sin(a), W @ np.cos(a))
+        a = points[:, self.angle_indices]
+        m[self.angle_indices] = np.arctan2(W @ np.sin(a), W @ np.cos(a))
         return m
-
-    return mean
 
 
 def _sub(a, b):

@@ -200,8 +200,9 @@ class KambaraEnv(gym.Env):
         self._last_samples = (np.zeros(0, np.int32), np.zeros(0), np.zeros((0, 6)),
                               np.zeros(0, bool))
         self._nis = (float("nan"), 0)
-        if self._renderer is not None:
-            self._renderer.reset()
+        if self.render_mode is not None:
+            self._get_renderer().reset()
+            self._renderer.record()
         return self._observation(), self._info()
 
     @property
@@ -226,8 +227,10 @@ class KambaraEnv(gym.Env):
         applied = np.clip(command, -1.0, 1.0)
         reward = float(self.task.reward(self.state, applied))
         terminated = self._terminated() or self.task.done_success
-        if self.render_mode == "human":
-            self.render()
+        if self._renderer is not None:
+            self._renderer.record()
+            if self.render_mode == "human":
+                self.render()
         return self._observation(), reward, terminated, False, self._info()
 
     def _integrate(self) -> None:
@@ -323,11 +326,20 @@ class KambaraEnv(gym.Env):
         if self.render_mode is None:
             gym.logger.warn("render() called without a render_mode; pass render_mode='rgb_array'")
             return None
+        return self._get_renderer().draw(human=self.render_mode == "human")
+
+    def _get_renderer(self):
         if self._renderer is None:
             from kambara_env.render import Renderer
 
             self._renderer = Renderer(self)
-        return self._renderer.draw(human=self.render_mode == "human")
+        return self._renderer
+
+    def __getstate__(self):
+        # The matplotlib figure is not picklable; a copy draws its own frames.
+        state = self.__dict__.copy()
+        state["_renderer"] = None
+        return state
 
     def close(self):
         if self._renderer is not None:

@@ -4,7 +4,7 @@ Prints samples per second and microseconds per 20 Hz control step for the thesis
 at its default rates (depth 200 Hz, accelerometer 100 Hz, TCM2 20 Hz: 16 samples per
 step) through the fast array API (``step_arrays``) and the record API (``step``), and the
 dynamics: the compiled ``rk4_kernel`` with 2 substeps per step (plus the node
-derivatives the suite needs) against a plain-Python RK4 reference written here.
+derivatives the suite needs) against the plain-Python RK4 of ``_reference.py``.
 
     OPENBLAS_NUM_THREADS=1 .venv/bin/python benchmarks/sensors.py
 """
@@ -14,41 +14,22 @@ import os
 os.environ["OPENBLAS_NUM_THREADS"] = "1"
 
 import math  # noqa: E402
+import sys  # noqa: E402
 import time  # noqa: E402
+from pathlib import Path  # noqa: E402
 
 import numpy as np  # noqa: E402
 
-from kambara_env.dynamics import derivative_kernel, rk4_kernel  # noqa: E402
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+from _reference import python_rk4  # noqa: E402
+
+from kambara_env.dynamics import integrate_nodes_kernel, rk4_kernel  # noqa: E402
 from kambara_env.params import VehicleParams  # noqa: E402
 from kambara_env.sensors import SensorSuite  # noqa: E402
 
 DT, K = 0.05, 2
 C = VehicleParams().kernel_constants()
-
-
-def python_derivative(s, u, c):
-    """Plain-Python transcription of the ground-frame model (reference speed)."""
-    sphi, cphi = math.sin(s[6]), math.cos(s[6])
-    sth, cth = math.sin(s[8]), math.cos(s[8])
-    spsi, cpsi = math.sin(s[10]), math.cos(s[10])
-    fwd, up, m = u[0] + u[1], u[2] + u[3] + u[4], c[0]
-    fx = fwd * cth * cpsi - up * (sphi * spsi + sth * cphi * cpsi)
-    fy = fwd * cth * spsi - up * (sth * cphi * spsi - sphi * cpsi)
-    fz = -fwd * sth - up * cth * cphi
-    rest = m * c[16] * c[9]
-    return [s[1], (fx - c[10] * s[1]) / m, s[3], (fy - c[11] * s[3]) / m, s[5],
-            (fz - c[12] * s[5]) / m, s[7],
-            ((u[2] - u[3]) * c[4] - rest * sphi * cth - c[13] * s[7]) / c[1], s[9],
-            ((u[2] + u[3]) * c[6] - u[4] * c[7] - fwd * c[8] - rest * cphi * sth
-             - c[14] * s[9]) / c[2], s[11], ((u[0] - u[1]) * c[5] - c[15] * s[11]) / c[3]]
-
-
-def python_rk4(s, u, c, h):
-    k1 = python_derivative(s, u, c)
-    k2 = python_derivative([a + 0.5 * h * b for a, b in zip(s, k1)], u, c)
-    k3 = python_derivative([a + 0.5 * h * b for a, b in zip(s, k2)], u, c)
-    k4 = python_derivative([a + h * b for a, b in zip(s, k3)], u, c)
-    return [a + h / 6 * (p + 2 * q + 2 * r + w) for a, p, q, r, w in zip(s, k1, k2, k3, k4)]
 
 
 def per_call(fn, n):
@@ -69,12 +50,7 @@ def make_steps(n):
     for i in range(n):
         u = np.array([1.0, 3.0, 1.0, 1.0, 1.0]) if i < n // 2 else np.array([4.0, 1, 0, 0, 0])
         nodes, derivs = np.empty((K + 1, 12)), np.empty((K + 1, 12))
-        nodes[0] = s
-        derivative_kernel(s, u, C, derivs[0])
-        for j in range(K):
-            rk4_kernel(s, u, C, DT / K, work)
-            nodes[j + 1] = s
-            derivative_kernel(s, u, C, derivs[j + 1])
+        integrate_nodes_kernel(s, u, C, DT / K, nodes, derivs, work)
         steps.append((nodes, derivs, u))
     return steps
 
@@ -112,12 +88,7 @@ def main():
 
     def dyn_nodes(n):
         for _ in range(n):
-            node_s[0] = s_n
-            derivative_kernel(s_n, u_n, C, node_d[0])
-            for j in range(K):
-                rk4_kernel(s_n, u_n, C, DT / K, work)
-                node_s[j + 1] = s_n
-                derivative_kernel(s_n, u_n, C, node_d[j + 1])
+            integrate_nodes_kernel(s_n, u_n, C, DT / K, node_s, node_d, work)
             s_n[:] = steps[0][0][0]
 
     s_py, u_py, c_py = steps[0][0][0].tolist(), u_n.tolist(), C.tolist()

@@ -105,6 +105,19 @@ def rk4_kernel(s, u, c, h, work):
         s[i] += h / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
 
 
+@numba.njit(cache=True)
+def integrate_nodes_kernel(s, u, c, h, nodes, derivs, work):
+    """``nodes.shape[0] - 1`` RK4 steps of ``h`` in place on ``s``, thrust held, recording
+    the state and its derivative at every node (node 0 = the start): what the sensor
+    suite interpolates between."""
+    nodes[0, :] = s
+    derivative_kernel(s, u, c, derivs[0])
+    for j in range(1, nodes.shape[0]):
+        rk4_kernel(s, u, c, h, work)
+        nodes[j, :] = s
+        derivative_kernel(s, u, c, derivs[j])
+
+
 def _as_vector(value, length: int, name: str) -> np.ndarray:
     arr = np.asarray(value, dtype=np.float64)
     if arr.shape != (length,):

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 from scipy import stats
 
-from kambara_env.dynamics import PSI, Z, derivative_kernel, rk4_kernel
+from kambara_env.dynamics import PSI, Z, derivative_kernel, integrate_nodes_kernel, rk4_kernel
 from kambara_env.params import VehicleParams
 from kambara_env.sensors import SensorSuite
 from kambara_env.sensors._kernels import hermite_kernel
@@ -30,12 +30,7 @@ def trajectory(n, k=2, s0=None):
     for i in range(n):
         u = thrust_at(i)
         nodes, derivs = np.empty((k + 1, 12)), np.empty((k + 1, 12))
-        nodes[0] = s
-        derivative_kernel(s, u, C, derivs[0])
-        for j in range(k):
-            rk4_kernel(s, u, C, DT / k, work)
-            nodes[j + 1] = s
-            derivative_kernel(s, u, C, derivs[j + 1])
+        integrate_nodes_kernel(s, u, C, DT / k, nodes, derivs, work)
         yield i * DT, nodes, derivs, u
 
 

@@ -17,12 +17,24 @@ def test_filter_command_writes_figures_and_a_finite_table(tmp_path, capsys):
     assert not list((tmp_path / "out").glob("*.tmp"))
     rows = [line for line in printed.splitlines() if line.startswith("| script")
             or line.startswith("| consistent")]
-    assert len(rows) == 3
+    assert len(rows) == 6  # noise-free (the script's data) and with v ~ N(0, R)
     for row in rows:
         cells = [c.strip() for c in row.strip("|").split("|")[1:]]
         values = [float(c) for c in cells]
         assert len(values) == 13 and np.all(np.isfinite(values))
     assert re.search(r"RMSE per state", (tmp_path / "out" / "filter.md").read_text())
+
+
+def test_noise_free_data_is_tracked_closely():
+    # The thesis' own run (no measurement noise, the script's late start): the only error
+    # is the missed first thrust sample, so the measured states are tracked far better
+    # than with noise, and the error is not zero (the thesis' Figure 22 shows it in z).
+    clean = run_filter_experiment(script_compat=False, q=1.0, measurement_noise=False,
+                                  start_like_script=True)
+    noisy = run_filter_experiment(script_compat=False, q=1.0, seed=3)
+    z, phi, theta, psi = 4, 6, 8, 10
+    assert np.all(clean.rmse[[z, phi, theta, psi]] < 0.2 * noisy.rmse[[z, phi, theta, psi]])
+    assert clean.rmse[z] > 1e-6
 
 
 def test_consistent_filter_beats_the_raw_measurement_noise():

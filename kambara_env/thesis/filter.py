@@ -4,9 +4,10 @@ Simulation data: the discretised linear model (Ts = 0.05 s, t = 0:0.05:65) drive
 the thesis' thrust profile (T1 = 1, T2 = 3 N for samples 1..600, then T1 = 4,
 T2 = 1 N for 601..800; T3 = T4 = T5 = 1 N for samples 1..5), measurements
 ``z = Cd x + Dd u + v``. The thesis script had **no measurement noise** (its filter
-saw the exact model output); here ``v ~ N(0, R)`` is drawn from a seeded
-``numpy.random.Generator`` so that the filter has something to do. The "true"
-trajectory has no process noise (as in the script).
+saw the exact model output): the figures reproduce that. A second set of runs adds
+``v ~ N(0, R)`` from a seeded ``numpy.random.Generator`` (R read as a noise covariance,
+which makes the angles very noisy: 1 rad std) so that the filter has noise to remove.
+The "true" trajectory has no process noise (as in the script).
 
 Filter: ``Q = q I`` (q = 1), ``R = diag(1.5, 1.5, 1.5, 1, 1, 1, 0.1)``,
 ``G = diag(0,1,0,1,0,1,0,1,0,1,0,1)`` (noise enters the velocities only), P0 = I,
@@ -90,6 +91,8 @@ def run_filter_experiment(
     n_samples: int | None = None,
     name: str | None = None,
     P0=None,
+    measurement_noise: bool = True,
+    start_like_script: bool = False,
 ) -> FilterRun:
     """Simulate the thesis' data and run it through :class:`estimators.KalmanFilter`.
 
@@ -108,6 +111,13 @@ def run_filter_experiment(
         Number of samples (default the thesis' 65 s, 1301 samples).
     P0
         Initial covariance (default the identity).
+    measurement_noise
+        Add ``v ~ N(0, R)``; False gives the script's noise-free data.
+    start_like_script
+        Start as the script's loop does (``for n = 2:...`` from ``x = 0``): the filter
+        never sees the first sample's thrust, so it starts one input behind the
+        simulation. On noise-free data that is the only error source, and it is what the
+        thesis' Figure 22 shows in z.
     """
     params = VehicleParams.thesis() if params is None else params
     n_samples = int(round(DURATION / TS)) + 1 if n_samples is None else int(n_samples)
@@ -120,6 +130,8 @@ def run_filter_experiment(
     truth = np.zeros((n_samples, 12))
     z = np.zeros((n_samples, 7))
     noise = rng.multivariate_normal(np.zeros(7), R, size=n_samples)
+    if not measurement_noise:
+        noise[:] = 0.0
     for k in range(n_samples):
         if k > 0:
             truth[k] = Ad @ truth[k - 1] + Bd @ thrust[k - 1]
@@ -128,13 +140,15 @@ def run_filter_experiment(
                       D=Dd, G=G)
     est = np.zeros((n_samples, 12))
     nis = np.zeros(n_samples)
-    kf.update(z[0], thrust[0])
-    est[0], nis[0] = kf.x, kf.nis
-    for k in range(1, n_samples):
+    first = 1 if start_like_script else 0
+    kf.update(z[first], thrust[first])
+    est[first], nis[first] = kf.x, kf.nis
+    for k in range(first + 1, n_samples):
         kf.predict(thrust[k - 1])
         kf.update(z[k], thrust[k])
         est[k], nis[k] = kf.x, kf.nis
-    rmse = np.sqrt(np.mean((est - truth) ** 2, axis=0))
+    rmse = np.sqrt(np.mean((est[first:] - truth[first:]) ** 2, axis=0))
+    nis = nis[first:]
     label = name or f"{'script' if script_compat else 'consistent'}, q={q:g}"
     return FilterRun(label, np.arange(n_samples) * TS, truth, est, z, rmse,
                      float(np.mean(nis)), kf.n_resets)
@@ -213,16 +227,23 @@ def main(argv: list[str] | None = None) -> int:
     except NoSteadyStateError as e:
         lines.append(f"dlqe equivalent: {e}")
         lines.append("-> running the time-varying filter from P0 = I, x0 = 0 instead.")
-    lines.append("Measurement noise v ~ N(0, R) added with numpy Generator seed "
-                 f"{args.seed}; the thesis script used noise-free measurements.")
-    runs = [
-        run_filter_experiment(params, True, 1.0, args.seed, args.samples,
-                              "script (F P F' + Q), q=1"),
-        run_filter_experiment(params, False, 1.0, args.seed, args.samples,
-                              "consistent (F P F' + G Q G'), q=1"),
-        run_filter_experiment(params, False, args.q_large, args.seed, args.samples,
-                              f"consistent (F P F' + G Q G'), q={args.q_large:g}"),
-    ]
+    lines.append("Runs 1-3: the script's noise-free data, the filter started as the script's "
+                 "loop starts it (one thrust sample behind: Figures 21-23); runs 4-6 add "
+                 f"v ~ N(0, R) with numpy Generator seed {args.seed}.")
+    runs = []
+    for noisy in (False, True):
+        tag = ", z + v" if noisy else ""
+        runs += [
+            run_filter_experiment(params, True, 1.0, args.seed, args.samples,
+                                  f"script (F P F' + Q), q=1{tag}", measurement_noise=noisy,
+                                  start_like_script=not noisy),
+            run_filter_experiment(params, False, 1.0, args.seed, args.samples,
+                                  f"consistent (F P F' + G Q G'), q=1{tag}",
+                                  measurement_noise=noisy, start_like_script=not noisy),
+            run_filter_experiment(params, False, args.q_large, args.seed, args.samples,
+                                  f"consistent (F P F' + G Q G'), q={args.q_large:g}{tag}",
+                                  measurement_noise=noisy, start_like_script=not noisy),
+        ]
     table = rmse_table(runs)
     std = np.sqrt(R_DIAG)
     text = ("\n".join(lines) + "\n\nRMSE per state (model coordinates; angles in rad):\n\n"
@@ -231,7 +252,7 @@ def main(argv: list[str] | None = None) -> int:
     print(text)
     atomic_write_text(out / "filter.md", text)
     if not args.no_plots:
-        for i, r in enumerate(runs, start=21):
+        for i, r in enumerate(runs[:3], start=21):
             path = out / f"filter_fig{i}_{_slug(r.name)}.png"
             plot_run(r, path)
             print(f"wrote {path}")

@@ -1,0 +1,194 @@
+"""`kambara train`: SB3 training with a run directory, VecNormalize, EvalCallback,
+TensorBoard logs, atomic checkpoints and a loadable model after Ctrl-C.
+
+Run directory ``runs/<env>__<algo>__<observation>__<seed>__<time>/``::
+
+    run.json            status (running | finished | interrupted), timesteps, wall time
+    config.yaml         the resolved config (defaults filled in) and the observation
+    command.txt         the command line
+    model.zip           the final model (also written on Ctrl-C)
+    vecnormalize.pkl    its observation/reward normaliser (if normalize)
+    checkpoints/        model_<N>_steps.zip + vecnormalize_<N>_steps.pkl, atomically
+    eval/               EvalCallback: best_model.zip, evaluations.npz
+    tb/                 TensorBoard logs
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shlex
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+from agents.config import (
+    algo_class,
+    algo_hyperparameters,
+    check_observation,
+    load_train_config,
+    policy_kwargs,
+)
+from kambara_env._io import atomic_write_text
+
+
+def set_threads() -> None:
+    """One BLAS/torch thread per process (workers run side by side on few cores)."""
+    os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+    import torch
+
+    torch.set_num_threads(1)
+
+
+def new_run_dir(root: str | Path, name: str) -> Path:
+    """Create ``root/name`` (or ``name-2``, ``name-3``, ...): never reuse a directory."""
+    root = Path(root)
+    root.mkdir(parents=True, exist_ok=True)
+    for k in range(1, 1000):
+        path = root / (name if k == 1 else f"{name}-{k}")
+        try:
+            path.mkdir()
+            return path
+        except FileExistsError:
+            continue
+    raise FileExistsError(f"{root}: could not find a free run directory name for {name}")
+
+
+def _atomic_save_model(model, path: Path) -> None:
+    tmp = path.with_name(f".{path.stem}.tmp.zip")
+    model.save(str(tmp))
+    os.replace(tmp, path)
+
+
+def _atomic_save_normalizer(vec, path: Path) -> None:
+    if vec is None:
+        return
+    tmp = path.with_name(f".{path.name}.tmp")
+    vec.save(str(tmp))
+    os.replace(tmp, path)
+
+
+def make_vec_env(env_id: str, observation: str, env_kwargs: dict, n_envs: int, seed: int,
+                 asymmetric: bool = False):
+    import gymnasium as gym
+    from stable_baselines3.common.monitor import Monitor
+    from stable_baselines3.common.vec_env import DummyVecEnv
+
+    import kambara_env  # noqa: F401  (registers the ids)
+    from agents.learned import AsymmetricObservation
+
+    def factory(rank: int):
+        def make():
+            env = gym.make(env_id, observation=observation, **env_kwargs)
+            env = Monitor(env)
+            if asymmetric:
+                env = AsymmetricObservation(env)
+            env.action_space.seed(seed + rank)
+            return env
+        return make
+
+    vec = DummyVecEnv([factory(i) for i in range(n_envs)])
+    vec.seed(seed)
+    return vec
+
+
+def _callbacks(run: Path, cfg: dict, eval_env, progress: bool):
+    from stable_baselines3.common.callbacks import BaseCallback, EvalCallback
+
+    class AtomicCheckpoint(BaseCallback):
+        def __init__(self, every: int):
+            super().__init__()
+            self.every = max(1, every // cfg["n_envs"])
+
+        def _on_step(self) -> bool:
+            if self.n_calls % self.every == 0:
+                ck = run / "checkpoints"
+                ck.mkdir(exist_ok=True)
+                n = self.num_timesteps
+                _atomic_save_normalizer(self.model.get_vec_normalize_env(),
+                                        ck / f"vecnormalize_{n}_steps.pkl")
+                _atomic_save_model(self.model, ck / f"model_{n}_steps.zip")
+            return True
+
+    cbs = [AtomicCheckpoint(cfg["checkpoint_freq"])]
+    if eval_env is not None:
+        cbs.append(EvalCallback(eval_env, n_eval_episodes=cfg["n_eval_episodes"],
+                                eval_freq=max(1, cfg["eval_freq"] // cfg["n_envs"]),
+                                best_model_save_path=str(run / "eval"),
+                                log_path=str(run / "eval"), deterministic=True, verbose=0))
+    return cbs
+
+
+def train(config: str | Path | dict, observation: str = "filtered", env_id: str | None = None,
+          seed: int | None = None, runs_root: str | Path = "runs", timesteps: int | None = None,
+          progress: bool = True, evaluate: bool = True, tensorboard: bool = True,
+          run_name: str | None = None, callbacks=(), command: list[str] | None = None
+          ) -> Path:
+    """Train one model; returns its run directory. ``config`` is a YAML path or an
+    already-resolved block (:func:`agents.config.load_train_config`)."""
+    set_threads()
+    check_observation(observation)
+    cfg = load_train_config(config, env_id) if not isinstance(config, dict) else dict(config)
+    if seed is not None:
+        cfg["seed"] = int(seed)
+    if timesteps is not None:
+        cfg["n_timesteps"] = int(timesteps)
+    algo = cfg["algo"]
+    from stable_baselines3.common.vec_env import VecNormalize
+
+    stamp = time.strftime("%Y%m%d-%H%M%S")
+    name = run_name or f"{cfg['env_id']}__{algo}__{observation}__{cfg['seed']}__{stamp}"
+    run = new_run_dir(runs_root, name)
+    resolved: dict[str, Any] = {**cfg, "observation": observation}
+    atomic_write_text(run / "config.yaml", yaml.safe_dump(resolved, sort_keys=True))
+    atomic_write_text(run / "command.txt", shlex.join(command or sys.argv) + "\n")
+    meta = {"status": "running", "env_id": cfg["env_id"], "algo": algo,
+            "observation": observation, "seed": cfg["seed"], "asymmetric": cfg["asymmetric"],
+            "n_timesteps": cfg["n_timesteps"], "started": stamp}
+    atomic_write_text(run / "run.json", json.dumps(meta, indent=2))
+
+    env_kwargs, asym = cfg["env_kwargs"], cfg["asymmetric"]
+    venv = make_vec_env(cfg["env_id"], observation, env_kwargs, cfg["n_envs"], cfg["seed"], asym)
+    eval_env = None
+    if cfg["normalize"]:
+        venv = VecNormalize(venv, gamma=cfg.get("gamma", 0.99), **cfg["normalize"])
+    if evaluate:
+        eval_env = make_vec_env(cfg["env_id"], observation, env_kwargs, 1, cfg["seed"] + 10_000,
+                                asym)
+        if cfg["normalize"]:
+            eval_env = VecNormalize(eval_env, training=False, norm_reward=False,
+                                    **{k: v for k, v in cfg["normalize"].items()
+                                       if k not in ("norm_reward", "gamma")})
+    pk = policy_kwargs(cfg)
+    policy = cfg["policy"]
+    if asym:
+        from agents.learned import asymmetric_policy_class
+
+        policy = asymmetric_policy_class()
+        pk["actor_dims"] = int(venv.observation_space.shape[0]) - 14
+    model = algo_class(algo)(policy, venv, seed=cfg["seed"], policy_kwargs=pk, device="cpu",
+                             tensorboard_log=str(run / "tb") if tensorboard else None,
+                             verbose=0, **algo_hyperparameters(cfg))
+    cbs = _callbacks(run, cfg, eval_env, progress) + list(callbacks)
+    t0 = time.time()
+    status = "finished"
+    try:
+        model.learn(total_timesteps=cfg["n_timesteps"], callback=cbs, progress_bar=progress,
+                    tb_log_name=algo)
+    except KeyboardInterrupt:
+        status = "interrupted"
+        print(f"\ninterrupted at {model.num_timesteps} steps; saving {run / 'model.zip'}",
+              file=sys.stderr)
+    finally:
+        _atomic_save_normalizer(model.get_vec_normalize_env(), run / "vecnormalize.pkl")
+        _atomic_save_model(model, run / "model.zip")
+        meta.update(status=status if sys.exc_info()[0] is None else "failed",
+                    timesteps=int(model.num_timesteps), wall_s=round(time.time() - t0, 2))
+        atomic_write_text(run / "run.json", json.dumps(meta, indent=2))
+        venv.close()
+        if eval_env is not None:
+            eval_env.close()
+    return run

@@ -1,0 +1,18 @@
+# TD3 on depth and heading hold; keys other than the runner keys go to stable_baselines3.TD3.
+Kambara-DepthHeading-v0:
+  algo: td3
+  n_timesteps: 100000
+  policy: MlpPolicy
+  n_envs: 1
+  normalize: {norm_obs: true, norm_reward: false}
+  learning_rate: 1.0e-3
+  buffer_size: 200000
+  batch_size: 256
+  learning_starts: 2000
+  gamma: 0.98
+  train_freq: 8
+  gradient_steps: 8
+  policy_kwargs: {net_arch: [128, 128]}
+  eval_freq: 20000
+  n_eval_episodes: 3
+  checkpoint_freq: 20000

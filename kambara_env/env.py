@@ -23,6 +23,9 @@ from kambara_env.dynamics import (
 )
 from kambara_env.estimation import StateEstimator
 from kambara_env.observation import N_TASK_OBS, task_bounds, task_observation
+from kambara_env.sensors._kernels import K_DROPOUTS as _K_DROPOUTS
+from kambara_env.sensors._kernels import K_INVALID as _K_INVALID
+from kambara_env.sensors._kernels import K_SPIKES as _K_SPIKES
 from kambara_env.tasks import make_task, wrap_angle
 from kambara_env.thrusters import Thrusters, check_command
 
@@ -252,35 +255,45 @@ class KambaraEnv(gym.Env):
 
     def _fuse(self, n: int) -> None:
         """Fuse every valid sample at its own time: predict to it, update, and finally
-        predict to the end of the control step."""
+        predict to the end of the control step (``kf``: one compiled kernel,
+        :meth:`StateEstimator.fuse_compiled`, where the sensor clocks share a grid)."""
         suite, est = self.suite, self.estimator
         idx, times = suite.out_sensor[:n], suite.out_t[:n]
         values, valid = suite.out_value[:n], suite.out_valid[:n]
         self._last_samples = (idx.copy(), times.copy(), values.copy(), valid.copy())
-        self.counters["sensor_samples"] += n
+        counters = self.counters
+        counters["sensor_samples"] += n
         resets_before, gated_before = est.n_resets, est.n_gated
         thrust = self._filter_thrust[0]
         t_filter, hold = self.t, self.settings["observation"] == "sensors"
-        for r in range(n):
-            if not valid[r]:
-                continue
-            if times[r] > t_filter + 1e-12:
-                est.predict(thrust, times[r] - t_filter)
-                t_filter = times[r]
-            i = int(idx[r])
-            dim = suite.sensors[i].dim
-            est.update(i, values[r, :dim], thrust)
-            if hold:
-                self._held[self._sensor_slices[i]] = values[r, :dim]
-        est.predict(thrust, self.t + self.dt - t_filter)
-        self.counters["gated_updates"] += est.n_gated - gated_before
-        self.counters["divergence_resets"] += est.n_resets - resets_before
+        if not est.fuse_compiled(t_filter, self.dt, thrust, n, suite.out_sensor, suite.out_t,
+                                 suite.out_value, suite.out_valid,
+                                 self._held if hold else None):
+            for r in range(n):
+                if not valid[r]:
+                    continue
+                if times[r] > t_filter + 1e-12:
+                    est.predict(thrust, times[r] - t_filter)
+                    t_filter = times[r]
+                i = int(idx[r])
+                dim = suite.sensors[i].dim
+                est.update(i, values[r, :dim], thrust)
+                if hold:
+                    self._held[self._sensor_slices[i]] = values[r, :dim]
+            est.predict(thrust, self.t + self.dt - t_filter)
+        counters["gated_updates"] += est.n_gated - gated_before
+        counters["divergence_resets"] += est.n_resets - resets_before
         self._nis = est.step_nis()
-        c = suite.counters
-        self.counters["dropouts"] = sum(v["dropouts"] for v in c.values())
-        self.counters["spikes"] = sum(v["spikes"] for v in c.values())
-        self.counters["invalid_compass"] = sum(
-            v["invalid"] for name, v in c.items() if suite[name].TYPE == "tcm2")
+        # the suite's raw counter rows (suite.counters builds dicts): dropouts, spikes,
+        # invalid (TCM2 field out of range)
+        rows = suite._counters.tolist()
+        counters["dropouts"] = sum(row[_K_DROPOUTS] for row in rows)
+        counters["spikes"] = sum(row[_K_SPIKES] for row in rows)
+        compass = self.__dict__.get("_compass_rows")
+        if compass is None:
+            compass = self._compass_rows = [i for i, s in enumerate(suite.sensors)
+                                            if s.TYPE == "tcm2"]
+        counters["invalid_compass"] = sum(rows[i][_K_INVALID] for i in compass)
 
     def _terminated(self) -> bool:
         s = self.state

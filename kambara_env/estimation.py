@@ -413,6 +413,31 @@ class StateEstimator:
                 H[a:a + 3, bias_cols[c]] = rot[:, channels[c] - a]
         return self.filter.update(zk, thrust, H=H, R=R, D=D)
 
+    use_compiled = True
+    """Let :meth:`fuse_compiled` run (set False to force the Python path)."""
+
+    def fuse_compiled(self, t: float, dt: float, thrust: np.ndarray, n: int, sensor_idx,
+                      times, values, valid, held=None) -> bool:
+        """One control step [t, t + dt) of :meth:`predict`/:meth:`update` calls in one
+        compiled kernel (:mod:`kambara_env.fusion`): every valid sample of the rows
+        ``[:n]`` (sorted by time) fused at its own time, then a predict to ``t + dt``;
+        ``held`` (optional) receives each valid sample at its sensor's offset in the
+        concatenated outputs. Same estimate, covariance, gating, NIS sums and
+        divergence resets as the Python calls. Returns False, having changed nothing,
+        where it does not apply (not ``kf``, no common time grid of the sensor clocks,
+        a step off that grid, ``on_divergence='raise'``): then make the Python calls."""
+        if self.kind != "kf" or not self.use_compiled or self.filter.on_divergence != "reset":
+            return False
+        cached = self.__dict__.get("_fusion")
+        if cached is None or cached[0] != dt:
+            from kambara_env.fusion import CompiledFusion
+
+            cached = self._fusion = (dt, CompiledFusion.build(self, dt))
+        fusion = cached[1]
+        if fusion is None:
+            return False
+        return fusion.fuse(self, t, thrust, n, sensor_idx, times, values, valid, held)
+
     def step_nis(self) -> tuple[float, int]:
         """(sum of NIS, sum of degrees of freedom) since the last call; resets both."""
         out = (self.nis_sum, self.nis_dof)

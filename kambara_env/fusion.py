@@ -1,0 +1,596 @@
+"""One compiled kernel per control step for the ``kf`` estimator.
+
+:meth:`KambaraEnv._fuse <kambara_env.env.KambaraEnv._fuse>` with the ``kf`` kind fuses
+every valid sample of the step at its own time: predict to it, update with the
+attitude-compensated measurement of its sensor type, and finally predict to the end of
+the control step (:meth:`StateEstimator.predict`, :meth:`StateEstimator._kf_update`).
+:func:`fuse_kernel` does exactly that, in one call, through the compiled
+:func:`estimators.kernels.kf_predict` and :func:`~estimators.kernels.kf_update`,
+with the same gating, NIS bookkeeping and divergence resets as
+:class:`estimators.KalmanFilter`.
+
+Intervals: the sensor clocks are periodic, so every interval between two fusion times
+is a multiple of one time step ``delta``, the largest step of which every sensor period,
+every latency and the control period are integer multiples (:func:`time_grid`). The
+transition F, Gamma and Q of the augmented state (bias states appended) are tabulated
+for ``k delta``, ``k = 0..K``, with the estimator's own
+:meth:`~kambara_env.estimation.StateEstimator._augmented_interval`, so they are the very
+matrices the Python path uses. A suite with no such grid (incommensurate rates) keeps
+the Python path; so does a step whose intervals fall off the grid (checked before
+anything changes).
+
+Packing: the constant tables, the per-sensor parameters and the scratch live in one
+float64 and one int64 buffer (views into them, offsets in the int header), so the
+kernel call dispatches 13 arguments.
+"""
+
+from __future__ import annotations
+
+import math
+from fractions import Fraction
+
+import numba
+import numpy as np
+
+from estimators import kernels as _k
+from estimators._common import ResetEvent, gate_threshold
+from kambara_env.dynamics import DDX_ROWS, N_STATE, N_THRUST, RATES
+from kambara_env.sensors import _kernels as SK
+
+MAX_DIM = SK.MAX_DIM
+MAX_TABLE = 4096
+"""Largest number of grid intervals tabulated; beyond it the Python path is used."""
+GRID_RTOL = 1e-9
+"""Relative tolerance for a period to count as an integer multiple of the grid step."""
+_K_TOL = 1e-6
+"""Tolerance, in grid steps, for an interval of a step to count as on the grid."""
+
+# Kernel return codes (besides 0 = done).
+ERR_OFF_GRID = 1
+"""An interval of this step is not on the grid; nothing was changed."""
+ERR_U_NONFINITE = 2
+"""The thrust is not finite (the Python path raises)."""
+ERR_Z_NONFINITE = 3
+"""A valid sample is not finite (the Python path raises)."""
+
+F_FIELDS = ("ftab", "qtab", "gb0", "gd", "hbase", "rbase", "fbias", "mount", "aang", "bang",
+            "gates", "consts", "xinit", "p0r", "xgood", "work", "bmat", "zb", "hb", "rb",
+            "db", "yb", "sb", "kb", "rot4")
+I_FIELDS = ("typ", "dims", "nb", "bch", "bcol", "hoff", "out", "events")
+N_HEAD = 8 + len(F_FIELDS) + len(I_FIELDS)
+# consts: inverse mass, gravity, grid step, NIS sum (out), last NIS (out)
+C_INV_MASS, C_G, C_DELTA, C_NIS_SUM, C_LAST_NIS = range(5)
+N_CONSTS = 5
+# out: gated, resets, updates made (incl. gated), reset events, accepted updates,
+# degrees of freedom of the accepted updates, sample row of an error
+O_GATED, O_RESETS, O_STEPS, O_EVENTS, O_UPDATES, O_DOF, O_ROW = range(7)
+N_OUT = 8
+
+
+def field_shapes(n: int, n_sensors: int, k1: int, cap: int) -> dict[str, tuple[int, ...]]:
+    """Shapes of the packed fields (``n`` states, ``k1`` tables, ``cap`` reset events)."""
+    s, d = n_sensors, MAX_DIM
+    return {"ftab": (k1, n, n), "qtab": (k1, n, n), "gb0": (k1, n, N_THRUST),
+            "gd": (k1, n, 3), "hbase": (s, d, n), "rbase": (s, d, d), "fbias": (s, d),
+            "mount": (s, 3), "aang": (3, N_STATE), "bang": (3, N_THRUST),
+            "gates": (d + 1,), "consts": (N_CONSTS,), "xinit": (n,), "p0r": (n, n),
+            "xgood": (n,), "work": (3, n, n), "bmat": (n, N_THRUST), "zb": (d,),
+            "hb": (d * n,), "rb": (d * d,), "db": (d * N_THRUST,), "yb": (d,),
+            "sb": (d * d,), "kb": (n * d,), "rot4": (4, 3, 3),
+            "typ": (s,), "dims": (s,), "nb": (s,), "bch": (s, d), "bcol": (s, d),
+            "hoff": (s,), "out": (N_OUT,), "events": (cap, 3)}
+
+
+def time_grid(periods, control_period: float, latencies=()) -> tuple[float, int] | None:
+    """(delta, K): the largest step of which every period, latency and the control period
+    are integer multiples (within :data:`GRID_RTOL`), and the number of steps in a
+    control period plus the longest latency; ``None`` if there is no such step (or it
+    needs more than :data:`MAX_TABLE` table entries)."""
+    values = [float(p) for p in periods] + [float(control_period)]
+    values += [float(v) for v in latencies if v > 0]
+    fracs = []
+    for v in values:
+        if not (math.isfinite(v) and v > 0):
+            return None
+        f = Fraction(v).limit_denominator(1_000_000)
+        if f <= 0 or abs(float(f) - v) > GRID_RTOL * v:
+            return None
+        fracs.append(f)
+    den = 1
+    for f in fracs:
+        den = den * f.denominator // math.gcd(den, f.denominator)
+    g = 0
+    for f in fracs:
+        g = math.gcd(g, f.numerator * (den // f.denominator))
+    delta = Fraction(g, den)
+    for v in values:
+        q = v / float(delta)
+        if abs(q - round(q)) > GRID_RTOL * max(1.0, q):
+            return None
+    lat = max([float(v) for v in latencies if v > 0] + [0.0])
+    k = int(round(float(control_period) / float(delta))) + int(math.ceil(lat / float(delta)
+                                                                      - 1e-9))
+    if k > MAX_TABLE:
+        return None
+    return float(delta), k
+
+
+class CompiledFusion:
+    """The packed tables of one :class:`~kambara_env.estimation.StateEstimator` (``kf``)
+    for one control period; :meth:`fuse` runs one step. Build with :meth:`build`."""
+
+    def __init__(self, est, dt: float, delta: float, k: int):
+        suite, model = est.suite, est._model
+        n, ns = est.n, len(suite.sensors)
+        self.dt, self.delta, self.K = float(dt), float(delta), int(k)
+        self.n = n
+        self._cap = 0
+        self._n_sensors = ns
+        self._alloc(est, max(64, 2 * len(suite.out_t) + 2))
+        v = self._views
+        b_nd = model.b.copy()
+        b_nd[list(DDX_ROWS)] = 0.0
+        for j in range(k + 1):
+            Fa, Ga, Qa = est._augmented_interval(round(j * self.delta, 12))
+            v["ftab"][j], v["qtab"][j] = Fa, Qa
+            v["gb0"][j] = Ga @ b_nd
+            v["gd"][j] = Ga[:, list(DDX_ROWS)]
+        hoff = 0
+        for i, sensor in enumerate(suite.sensors):
+            d = sensor.dim
+            v["typ"][i], v["dims"][i] = sensor.CODE, d
+            H = np.zeros((d, n))
+            H[:, :N_STATE] = est._kf_H[i]
+            cols, chans = est.bias_states[i], est._bias_channels[i]
+            H[chans, cols] = 1.0
+            v["hbase"][i, :d] = H
+            v["rbase"][i, :d, :d] = est._R[i]
+            v["fbias"][i, :d] = sensor.filter_bias
+            v["mount"][i] = sensor.sp[SK.P_R:SK.P_R + 3]
+            v["nb"][i] = len(chans)
+            v["bch"][i, :len(chans)] = chans
+            v["bcol"][i, :len(chans)] = cols
+            v["hoff"][i] = hoff
+            hoff += d
+        rows = [r + 1 for r in (6, 8, 10)]
+        v["aang"][:] = model.a[rows]
+        v["bang"][:] = model.b[rows]
+        v["consts"][C_INV_MASS] = model.inv_mass
+        v["consts"][C_G] = model.gravity[2]
+        v["consts"][C_DELTA] = self.delta
+        self._gate_p = object()  # the gate probability the thresholds were made for
+        self._x_initial = None  # the filter whose x0 / P0_reset are loaded
+
+    @classmethod
+    def build(cls, est, dt: float) -> CompiledFusion | None:
+        """The tables for ``est`` at control period ``dt``, or None (no grid, not kf)."""
+        if est.kind != "kf":
+            return None
+        sensors = est.suite.sensors
+        grid = time_grid([1.0 / s.rate_hz for s in sensors], dt,
+                         [s.latency_s for s in sensors])
+        if grid is None:
+            return None
+        return cls(est, dt, *grid)
+
+    def _alloc(self, est, cap: int) -> None:
+        """(Re)allocate the packed buffers with room for ``cap`` reset events per step."""
+        shapes = field_shapes(self.n, self._n_sensors, self.K + 1, cap)
+        sizes = {k: int(np.prod(v)) for k, v in shapes.items()}
+        f_off = np.cumsum([0] + [sizes[k] for k in F_FIELDS])
+        i_off = N_HEAD + np.cumsum([0] + [sizes[k] for k in I_FIELDS])
+        F = np.zeros(int(f_off[-1]))
+        I = np.zeros(int(i_off[-1]), np.int64)
+        I[0], I[1], I[2], I[3] = self.n, self._n_sensors, self.K + 1, cap
+        I[8:N_HEAD] = np.concatenate([f_off[:-1], i_off[:-1]])
+        views = {}
+        for name, off in zip(F_FIELDS, f_off[:-1], strict=True):
+            views[name] = F[off:off + sizes[name]].reshape(shapes[name])
+        for name, off in zip(I_FIELDS, i_off[:-1], strict=True):
+            views[name] = I[off:off + sizes[name]].reshape(shapes[name])
+        if self._cap:  # keep the constant part
+            for name, view in self._views.items():
+                if name != "events":
+                    view_new = views[name]
+                    view_new[...] = view
+        self._F, self._I, self._views, self._cap = F, I, views, cap
+
+    def _bind(self, f) -> None:
+        """Load what belongs to the filter object (a reset makes a new one)."""
+        v = self._views
+        v["xinit"][:] = f._x_initial
+        v["p0r"][:] = f.P0_reset
+        self._I[4] = 1 if f.joseph else 0
+        self._I[5] = 1 if f.symmetrize else 0
+        if f.gate_probability != self._gate_p:
+            for dof in range(1, MAX_DIM + 1):
+                v["gates"][dof] = (np.inf if f.gate_probability is None
+                                   else gate_threshold(dof, f.gate_probability))
+            self._gate_p = f.gate_probability
+        self._x_initial = f._x_initial
+
+    def fuse(self, est, t: float, thrust: np.ndarray, n: int, sensor_idx, times, values,
+             valid, held=None) -> bool:
+        """One control step [t, t + dt) on ``est.filter``; False (nothing changed) when a
+        step falls off the grid. ``held`` (optional) receives every valid sample at the
+        sensor's offset in the concatenated outputs (zero-order hold)."""
+        f = est.filter
+        if f._x_initial is not self._x_initial or f.gate_probability != self._gate_p:
+            self._bind(f)
+        if 2 * n + 2 > self._cap:
+            self._alloc(est, 2 * n + 2)
+        code = fuse_kernel(t, self.dt, thrust, n, sensor_idx, times, values, valid, f.x, f.P,
+                           _EMPTY if held is None else held, self._F, self._I)
+        if code == ERR_OFF_GRID:
+            return False
+        out, consts = self._views["out"], self._views["consts"]
+        if code == ERR_U_NONFINITE:
+            raise ValueError(f"u has non-finite entries: {thrust!r}")
+        if code == ERR_Z_NONFINITE:
+            r = int(out[O_ROW])
+            raise ValueError(f"z has non-finite entries: sample {r} of sensor "
+                             f"{int(sensor_idx[r])}: {values[r]!r}")
+        steps = int(out[O_STEPS])
+        if steps:
+            f.nis = float(consts[C_LAST_NIS])
+        n_events = int(out[O_EVENTS])
+        if n_events:
+            ev = self._views["events"]
+            for e in range(n_events):
+                count, step, status = (int(v) for v in ev[e])
+                f.resets.append(ResetEvent(f.n_steps + count, "update" if step else "predict",
+                                           _k.STATUS_TEXT[status]))
+        f.n_steps += steps
+        f.n_gated += int(out[O_GATED])
+        f.n_resets += int(out[O_RESETS])
+        est.nis_sum += float(consts[C_NIS_SUM])
+        est.nis_dof += int(out[O_DOF])
+        est.n_updates += int(out[O_UPDATES])
+        return True
+
+    def __getstate__(self):
+        state = self.__dict__.copy()
+        state["_views"] = None  # rebuilt from the buffers on unpickling
+        return state
+
+    def __setstate__(self, state):
+        self.__dict__.update(state)
+        shapes = field_shapes(self.n, self._n_sensors, self.K + 1, self._cap)
+        sizes = {k: int(np.prod(v)) for k, v in shapes.items()}
+        offs = self._I[8:N_HEAD]
+        views = {}
+        for j, name in enumerate(F_FIELDS):
+            views[name] = self._F[offs[j]:offs[j] + sizes[name]].reshape(shapes[name])
+        for j, name in enumerate(I_FIELDS):
+            o = offs[len(F_FIELDS) + j]
+            views[name] = self._I[o:o + sizes[name]].reshape(shapes[name])
+        self._views = views
+        self._x_initial = None  # re-bind on the next step (the filter was copied too)
+
+
+_EMPTY = np.zeros(0)
+
+_TWO_PI = 2.0 * math.pi
+
+
+@numba.njit(cache=True)
+def _wrap(a):
+    """``estimators.wrap_to_pi`` for a scalar: ((a + pi) mod 2 pi) - pi."""
+    return (a + math.pi) % _TWO_PI - math.pi
+
+
+@numba.njit(cache=True)
+def _rotation(phi, theta, psi, rot4):
+    """R = Rz Ry Rx into rot4[0] and dR/dphi, dR/dtheta, dR/dpsi into rot4[1:4]."""
+    sf, cf = math.sin(phi), math.cos(phi)
+    st, ct = math.sin(theta), math.cos(theta)
+    sp, cp = math.sin(psi), math.cos(psi)
+    R = rot4[0]
+    R[0, 0], R[0, 1], R[0, 2] = ct * cp, st * sf * cp - cf * sp, sf * sp + st * cf * cp
+    R[1, 0], R[1, 1], R[1, 2] = ct * sp, cf * cp + st * sf * sp, st * cf * sp - sf * cp
+    R[2, 0], R[2, 1], R[2, 2] = -st, ct * sf, ct * cf
+    # Rz Ry dRx
+    D = rot4[1]
+    D[0, 0], D[0, 1], D[0, 2] = 0.0, st * cf * cp + sf * sp, -st * sf * cp + cf * sp
+    D[1, 0], D[1, 1], D[1, 2] = 0.0, -sf * cp + st * cf * sp, -st * sf * sp - cf * cp
+    D[2, 0], D[2, 1], D[2, 2] = 0.0, ct * cf, -ct * sf
+    # Rz dRy Rx
+    D = rot4[2]
+    D[0, 0], D[0, 1], D[0, 2] = -st * cp, ct * sf * cp, ct * cf * cp
+    D[1, 0], D[1, 1], D[1, 2] = -st * sp, ct * sf * sp, ct * cf * sp
+    D[2, 0], D[2, 1], D[2, 2] = -ct, -st * sf, -st * cf
+    # dRz Ry Rx
+    D = rot4[3]
+    D[0, 0], D[0, 1], D[0, 2] = -ct * sp, -st * sf * sp - cf * cp, sf * cp - st * cf * sp
+    D[1, 0], D[1, 1], D[1, 2] = ct * cp, -cf * sp + st * sf * cp, sf * sp + st * cf * cp
+    D[2, 0], D[2, 1], D[2, 2] = 0.0, 0.0, 0.0
+
+
+@numba.njit(cache=True)
+def _grid_index(h, delta, kmax):
+    """k with h = k delta (within _K_TOL), or -1."""
+    q = h / delta
+    k = int(math.floor(q + 0.5))
+    if abs(q - k) > _K_TOL or k < 0 or k > kmax:
+        return -1
+    return k
+
+
+@numba.njit(cache=True)
+def _reset(x, P, xgood, xinit, p0r):
+    """FilterBookkeeping._diverged (reset mode): the last good estimate, P0_reset."""
+    n = x.shape[0]
+    for i in range(n):
+        x[i] = xgood[i] if math.isfinite(xgood[i]) else xinit[i]
+        for j in range(n):
+            P[i, j] = p0r[i, j]
+
+
+@numba.njit(cache=True)
+def _predict(k, x, P, thrust, ftab, qtab, gb0, gd, consts, xinit, p0r, xgood, work, bmat,
+             rot4, out, events):
+    """StateEstimator.predict (kf) over k grid steps; False if the thrust is not finite."""
+    n = x.shape[0]
+    inv_m = consts[C_INV_MASS]
+    _rotation(x[6], x[8], x[10], rot4)
+    R = rot4[0]
+    # B = Gamma B_c(R(x_hat)) = Gamma b_nd + Gamma[:, DDX] B_rot
+    g0, gk = gb0[k], gd[k]
+    for i in range(n):
+        for j in range(N_THRUST):
+            bmat[i, j] = g0[i, j]
+        for q in range(3):
+            gq = gk[i, q]
+            if gq != 0.0:
+                c0 = R[q, 0] * inv_m
+                c2 = -R[q, 2] * inv_m
+                bmat[i, 0] += gq * c0
+                bmat[i, 1] += gq * c0
+                bmat[i, 2] += gq * c2
+                bmat[i, 3] += gq * c2
+                bmat[i, 4] += gq * c2
+    for i in range(n):
+        xgood[i] = x[i]
+    status = _k.kf_predict(x, P, ftab[k], bmat, thrust, qtab[k], work)
+    if status != _k.STATUS_OK:
+        if status == _k.STATUS_U_NONFINITE:
+            return False
+        _reset(x, P, xgood, xinit, p0r)
+        e = out[O_EVENTS]
+        events[e, 0], events[e, 1], events[e, 2] = out[O_STEPS], 0, status
+        out[O_EVENTS] += 1
+        out[O_RESETS] += 1
+    x[10] = _wrap(x[10])
+    return True
+
+
+@numba.njit(cache=True)
+def _update(i, vals, x, P, thrust, typ, dims, nb, bch, bcol, hbase, rbase, fbias, mount,
+            aang, bang, gates, consts, xinit, p0r, xgood, work, zb, hb, rb, db, yb, sb, kb,
+            rot4, joseph, symmetrize, out, events):
+    """StateEstimator.update / _kf_update (kf) for one sample of sensor i; returns the
+    kf_update status."""
+    n = x.shape[0]
+    l = dims[i]
+    t = typ[i]
+    z = zb[:l]
+    H = hb[:l * n].reshape((l, n))
+    Rm = rb[:l * l].reshape((l, l))
+    D = db[:l * N_THRUST].reshape((l, N_THRUST))
+    y = yb[:l]
+    S = sb[:l * l].reshape((l, l))
+    K = kb[:n * l].reshape((n, l))
+    for r in range(l):
+        z[r] = vals[r] - fbias[i, r]
+        for c in range(n):
+            H[r, c] = hbase[i, r, c]
+        for c in range(l):
+            Rm[r, c] = rbase[i, r, c]
+        for c in range(N_THRUST):
+            D[r, c] = 0.0
+    if t == SK.T_TCM2 or t == SK.T_DGS3:
+        for j in range(3):
+            idx = 6 + 2 * j
+            z[j] = x[idx] + _wrap(z[j] - x[idx])
+    else:
+        _rotation(x[6], x[8], x[10], rot4)
+        R = rot4[0]
+        r0, r1, r2 = mount[i, 0], mount[i, 1], mount[i, 2]
+        if t == SK.T_DEPTH:
+            cx = 0.0
+            for q in range(3):
+                dr = rot4[q + 1]
+                cq = dr[2, 0] * r0 + dr[2, 1] * r1 + dr[2, 2] * r2
+                H[0, 6 + 2 * q] += cq
+                cx += cq * x[6 + 2 * q]
+            z[0] += cx - (R[2, 0] * r0 + R[2, 1] * r1 + R[2, 2] * r2)
+        else:
+            a = 3 if t == SK.T_MOTIONPAK else 0
+            wx, wy, wz = x[RATES[0]], x[RATES[1]], x[RATES[2]]
+            has_offset = True
+            ox, oy, oz = 0.0, 0.0, 0.0
+            sign = -1.0
+            if t == SK.T_ACCEL or t == SK.T_MOTIONPAK:
+                al0 = 0.0
+                al1 = 0.0
+                al2 = 0.0
+                for j in range(N_STATE):
+                    al0 += aang[0, j] * x[j]
+                    al1 += aang[1, j] * x[j]
+                    al2 += aang[2, j] * x[j]
+                for j in range(N_THRUST):
+                    al0 += bang[0, j] * thrust[j]
+                    al1 += bang[1, j] * thrust[j]
+                    al2 += bang[2, j] * thrust[j]
+                # w x r, then w x (w x r), and alpha x r
+                cx, cy, cz = wy * r2 - wz * r1, wz * r0 - wx * r2, wx * r1 - wy * r0
+                b0 = z[a] - (al1 * r2 - al2 * r1) - (wy * cz - wz * cy)
+                b1 = z[a + 1] - (al2 * r0 - al0 * r2) - (wz * cx - wx * cz)
+                b2 = z[a + 2] - (al0 * r1 - al1 * r0) - (wx * cy - wy * cx)
+                oz = consts[C_G]
+                inv_m = consts[C_INV_MASS]
+                for q in range(3):
+                    D[a + q, 0] = R[q, 0] * inv_m
+                    D[a + q, 1] = R[q, 0] * inv_m
+                    for j in range(2, 5):
+                        D[a + q, j] = -R[q, 2] * inv_m
+            elif t == SK.T_DVL:
+                b0 = z[0] - (wy * r2 - wz * r1)
+                b1 = z[1] - (wz * r0 - wx * r2)
+                b2 = z[2] - (wx * r1 - wy * r0)
+            else:  # usbl
+                b0, b1, b2 = r0, r1, r2
+                has_offset = False
+                sign = 1.0
+            cpl = work[0, 0]  # 9 scratch entries (work is free until kf_update)
+            for q in range(3):
+                dr = rot4[q + 1]
+                for p in range(3):
+                    cpl[3 * p + q] = dr[p, 0] * b0 + dr[p, 1] * b1 + dr[p, 2] * b2
+            if not has_offset:
+                for p in range(3):
+                    z[p] = z[p] - (R[p, 0] * r0 + R[p, 1] * r1 + R[p, 2] * r2)
+            else:
+                z[a] = (R[0, 0] * b0 + R[0, 1] * b1 + R[0, 2] * b2) + ox
+                z[a + 1] = (R[1, 0] * b0 + R[1, 1] * b1 + R[1, 2] * b2) + oy
+                z[a + 2] = (R[2, 0] * b0 + R[2, 1] * b1 + R[2, 2] * b2) + oz
+                T = work[1]  # R_sub rotated: R Rs R'
+                for p in range(3):
+                    for q in range(3):
+                        s = 0.0
+                        for j in range(3):
+                            s += R[p, j] * rbase[i, a + j, a + q]
+                        T[p, q] = s
+                for p in range(3):
+                    for q in range(3):
+                        s = 0.0
+                        for j in range(3):
+                            s += T[p, j] * R[q, j]
+                        Rm[a + p, a + q] = s
+            for p in range(3):
+                cx = 0.0
+                for q in range(3):
+                    H[a + p, 6 + 2 * q] += sign * cpl[3 * p + q]
+                    cx += cpl[3 * p + q] * x[6 + 2 * q]
+                z[a + p] += sign * cx
+            if has_offset:
+                for c in range(nb[i]):
+                    ch = bch[i, c]
+                    if a <= ch < a + 3:
+                        for p in range(3):
+                            H[a + p, bcol[i, c]] = R[p, ch - a]
+    for r in range(n):
+        xgood[r] = x[r]
+    nis, status = _k.kf_update(x, P, z, H, D, thrust, Rm, y, S, K, work, gates[l],
+                               joseph, symmetrize)
+    out[O_STEPS] += 1
+    consts[C_LAST_NIS] = nis
+    if status == _k.STATUS_OK:
+        if math.isfinite(nis):
+            consts[C_NIS_SUM] += nis
+            out[O_DOF] += l
+            out[O_UPDATES] += 1
+    elif status == _k.STATUS_GATED:
+        out[O_GATED] += 1
+    elif status == _k.STATUS_Z_NONFINITE or status == _k.STATUS_U_NONFINITE:
+        out[O_STEPS] -= 1
+        return status
+    else:
+        _reset(x, P, xgood, xinit, p0r)
+        e = out[O_EVENTS]
+        events[e, 0], events[e, 1], events[e, 2] = out[O_STEPS], 1, status
+        out[O_EVENTS] += 1
+        out[O_RESETS] += 1
+    return status
+
+
+@numba.njit(cache=True)
+def fuse_kernel(t, dt, thrust, n_samples, sensor_idx, times, values, valid, x, P, held, F, I):
+    """Fuse the step's samples (rows ``[:n_samples]``, sorted by time) into ``x``, ``P``
+    and predict to ``t + dt``; returns 0 or an ``ERR_*`` code (module docstring).
+
+    The buffers ``F``/``I`` are :class:`CompiledFusion`'s; ``held`` (length 0: none)
+    receives the valid samples at each sensor's offset.
+    """
+    n, ns, k1, cap = I[0], I[1], I[2], I[3]
+    joseph, symmetrize = I[4] != 0, I[5] != 0
+    o = I[8:]
+    ftab = F[o[0]:o[0] + k1 * n * n].reshape((k1, n, n))
+    qtab = F[o[1]:o[1] + k1 * n * n].reshape((k1, n, n))
+    gb0 = F[o[2]:o[2] + k1 * n * N_THRUST].reshape((k1, n, N_THRUST))
+    gd = F[o[3]:o[3] + k1 * n * 3].reshape((k1, n, 3))
+    hbase = F[o[4]:o[4] + ns * MAX_DIM * n].reshape((ns, MAX_DIM, n))
+    rbase = F[o[5]:o[5] + ns * MAX_DIM * MAX_DIM].reshape((ns, MAX_DIM, MAX_DIM))
+    fbias = F[o[6]:o[6] + ns * MAX_DIM].reshape((ns, MAX_DIM))
+    mount = F[o[7]:o[7] + ns * 3].reshape((ns, 3))
+    aang = F[o[8]:o[8] + 3 * N_STATE].reshape((3, N_STATE))
+    bang = F[o[9]:o[9] + 3 * N_THRUST].reshape((3, N_THRUST))
+    gates = F[o[10]:o[10] + MAX_DIM + 1]
+    consts = F[o[11]:o[11] + N_CONSTS]
+    xinit = F[o[12]:o[12] + n]
+    p0r = F[o[13]:o[13] + n * n].reshape((n, n))
+    xgood = F[o[14]:o[14] + n]
+    work = F[o[15]:o[15] + 3 * n * n].reshape((3, n, n))
+    bmat = F[o[16]:o[16] + n * N_THRUST].reshape((n, N_THRUST))
+    zb = F[o[17]:o[17] + MAX_DIM]
+    hb = F[o[18]:o[18] + MAX_DIM * n]
+    rb = F[o[19]:o[19] + MAX_DIM * MAX_DIM]
+    db = F[o[20]:o[20] + MAX_DIM * N_THRUST]
+    yb = F[o[21]:o[21] + MAX_DIM]
+    sb = F[o[22]:o[22] + MAX_DIM * MAX_DIM]
+    kb = F[o[23]:o[23] + n * MAX_DIM]
+    rot4 = F[o[24]:o[24] + 36].reshape((4, 3, 3))
+    nf = len(F_FIELDS)
+    typ = I[o[nf]:o[nf] + ns]
+    dims = I[o[nf + 1]:o[nf + 1] + ns]
+    nb = I[o[nf + 2]:o[nf + 2] + ns]
+    bch = I[o[nf + 3]:o[nf + 3] + ns * MAX_DIM].reshape((ns, MAX_DIM))
+    bcol = I[o[nf + 4]:o[nf + 4] + ns * MAX_DIM].reshape((ns, MAX_DIM))
+    hoff = I[o[nf + 5]:o[nf + 5] + ns]
+    out = I[o[nf + 6]:o[nf + 6] + N_OUT]
+    events = I[o[nf + 7]:o[nf + 7] + cap * 3].reshape((cap, 3))
+    for j in range(N_OUT):
+        out[j] = 0
+    consts[C_NIS_SUM] = 0.0
+    delta = consts[C_DELTA]
+    kmax = k1 - 1
+    # every interval on the grid? (checked before anything changes)
+    tf = t
+    for r in range(n_samples):
+        if not valid[r]:
+            continue
+        if times[r] > tf + 1e-12:
+            if _grid_index(times[r] - tf, delta, kmax) < 0:
+                return ERR_OFF_GRID
+            tf = times[r]
+    if _grid_index(t + dt - tf, delta, kmax) < 0:
+        return ERR_OFF_GRID
+    hold = held.shape[0] > 0
+    tf = t
+    for r in range(n_samples):
+        if not valid[r]:
+            continue
+        if times[r] > tf + 1e-12:
+            k = _grid_index(times[r] - tf, delta, kmax)
+            if not _predict(k, x, P, thrust, ftab, qtab, gb0, gd, consts, xinit, p0r, xgood,
+                            work, bmat, rot4, out, events):
+                return ERR_U_NONFINITE
+            tf = times[r]
+        i = sensor_idx[r]
+        status = _update(i, values[r], x, P, thrust, typ, dims, nb, bch, bcol, hbase, rbase,
+                         fbias, mount, aang, bang, gates, consts, xinit, p0r, xgood, work, zb,
+                         hb, rb, db, yb, sb, kb, rot4, joseph, symmetrize, out, events)
+        if status == _k.STATUS_Z_NONFINITE:
+            out[O_ROW] = r
+            return ERR_Z_NONFINITE
+        if status == _k.STATUS_U_NONFINITE:
+            return ERR_U_NONFINITE
+        if hold:
+            h0 = hoff[i]
+            for j in range(dims[i]):
+                held[h0 + j] = values[r, j]
+    k = _grid_index(t + dt - tf, delta, kmax)
+    if not _predict(k, x, P, thrust, ftab, qtab, gb0, gd, consts, xinit, p0r, xgood, work,
+                    bmat, rot4, out, events):
+        return ERR_U_NONFINITE
+    return 0

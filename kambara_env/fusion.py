@@ -273,13 +273,13 @@ _EMPTY = np.zeros(0)
 _TWO_PI = 2.0 * math.pi
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, inline="always")
 def _wrap(a):
     """``estimators.wrap_to_pi`` for a scalar: ((a + pi) mod 2 pi) - pi."""
     return (a + math.pi) % _TWO_PI - math.pi
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, inline="always")
 def _rotation(phi, theta, psi, rot4):
     """R = Rz Ry Rx into rot4[0] and dR/dphi, dR/dtheta, dR/dpsi into rot4[1:4]."""
     sf, cf = math.sin(phi), math.cos(phi)
@@ -306,7 +306,7 @@ def _rotation(phi, theta, psi, rot4):
     D[2, 0], D[2, 1], D[2, 2] = 0.0, 0.0, 0.0
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, inline="always")
 def _grid_index(h, delta, kmax):
     """k with h = k delta (within _K_TOL), or -1."""
     q = h / delta
@@ -316,7 +316,7 @@ def _grid_index(h, delta, kmax):
     return k
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, inline="always")
 def _reset(x, P, xgood, xinit, p0r):
     """FilterBookkeeping._diverged (reset mode): the last good estimate, P0_reset."""
     n = x.shape[0]
@@ -326,7 +326,7 @@ def _reset(x, P, xgood, xinit, p0r):
             P[i, j] = p0r[i, j]
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, inline="always")
 def _predict(k, x, P, thrust, ftab, qtab, gb0, gd, consts, xinit, p0r, xgood, work, bmat,
              rot4, out, events):
     """StateEstimator.predict (kf) over k grid steps; False if the thrust is not finite."""
@@ -364,12 +364,14 @@ def _predict(k, x, P, thrust, ftab, qtab, gb0, gd, consts, xinit, p0r, xgood, wo
     return True
 
 
-@numba.njit(cache=True)
-def _update(i, vals, x, P, thrust, typ, dims, nb, bch, bcol, hbase, rbase, fbias, mount,
-            aang, bang, gates, consts, xinit, p0r, xgood, work, zb, hb, rb, db, yb, sb, kb,
-            rot4, joseph, symmetrize, out, events):
+@numba.njit(cache=True, inline="always")
+def _update(i, vals, x, P, thrust, sens, params, bufs, consts, xinit, p0r, xgood, work, rot4,
+            joseph, symmetrize, out, events):
     """StateEstimator.update / _kf_update (kf) for one sample of sensor i; returns the
-    kf_update status."""
+    kf_update status. (Tuples of arrays: an inlined call takes at most 30 arguments.)"""
+    typ, dims, nb, bch, bcol = sens
+    hbase, rbase, fbias, mount, aang, bang, gates = params
+    zb, hb, rb, db, yb, sb, kb = bufs
     n = x.shape[0]
     l = dims[i]
     t = typ[i]
@@ -566,6 +568,9 @@ def fuse_kernel(t, dt, thrust, n_samples, sensor_idx, times, values, valid, x, P
     if _grid_index(t + dt - tf, delta, kmax) < 0:
         return ERR_OFF_GRID
     hold = held.shape[0] > 0
+    sens = (typ, dims, nb, bch, bcol)
+    params = (hbase, rbase, fbias, mount, aang, bang, gates)
+    bufs = (zb, hb, rb, db, yb, sb, kb)
     tf = t
     for r in range(n_samples):
         if not valid[r]:
@@ -577,9 +582,8 @@ def fuse_kernel(t, dt, thrust, n_samples, sensor_idx, times, values, valid, x, P
                 return ERR_U_NONFINITE
             tf = times[r]
         i = sensor_idx[r]
-        status = _update(i, values[r], x, P, thrust, typ, dims, nb, bch, bcol, hbase, rbase,
-                         fbias, mount, aang, bang, gates, consts, xinit, p0r, xgood, work, zb,
-                         hb, rb, db, yb, sb, kb, rot4, joseph, symmetrize, out, events)
+        status = _update(i, values[r], x, P, thrust, sens, params, bufs, consts, xinit, p0r,
+                         xgood, work, rot4, joseph, symmetrize, out, events)
         if status == _k.STATUS_Z_NONFINITE:
             out[O_ROW] = r
             return ERR_Z_NONFINITE

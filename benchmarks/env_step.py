@@ -1,0 +1,143 @@
+"""Benchmark of one KambaraEnv step next to Gymnasium's Pendulum-v1.
+
+Prints, for ``gym.make("Kambara-StationKeeping-v0")`` (filtered observation, ``kf``
+estimator, thesis suite: 16 samples per 0.05 s step) and ``gym.make("Pendulum-v1")``
+under the same conditions (the registered wrappers, pre-sampled actions, reset on
+done): steps per second, microseconds per step and their ratio; the same with
+``action_space.sample()`` in the loop; the first-step latency (``import kambara_env``,
+``make``, ``reset`` and the first ``step`` in a fresh interpreter: numba's on-disk cache
+decides it, goal < 3 s); and where the step's time goes (dynamics, sensor suite,
+fusion, observation/info, the rest) in microseconds per step, plus the Python
+predict/update path of the same filter for comparison.
+
+    OPENBLAS_NUM_THREADS=1 .venv/bin/python benchmarks/env_step.py
+"""
+
+import os
+
+os.environ["OPENBLAS_NUM_THREADS"] = "1"
+
+import subprocess  # noqa: E402
+import sys  # noqa: E402
+import time  # noqa: E402
+from pathlib import Path  # noqa: E402
+
+import gymnasium as gym  # noqa: E402
+import numpy as np  # noqa: E402
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))
+
+import kambara_env  # noqa: E402, F401
+
+ENV_ID = "Kambara-StationKeeping-v0"
+N_ACTIONS = 4096
+
+
+def steps_per_second(env, n: int, sample: bool, repeats: int = 3) -> float:
+    """Best-of-``repeats`` steps/s over ``n`` steps, resetting on done."""
+    rng = np.random.default_rng(0)
+    space = env.action_space
+    actions = rng.uniform(space.low, space.high, (N_ACTIONS,) + space.shape).astype(space.dtype)
+    env.reset(seed=0)
+    space.seed(0)
+    best = 0.0
+    for _ in range(repeats):
+        start = time.perf_counter()
+        for k in range(n):
+            action = space.sample() if sample else actions[k % N_ACTIONS]
+            _, _, terminated, truncated, _ = env.step(action)
+            if terminated or truncated:
+                env.reset()
+        best = max(best, n / (time.perf_counter() - start))
+    return best
+
+
+FIRST_STEP = """
+import time
+t0 = time.perf_counter()
+import gymnasium as gym
+import numpy as np
+import kambara_env
+env = gym.make("Kambara-StationKeeping-v0")
+env.reset(seed=0)
+env.step(np.zeros(5, np.float32))
+print(time.perf_counter() - t0)
+"""
+
+
+def first_step_seconds() -> float:
+    env = dict(os.environ, OPENBLAS_NUM_THREADS="1")
+    out = subprocess.run([sys.executable, "-c", FIRST_STEP], cwd=ROOT, env=env, check=True,
+                         capture_output=True, text=True).stdout
+    return float(out.strip().splitlines()[-1])
+
+
+def breakdown(n: int = 3000) -> dict[str, float]:
+    """Microseconds per step spent in each part, by timing wrappers on one env."""
+    env = gym.make(ENV_ID)
+    inner = env.unwrapped
+    totals: dict[str, float] = {}
+
+    def timed(name, fn):
+        def wrapper(*args, **kwargs):
+            t = time.perf_counter()
+            out = fn(*args, **kwargs)
+            totals[name] = totals.get(name, 0.0) + time.perf_counter() - t
+            return out
+        return wrapper
+
+    inner._integrate = timed("dynamics (RK4, thrusters)", inner._integrate)
+    inner.suite.step_arrays = timed("sensor suite", inner.suite.step_arrays)
+    inner._fuse = timed("fusion (kf, incl. suite counters)", inner._fuse)
+    inner._observation = timed("observation", inner._observation)
+    inner._info = timed("info", inner._info)
+    rng = np.random.default_rng(1)
+    actions = rng.uniform(-1, 1, (N_ACTIONS, 5)).astype(np.float32)
+    env.reset(seed=1)
+    for k in range(200):
+        _, _, te, tr, _ = env.step(actions[k])
+        if te or tr:
+            env.reset()
+    totals.clear()
+    start = time.perf_counter()
+    for k in range(n):
+        _, _, te, tr, _ = env.step(actions[k % N_ACTIONS])
+        if te or tr:
+            env.reset()
+    total = time.perf_counter() - start
+    out = {k: v / n * 1e6 for k, v in totals.items()}
+    # observation/info also run in reset(): charge steps only approximately
+    out["rest (wrappers, command, task, reward, resets)"] = total / n * 1e6 - sum(out.values())
+    out["total"] = total / n * 1e6
+    return out
+
+
+def main() -> int:
+    kambara = gym.make(ENV_ID)
+    pendulum = gym.make("Pendulum-v1")
+    print(f"{ENV_ID} (observation={kambara.unwrapped.settings['observation']}, "
+          f"estimator={kambara.unwrapped.estimator.kind}, sensors=thesis) vs Pendulum-v1, "
+          "both through gym.make")
+    for sample in (False, True):
+        label = "action_space.sample()" if sample else "pre-sampled actions"
+        k = steps_per_second(kambara, 5000, sample)
+        p = steps_per_second(pendulum, 20000, sample)
+        print(f"  {label:22s}: Kambara {k:9.0f} steps/s ({1e6 / k:7.1f} us)   "
+              f"Pendulum {p:9.0f} steps/s ({1e6 / p:6.1f} us)   "
+              f"Kambara/Pendulum time {p / k:5.2f}x")
+    python_path = gym.make(ENV_ID)
+    python_path.unwrapped.estimator.use_compiled = False
+    k = steps_per_second(python_path, 500, False, repeats=2)
+    print(f"  Python predict/update path (use_compiled=False): {k:9.0f} steps/s "
+          f"({1e6 / k:7.1f} us)")
+    print("first step in a fresh interpreter (import kambara_env + make + reset + step): "
+          f"{first_step_seconds():.2f} s (goal < 3 s)")
+    print("breakdown of one step [us]:")
+    for name, us in breakdown().items():
+        print(f"  {name:50s} {us:8.1f}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,161 @@
+"""The ``kambara`` command: train, evaluate, sweep, compare (``--help`` on each)."""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import time
+from pathlib import Path
+
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
+OBSERVATIONS = ("truth", "sensors", "filtered", "filtered_uncertainty")
+ESTIMATORS = ("kf", "ekf", "ukf")
+
+
+def _parser() -> argparse.ArgumentParser:
+    from kambara_env import TASK_IDS
+
+    envs = sorted(TASK_IDS)
+    p = argparse.ArgumentParser(prog="kambara", description=(
+        "Controllers on the AUV Kambara's filtered state vs ground truth: train SB3 agents, "
+        "evaluate controllers on paired seeds, sweep sensor/vehicle degradations, and the "
+        "main comparison job."))
+    sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
+
+    t = sub.add_parser("train", help="train an SB3 agent from a YAML config",
+                       description="Train PPO/SAC/TD3 from an rl-zoo3 style YAML; writes "
+                       "runs/<env>__<algo>__<observation>__<seed>__<time>/. Ctrl-C saves a "
+                       "loadable model.")
+    t.add_argument("--config", required=True, help="YAML keyed by env id (configs/train/)")
+    t.add_argument("--observation", default="filtered", choices=OBSERVATIONS)
+    t.add_argument("--env", default=None, help=f"env id block of the config; one of {envs}")
+    t.add_argument("--seed", type=int, default=None, help="overrides the config's seed")
+    t.add_argument("--timesteps", type=int, default=None, help="overrides n_timesteps")
+    t.add_argument("--runs-dir", default="runs", help="parent of the run directory")
+    t.add_argument("--no-progress", action="store_true", help="no progress bar")
+    t.add_argument("--no-eval", action="store_true", help="no EvalCallback")
+
+    e = sub.add_parser("evaluate", help="controllers x observations x estimators x seeds",
+                       description="Paired-seed evaluation; writes CSV, Markdown and plots.")
+    e.add_argument("--controller", nargs="+", default=["pid", "lqg"],
+                   help="pid lqr lqg random zero, or ALGO:RUN_DIR (ppo/sac/td3)")
+    e.add_argument("--observation", nargs="+", default=["truth", "filtered"],
+                   choices=OBSERVATIONS)
+    e.add_argument("--estimator", nargs="+", default=["kf"], choices=ESTIMATORS)
+    e.add_argument("--seeds", type=int, default=20, help="number of paired seeds")
+    e.add_argument("--seed-base", type=int, default=0, help="first episode seed")
+    e.add_argument("--env", default="Kambara-DepthHeading-v0", help=f"one of {envs}")
+    e.add_argument("--sensors", default="thesis", help="sensor config name or YAML path")
+    e.add_argument("--controller-config", default=None, help="YAML with pid/lqr gains")
+    e.add_argument("--out", default="results/evaluate", help="results directory (new)")
+    e.add_argument("--workers", type=int, default=2)
+    e.add_argument("--no-plots", action="store_true")
+
+    s = sub.add_parser("sweep", help="robustness study: performance vs degradation level",
+                       description="Noise, dropouts, spikes, hard iron, thruster failure, "
+                       "estimator mismatch on a grid; curves on filtered and truth and the "
+                       "price of estimation.")
+    s.add_argument("--factor", nargs="+", default=["noise_scale"],
+                   help="noise_scale dropout spike hard_iron thruster mismatch")
+    s.add_argument("--levels", nargs="+", type=float, default=None,
+                   help="grid for a single factor (default: the factor's own)")
+    s.add_argument("--controller", nargs="+", default=["pid", "lqg"])
+    s.add_argument("--estimator", nargs="+", default=["kf"], choices=ESTIMATORS)
+    s.add_argument("--seeds", type=int, default=5)
+    s.add_argument("--env", default="Kambara-DepthHeading-v0", help=f"one of {envs}")
+    s.add_argument("--metric", default="return", help="metric of the curves")
+    s.add_argument("--controller-config", default=None)
+    s.add_argument("--out", default="results/sweep")
+    s.add_argument("--workers", type=int, default=2)
+    s.add_argument("--backend", default="local", choices=("local", "ray"))
+    s.add_argument("--address", default=None, help="Ray cluster address (backend ray)")
+
+    c = sub.add_parser("compare", help="the main job: PPO (truth, filtered) vs PID and LQG",
+                       description="Trains PPO briefly on truth and on filtered observations, "
+                       "evaluates it with PID and LQG on both sources (depth and heading "
+                       "hold; station keeping with the thesis and positioning suites) and "
+                       "writes results/compare/.")
+    c.add_argument("--quick", action="store_true", help="short training, fewer seeds")
+    c.add_argument("--out", default="results/compare")
+    c.add_argument("--seeds", type=int, default=None)
+    c.add_argument("--timesteps", type=int, default=None, help="PPO steps per source")
+    c.add_argument("--workers", type=int, default=2)
+    c.add_argument("--config", default=None, help="PPO config (configs/train/ppo_compare.yaml)")
+    return p
+
+
+def _positive(parser, name: str, value: int) -> None:
+    if value is not None and value <= 0:
+        parser.error(f"{name} = {value}; expected a positive integer")
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = _parser()
+    args = parser.parse_args(argv)
+    from agents.config import ConfigError, check_env_id
+
+    sub = parser._subparsers._group_actions[0].choices[args.command]
+    try:
+        if args.command == "train":
+            from agents.train import train
+
+            _positive(sub, "--timesteps", args.timesteps)
+            run = train(args.config, observation=args.observation, env_id=args.env,
+                        seed=args.seed, runs_root=args.runs_dir, timesteps=args.timesteps,
+                        progress=not args.no_progress, evaluate=not args.no_eval,
+                        command=["kambara", *(argv if argv is not None else sys.argv[1:])])
+            print(f"run directory: {run}")
+        elif args.command == "evaluate":
+            _evaluate(sub, args, check_env_id)
+        elif args.command == "sweep":
+            from agents.registry import check_spec, load_controller_config
+            from agents.sweep import sweep
+
+            _positive(sub, "--seeds", args.seeds)
+            check_env_id(args.env, "--env")
+            for spec in args.controller:
+                check_spec(spec)
+            sweep(args.factor, args.controller, args.estimator, args.seeds, args.env,
+                  args.levels, args.out, args.workers, args.backend, args.address,
+                  args.metric, controller_config=load_controller_config(
+                      args.controller_config))
+        elif args.command == "compare":
+            from agents.compare import DEFAULT_CONFIG, compare
+
+            _positive(sub, "--seeds", args.seeds)
+            _positive(sub, "--timesteps", args.timesteps)
+            compare(args.out, quick=args.quick, seeds=args.seeds, timesteps=args.timesteps,
+                    workers=args.workers, config=args.config or DEFAULT_CONFIG)
+    except (ConfigError, ValueError, FileExistsError, RuntimeError) as exc:
+        sub.error(str(exc))
+    return 0
+
+
+def _evaluate(parser, args, check_env_id) -> None:
+    from agents.evaluate import make_jobs, run_jobs, split
+    from agents.registry import check_spec, load_controller_config
+    from agents.report import write_report
+    from agents.train import new_run_dir
+
+    _positive(parser, "--seeds", args.seeds)
+    check_env_id(args.env, "--env")
+    for spec in args.controller:
+        check_spec(spec)
+    cfg = load_controller_config(args.controller_config)
+    seeds = list(range(args.seed_base, args.seed_base + args.seeds))
+    task = args.env.split("-")[1]
+    jobs = make_jobs(args.controller, args.observation, args.estimator, seeds, args.env,
+                     {"sensors": args.sensors}, {"task": task, "sensors": Path(args.sensors).stem},
+                     cfg)
+    t0 = time.time()
+    results = run_jobs(split(jobs, max(1, (args.seeds + 1) // 2)), workers=args.workers)
+    out = new_run_dir(Path(args.out).parent, Path(args.out).name)
+    files = write_report(out, results, "kambara evaluate", plots=not args.no_plots)
+    print(files["summary_md"].read_text())
+    print(f"{len(jobs)} cells x {args.seeds} seeds in {time.time() - t0:.0f} s; wrote {out}")
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

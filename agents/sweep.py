@@ -1,0 +1,145 @@
+"""`kambara sweep`: the robustness study.
+
+Each factor turns one knob of the env over a grid of levels; every (controller,
+observation, estimator, level) cell is a list of independent, seeded episodes (jobs),
+run on local processes or on a Ray cluster. The curves show each controller's
+performance vs the level on ``filtered`` (solid) and on ``truth`` (dashed), and the
+price of estimation (filtered - truth, paired by seed) with its 95 % CI band.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from agents.evaluate import make_jobs, run_jobs, split
+from agents.report import TITLES, _plt, write_csv, write_report
+from agents.stats import price_of_estimation, summarize
+from agents.train import new_run_dir
+from kambara_env._io import atomic_savefig
+
+_THESIS = ("depth", "accelerometer", "compass")
+_SPIKE = {"depth": {"spike_magnitude": 0.5}, "accelerometer": {"spike_magnitude": 2.0},
+          "compass": {"spike_magnitude_deg": 10.0}}
+
+
+def _noise(level):
+    return {"randomize": {"noise_scale": [level, level]}}
+
+
+def _dropout(level):
+    return {"sensors": {"include": "thesis",
+                        "sensors": {s: {"dropout_prob": level} for s in _THESIS}}}
+
+
+def _spike(level):
+    return {"sensors": {"include": "thesis",
+                        "sensors": {s: {"spike_prob": level, **_SPIKE[s]} for s in _THESIS}}}
+
+
+def _hard_iron(level):
+    # the heading now comes from the distorted field: thruster current bends it
+    return {"sensors": {"include": "thesis", "sensors": {"compass": {
+        "heading_from_field": True,
+        "hard_iron_per_amp_ut": [0.5 * level, 0.5 * level, 2.0 * level]}}}}
+
+
+def _thruster(level):
+    return {"thruster_failures": ([] if level >= 1.0 else
+                                  [{"thruster": 0, "mode": "scaled", "value": level}])}
+
+
+def _mismatch(level):
+    return {"estimator_mismatch": {"mass_scale": level, "inertia_scale": level}}
+
+
+FACTORS = {
+    # name: (env kwargs of a level, default levels, what the level means)
+    "noise_scale": (_noise, [0.5, 1.0, 2.0, 4.0, 8.0], "x every sensor's noise std"),
+    "dropout": (_dropout, [0.0, 0.1, 0.3, 0.5], "probability a sample is lost"),
+    "spike": (_spike, [0.0, 0.01, 0.05, 0.1], "outlier probability per sample"),
+    "hard_iron": (_hard_iron, [0.0, 1.0, 2.0, 4.0],
+                  "x thesis hard-iron uT/A, heading from the raw field"),
+    "thruster": (_thruster, [1.0, 0.75, 0.5, 0.25, 0.0], "efficiency of T1 (port forward)"),
+    "mismatch": (_mismatch, [1.0, 1.2, 1.5, 2.0], "filter's mass and inertia / true"),
+}
+
+
+def check_factor(name: str) -> str:
+    if name not in FACTORS:
+        raise ValueError(f"unknown sweep factor {name!r}; valid: {sorted(FACTORS)}")
+    return name
+
+
+def sweep_jobs(factors, controllers, estimators, seeds, env_id, levels=None,
+               controller_config=None):
+    """Every job of the grid; the labels carry factor and level."""
+    jobs = []
+    task = env_id.split("-")[1]
+    for f in factors:
+        fn, default, _ = FACTORS[check_factor(f)]
+        for level in (levels or default):
+            jobs += make_jobs(controllers, ["truth", "filtered"], estimators, seeds, env_id,
+                              fn(float(level)), {"task": task, "factor": f,
+                                                 "level": float(level)},
+                              controller_config, record_traces=0)
+    return jobs
+
+
+def plot_curves(summary, price, factor: str, metric: str, path: Path) -> Path:
+    plt = _plt()
+    fig, (ax, axp) = plt.subplots(1, 2, figsize=(10, 3.8))
+    colors = plt.rcParams["axes.prop_cycle"].by_key()["color"]
+    keys = list(dict.fromkeys((r["controller"], r["estimator"]) for r in summary
+                              if r["factor"] == factor))
+    for k, (ctrl, est) in enumerate(keys):
+        col = colors[k % len(colors)]
+        for obs, style in (("filtered", "-"), ("truth", "--")):
+            pts = sorted((r["level"], r[metric], r[f"{metric}_lo"], r[f"{metric}_hi"])
+                         for r in summary if r["factor"] == factor and r["controller"] == ctrl
+                         and r["estimator"] == est and r["observation"] == obs)
+            if pts:
+                x, y, lo, hi = zip(*pts)
+                ax.plot(x, y, style, marker="o", ms=3, color=col, label=f"{ctrl}/{est} {obs}")
+        pts = sorted((r["level"], r[metric], r[f"{metric}_lo"], r[f"{metric}_hi"])
+                     for r in price if r["factor"] == factor and r["controller"] == ctrl
+                     and r["estimator"] == est)
+        if pts:
+            x, y, lo, hi = zip(*pts)
+            axp.plot(x, y, marker="o", ms=3, color=col, label=f"{ctrl}/{est}")
+            axp.fill_between(x, lo, hi, color=col, alpha=0.2)
+    ax.set_xlabel(f"{factor} ({FACTORS[factor][2]})")
+    axp.set_xlabel(ax.get_xlabel())
+    ax.set_ylabel(TITLES.get(metric, metric))
+    axp.set_ylabel(f"price: filtered - truth, {TITLES.get(metric, metric)}")
+    axp.axhline(0.0, color="k", lw=0.6)
+    ax.legend(fontsize=7)
+    axp.legend(fontsize=7)
+    fig.tight_layout()
+    atomic_savefig(fig, path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def sweep(factors, controllers, estimators=("kf",), n_seeds: int = 5,
+          env_id: str = "Kambara-DepthHeading-v0", levels=None, out="results/sweep",
+          workers: int = 2, backend: str = "local", address: str | None = None,
+          metric: str = "return", seed: int = 0, controller_config=None, log=print):
+    factors = [check_factor(f) for f in factors]
+    if levels is not None and len(factors) != 1:
+        raise ValueError("--levels needs exactly one --factor")
+    seeds = list(range(2000 + seed, 2000 + seed + n_seeds))
+    jobs = sweep_jobs(factors, controllers, estimators, seeds, env_id, levels,
+                      controller_config)
+    log(f"sweep: {len(jobs)} cells x {n_seeds} seeds on backend {backend}")
+    results = run_jobs(split(jobs, max(1, (n_seeds + 1) // 2)), workers=workers,
+                       backend=backend, address=address, progress=True)
+    out = new_run_dir(Path(out).parent, Path(out).name)
+    write_report(out, results, f"kambara sweep ({', '.join(factors)})", seed=seed,
+                 plots=False)
+    rows = [r for res in results for r in res["rows"]]
+    write_csv(out / "sweep.csv", rows)
+    summary, price = summarize(rows, seed), price_of_estimation(rows, seed)
+    for f in factors:
+        plot_curves(summary, price, f, metric, out / f"curves_{f}.png")
+    log(f"sweep: wrote {out}")
+    return out, rows

@@ -223,29 +223,27 @@ class CompiledFusion:
                            _EMPTY if held is None else held, self._F, self._I)
         if code == ERR_OFF_GRID:
             return False
-        out, consts = self._views["out"], self._views["consts"]
+        gated, resets, steps, n_events, updates, dof, row, _ = self._views["out"].tolist()
         if code == ERR_U_NONFINITE:
             raise ValueError(f"u has non-finite entries: {thrust!r}")
         if code == ERR_Z_NONFINITE:
-            r = int(out[O_ROW])
-            raise ValueError(f"z has non-finite entries: sample {r} of sensor "
-                             f"{int(sensor_idx[r])}: {values[r]!r}")
-        steps = int(out[O_STEPS])
+            raise ValueError(f"z has non-finite entries: sample {row} of sensor "
+                             f"{int(sensor_idx[row])}: {values[row]!r}")
+        consts = self._views["consts"]
         if steps:
             f.nis = float(consts[C_LAST_NIS])
-        n_events = int(out[O_EVENTS])
         if n_events:
-            ev = self._views["events"]
-            for e in range(n_events):
-                count, step, status = (int(v) for v in ev[e])
+            for count, step, status in self._views["events"][:n_events].tolist():
                 f.resets.append(ResetEvent(f.n_steps + count, "update" if step else "predict",
                                            _k.STATUS_TEXT[status]))
+            f.n_resets += resets
         f.n_steps += steps
-        f.n_gated += int(out[O_GATED])
-        f.n_resets += int(out[O_RESETS])
-        est.nis_sum += float(consts[C_NIS_SUM])
-        est.nis_dof += int(out[O_DOF])
-        est.n_updates += int(out[O_UPDATES])
+        if gated:
+            f.n_gated += gated
+        if updates:
+            est.nis_sum += float(consts[C_NIS_SUM])
+            est.nis_dof += dof
+            est.n_updates += updates
         return True
 
     def __getstate__(self):

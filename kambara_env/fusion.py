@@ -20,8 +20,14 @@ the Python path; so does a step whose intervals fall off the grid (checked befor
 anything changes).
 
 Packing: the constant tables, the per-sensor parameters and the scratch live in one
-float64 and one int64 buffer (views into them, offsets in the int header), so the
-kernel call dispatches 13 arguments.
+float64 and one int64 buffer (views into them), so the kernel call dispatches 13
+arguments. Int header: I[0] states, I[1] sensors, I[2] tables (K + 1), I[3] room for
+reset events, I[4] Joseph form, I[5] symmetrize, I[8:] the offsets of
+``F_FIELDS + I_FIELDS``.
+
+Caching: the kernel is ``cache=True``, and numba keys its cache on this file only; after
+a change to :mod:`estimators.kernels` delete ``kambara_env/__pycache__/fusion.*.nb*``
+(or touch this file) so the kernel is rebuilt with the new filter kernels.
 """
 
 from __future__ import annotations
@@ -188,7 +194,8 @@ class CompiledFusion:
             views[name] = F[off:off + sizes[name]].reshape(shapes[name])
         for name, off in zip(I_FIELDS, i_off[:-1], strict=True):
             views[name] = I[off:off + sizes[name]].reshape(shapes[name])
-        if self._cap:  # keep the constant part
+        if self._cap:  # keep the constant part (and the filter flags of the header)
+            I[4:8] = self._I[4:8]
             for name, view in self._views.items():
                 if name != "events":
                     view_new = views[name]

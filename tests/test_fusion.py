@@ -173,3 +173,28 @@ def test_copied_env_steps_like_the_original(clone):
         np.testing.assert_array_equal(i1["estimate"], i2["estimate"])
         assert i1["counters"] == i2["counters"]
     assert twin.estimator._fusion[1] is not None
+
+
+def test_regrown_buffers_keep_the_tables():
+    env = KambaraEnv(sensors="positioning")
+    env.reset(seed=9)
+    env.step(np.zeros(5, np.float32))
+    fusion = env.estimator._fusion[1]
+    cap = fusion._cap
+    fusion._alloc(env.estimator, 4 * cap)
+    assert fusion._cap == 4 * cap
+    assert fusion._I[4] == 1 and fusion._I[5] == 1  # joseph, symmetrize
+    ref = KambaraEnv(sensors="positioning")
+    ref.estimator.use_compiled = False
+    ref.reset(seed=9)
+    ref.step(np.zeros(5, np.float32))
+    rng = np.random.default_rng(1)
+    for _ in range(100):
+        act = rng.uniform(-1, 1, 5).astype(np.float32)
+        _, _, te1, _, i1 = env.step(act)
+        _, _, te2, _, i2 = ref.step(act)
+        np.testing.assert_allclose(i1["estimate"], i2["estimate"], atol=1e-10)
+        np.testing.assert_allclose(i1["estimate_std"], i2["estimate_std"], atol=1e-10)
+        assert i1["counters"] == i2["counters"] and te1 == te2
+        if te1:
+            break

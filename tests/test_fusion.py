@@ -198,3 +198,20 @@ def test_regrown_buffers_keep_the_tables():
         assert i1["counters"] == i2["counters"] and te1 == te2
         if te1:
             break
+
+
+def test_info_counters_read_from_the_raw_suite_counters():
+    env = KambaraEnv(sensors=FAULTY_ALL)
+    env.reset(seed=0)
+    rng = np.random.default_rng(0)
+    for _ in range(200):
+        _, _, terminated, truncated, info = env.step(rng.uniform(-1, 1, 5).astype(np.float32))
+        c = env.suite.counters
+        assert info["counters"]["dropouts"] == sum(v["dropouts"] for v in c.values())
+        assert info["counters"]["spikes"] == sum(v["spikes"] for v in c.values())
+        assert info["counters"]["invalid_compass"] == sum(
+            v["invalid"] for name, v in c.items() if env.suite[name].TYPE == "tcm2")
+        assert all(type(v) is int for v in info["counters"].values())
+        if terminated or truncated:
+            env.reset()
+    assert info["counters"]["dropouts"] > 0

@@ -28,7 +28,7 @@ from kambara_env._io import atomic_write_text
 DEFAULT_CONFIG = Path(__file__).resolve().parent.parent / "configs/train/ppo_compare.yaml"
 PROFILES = {  # (PPO timesteps per source, seeds per cell)
     "default": (600_000, 20),
-    "quick": (50_000, 8),
+    "quick": (120_000, 8),
 }
 HEADLINE = ("return", "pos_rmse_m", "heading_rmse_deg", "time_in_tol", "failed")
 

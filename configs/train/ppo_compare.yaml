@@ -1,6 +1,6 @@
 # The PPO of `kambara compare` (depth and heading hold, thesis sensors). Trained twice,
 # on truth and on filtered observations; `kambara compare` sets n_timesteps
-# (600000 by default, 50000 with --quick).
+# (600000 by default, 120000 with --quick).
 Kambara-DepthHeading-v0:
   algo: ppo
   n_timesteps: 600000

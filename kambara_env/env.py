@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from typing import Any
 
@@ -22,7 +23,7 @@ from kambara_env.dynamics import (
     rk4_kernel,
 )
 from kambara_env.estimation import StateEstimator
-from kambara_env.observation import N_TASK_OBS, task_bounds, task_observation
+from kambara_env.observation import task_bounds, task_observation
 from kambara_env.sensors._kernels import K_DROPOUTS as _K_DROPOUTS
 from kambara_env.sensors._kernels import K_INVALID as _K_INVALID
 from kambara_env.sensors._kernels import K_SPIKES as _K_SPIKES
@@ -119,12 +120,11 @@ class KambaraEnv(gym.Env):
         self.h = self.dt / self.substeps
         self.suite = env_config.load_suite(s["sensors"], self.params)
         mm = s["estimator_mismatch"]
-        believed = self.params
-        self._filter_constants_scale = (mm.get("mass_scale", 1.0), mm.get("inertia_scale", 1.0))
+        believed = dataclasses.replace(self.params, mass_scale=mm.get("mass_scale", 1.0),
+                                       inertia_scale=mm.get("inertia_scale", 1.0))
         self.estimator = StateEstimator(s["estimator"], self.suite, believed,
                                         env_config.estimator_settings(s))
-        if self._filter_constants_scale != (1.0, 1.0):
-            self.estimator._c = believed.kernel_constants(*self._filter_constants_scale)
+        self._suite_noise_scale = self.suite.noise_scale
         self.plant_thrusters = Thrusters(self.params)
         self.filter_thrusters = Thrusters(self.params)
         for failure in s["thruster_failures"]:
@@ -175,7 +175,9 @@ class KambaraEnv(gym.Env):
         scales = {k: (rng.uniform(*rnd[k]) if k in rnd else 1.0)
                   for k in ("noise_scale", "mass_scale", "inertia_scale")}
         self.episode_scales = scales
-        self._c = self.params.kernel_constants(scales["mass_scale"], scales["inertia_scale"])
+        self.plant_params = dataclasses.replace(self.params, mass_scale=scales["mass_scale"],
+                                                inertia_scale=scales["inertia_scale"])
+        self._c = self.plant_params.kernel_constants()
         self.task.reset(rng, options.get("target"))
         if "initial_state" in options:
             self.state = _state_option(options["initial_state"], "initial_state")
@@ -184,7 +186,7 @@ class KambaraEnv(gym.Env):
         self.task.update(self.state)
         self.plant_thrusters.reset()
         self.filter_thrusters.reset()
-        self.suite.reset(0.0, noise_scale=self.suite_base_noise * scales["noise_scale"])
+        self.suite.reset(0.0, noise_scale=self._suite_noise_scale * scales["noise_scale"])
         std = (np.asarray(self.settings["estimator_config"].get(
             "initial_std", self.estimator.settings.initial_std), dtype=np.float64)
             if "initial_std" not in options else _std_option(options["initial_std"]))
@@ -207,12 +209,6 @@ class KambaraEnv(gym.Env):
             self._get_renderer().reset()
             self._renderer.record()
         return self._observation(), self._info()
-
-    @property
-    def suite_base_noise(self) -> float:
-        if not hasattr(self, "_suite_base_noise"):
-            self._suite_base_noise = self.suite.noise_scale
-        return self._suite_base_noise
 
     def step(self, action):
         command = check_command(action, "action")
@@ -375,5 +371,3 @@ def _std_option(value) -> np.ndarray:
                          "standard deviations")
     return arr.copy()
 
-
-_ = N_TASK_OBS  # the layout size, re-exported for readers of this module

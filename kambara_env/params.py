@@ -27,9 +27,10 @@ N_THRUSTERS = 5
 # finiteness is checked.
 _POSITIVE_FIELDS = (
     "m_bottom", "r_bottom", "len_bottom", "m_top", "r_top", "len_top",
-    "m_motor", "r_motor", "len_motor", "g",
+    "m_motor", "r_motor", "len_motor", "g", "mass_scale", "inertia_scale",
     "mu_x", "mu_y", "mu_z", "mu_phi", "mu_theta", "mu_psi",
 )
+_OPTIONAL_FIELDS = ("mass_scale", "inertia_scale")
 _PER_THRUSTER_FIELDS = (
     "thrust_forward_max", "thrust_reverse_max", "thruster_time_constant", "thruster_deadband",
 )
@@ -111,6 +112,11 @@ class VehicleParams:
     """First-order lag of each thruster [s]. Assumed."""
     thruster_deadband: tuple[float, ...] = field(default=(0.02,) * N_THRUSTERS)
     """Command magnitude below which a thruster gives no thrust (fraction of full scale)."""
+    mass_scale: float = 1.0
+    """Multiplies the total mass M (not a thesis constant: the env's per-episode
+    randomisation and the filter's mismatch use it; optional in config files)."""
+    inertia_scale: float = 1.0
+    """Multiplies (Ixx, Iyy, Izz) after the geometry formulas (as ``mass_scale``)."""
 
     def __post_init__(self) -> None:
         for name in _PER_THRUSTER_FIELDS:
@@ -143,8 +149,9 @@ class VehicleParams:
     # ---- derived quantities -------------------------------------------------------
     @property
     def mass(self) -> float:
-        """Total mass M = m_bottom + m_top + 5 m_motor [kg] (Appendix A): 110 kg."""
-        return self.m_bottom + self.m_top + N_THRUSTERS * self.m_motor
+        """Total mass M = m_bottom + m_top + 5 m_motor [kg] (Appendix A): 110 kg, times
+        ``mass_scale``."""
+        return (self.m_bottom + self.m_top + N_THRUSTERS * self.m_motor) * self.mass_scale
 
     @property
     def inertia(self) -> tuple[float, float, float]:
@@ -189,25 +196,15 @@ class VehicleParams:
             + mm * (3 * rm**2 + lm**2) / 6
             + 2 * mm * (l12**2 + l2**2)
         )
-        return (ixx, iyy, izz)
+        k = self.inertia_scale
+        return (ixx * k, iyy * k, izz * k)
 
-    def kernel_constants(self, mass_scale: float = 1.0, inertia_scale: float = 1.0) -> np.ndarray:
-        """The constants the compiled dynamics kernel reads, packed in a float64 array.
-
-        Layout (see :mod:`kambara_env.dynamics`): M, Ixx, Iyy, Izz, l1, l2, l3, l4, l5,
-        l6, mu_x, mu_y, mu_z, mu_phi, mu_theta, mu_psi, g. ``mass_scale`` and
-        ``inertia_scale`` multiply M and (Ixx, Iyy, Izz): that is how the env randomises
-        the plant per episode without a new parameter set.
+    def kernel_constants(self) -> np.ndarray:
+        """The constants the compiled dynamics kernel reads, packed in a read-only float64
+        array (computed once per instance). Layout (see :mod:`kambara_env.dynamics`): M,
+        Ixx, Iyy, Izz, l1, l2, l3, l4, l5, l6, mu_x, mu_y, mu_z, mu_phi, mu_theta, mu_psi, g.
         """
-        if mass_scale == 1.0 and inertia_scale == 1.0:
-            return self._nominal_constants
-        require_positive(mass_scale, key="mass_scale", where="VehicleParams.kernel_constants")
-        require_positive(inertia_scale, key="inertia_scale",
-                         where="VehicleParams.kernel_constants")
-        scaled = self._nominal_constants.copy()
-        scaled[0] *= mass_scale
-        scaled[1:4] *= inertia_scale
-        return scaled
+        return self._nominal_constants
 
     @functools.cached_property
     def _nominal_constants(self) -> np.ndarray:
@@ -256,11 +253,13 @@ class VehicleParams:
         unknown = sorted(set(data) - set(names))
         if unknown:
             raise ValueError(f"{source}: unknown vehicle key(s) {unknown}; valid keys: {names}")
-        missing = [n for n in names if n not in data]
+        missing = [n for n in names if n not in data and n not in _OPTIONAL_FIELDS]
         if missing:
             raise ValueError(f"{source}: missing vehicle key(s) {missing}")
         values: dict[str, Any] = {}
         for name in names:
+            if name not in data:
+                continue
             raw = data[name]
             if name in _PER_THRUSTER_FIELDS:
                 items = raw if isinstance(raw, (list, tuple)) else [raw]
@@ -268,7 +267,8 @@ class VehicleParams:
             else:
                 values[name] = _number(raw, source, name)
         for name in _POSITIVE_FIELDS:
-            require_positive(values[name], key=name, where=source)
+            if name in values:
+                require_positive(values[name], key=name, where=source)
         try:
             return cls(**values)
         except ValueError as exc:

@@ -194,3 +194,23 @@ def test_surface_and_depth_limits_terminate():
     s[Z], s[5] = 2.98, 1.0
     env.reset(seed=0, options={"initial_state": s})
     assert env.step(np.zeros(5))[2]
+
+
+def test_mismatch_and_randomisation_reach_the_filter_and_the_plant():
+    # The filter's belief and the plant are separate VehicleParams: a 1.5x mass belief
+    # changes every estimator kind's model, a randomised plant mass changes the truth.
+    env = KambaraEnv(estimator_mismatch={"mass_scale": 1.5, "inertia_scale": 0.5})
+    assert env.estimator.params.mass == pytest.approx(1.5 * P.mass)
+    assert env.estimator.params.inertia[2] == pytest.approx(0.5 * P.inertia[2])
+    np.testing.assert_allclose(env.estimator._model.a[1, 1], -P.mu_x / (1.5 * P.mass))
+    plant = KambaraEnv(randomize={"mass_scale": [2.0, 2.0]})
+    plant.reset(seed=0)
+    assert plant.plant_params.mass == pytest.approx(2.0 * P.mass)
+    s0 = np.zeros(12)
+    s0[Z] = 1.0
+    s0[1] = 0.5
+    plant.reset(seed=0, options={"initial_state": s0})
+    state = plant.step(np.zeros(5))[4]["state"]
+    heavy = VehicleParams(m_bottom=100, m_top=50, m_motor=14)  # the same mass, doubled
+    np.testing.assert_allclose(state[:6], rk4_step(s0, np.zeros(5), heavy, 0.05, 2)[:6],
+                               atol=1e-12)

@@ -176,3 +176,15 @@ def test_ray_backend_matches_local():
     local = run_jobs(jobs, workers=1, progress=False)
     remote = run_jobs(jobs, backend="ray", progress=False)
     assert [r["rows"] for r in local] == [r["rows"] for r in remote]
+
+
+def test_every_sweep_factor_builds_a_working_env():
+    from agents.sweep import FACTORS
+
+    for name, (fn, levels, _) in FACTORS.items():
+        for level in (levels[0], levels[-1]):
+            env = gym.make(ENV, observation="filtered", **fn(float(level)))
+            obs, info = env.reset(seed=0)
+            for _ in range(5):
+                obs, *_ = env.step(np.zeros(5))
+            assert np.all(np.isfinite(obs)), (name, level)

@@ -25,7 +25,7 @@ Three kinds, all on the ground-frame state of :mod:`kambara_env.dynamics`:
 
 Process noise: white acceleration noise of spectral density ``q`` on each degree of
 freedom, discretised exactly for a double integrator, Q = q [[h^3/3, h^2/2], [h^2/2, h]].
-Samples of one sensor inside one substep are averaged (R / n) and fused at its end.
+Every sample is fused at its own time stamp (predict to it, then update).
 """
 
 from __future__ import annotations
@@ -34,7 +34,6 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-import scipy.linalg
 
 from estimators import ExtendedKalmanFilter, KalmanFilter, UnscentedKalmanFilter
 from estimators.extended import wrap_angles, wrap_to_pi
@@ -44,14 +43,14 @@ from kambara_env.dynamics import (
     DDX_ROWS,
     N_STATE,
     N_THRUST,
-    POSITION,
     PSI,
     RATES,
     STATE_NAMES,
     rk4_kernel,
     rotation_matrix,
 )
-from kambara_env.linear import linear_model, linearize, rotation_and_partials
+from kambara_env.linear import linearize, rotation_and_partials
+from kambara_env.linear_kf import LinearKFModel, measurement_matrix, skew
 from kambara_env.params import VehicleParams
 from kambara_env.sensors._kernels import P_R
 
@@ -84,66 +83,9 @@ class EstimatorSettings:
                              f"{N_STATE} positive standard deviations ({', '.join(STATE_NAMES)})")
 
 
-def process_noise(h: float, q_linear: float, q_angular: float) -> np.ndarray:
-    """Discrete process noise of white acceleration on the six (position, rate) pairs."""
-    q = np.zeros((N_STATE, N_STATE))
-    block = np.array([[h**3 / 3.0, h**2 / 2.0], [h**2 / 2.0, h]])
-    for pair in range(6):
-        i = 2 * pair
-        q[i:i + 2, i:i + 2] = block * (q_linear if pair < 3 else q_angular)
-    return q
-
-
 def _no_default_measurement(x, u):
     # Every update names its sensor's own h; this default is never used.
     raise RuntimeError("StateEstimator updates always pass the sensor's measurement model")
-
-
-def _skew(w: np.ndarray) -> np.ndarray:
-    return np.array([[0.0, -w[2], w[1]], [w[2], 0.0, -w[0]], [-w[1], w[0], 0.0]])
-
-
-class _KFModel:
-    """The linear model pieces the ``kf`` kind needs; per-interval matrices are cached
-    (the sensor clock is periodic, so only a handful of distinct intervals occur)."""
-
-    def __init__(self, params: VehicleParams, settings: EstimatorSettings):
-        a, b, _, _ = linear_model(params)
-        self.a, self.b = a, b
-        self.settings = settings
-        self.inv_mass = 1.0 / params.mass
-        self.gravity = np.array([0.0, 0.0, params.g])
-        self.b_c = b.copy()
-        self._cache: dict[float, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
-
-    def interval(self, h: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """(F = e^{A h}, Gamma = int_0^h e^{A s} ds, Q(h)) for an interval h [s]."""
-        key = round(h, 12)
-        hit = self._cache.get(key)
-        if hit is None:
-            aug = np.zeros((2 * N_STATE, 2 * N_STATE))
-            aug[:N_STATE, :N_STATE] = self.a
-            aug[:N_STATE, N_STATE:] = np.eye(N_STATE)
-            e = scipy.linalg.expm(aug * key)
-            q = process_noise(key, self.settings.q_linear, self.settings.q_angular)
-            hit = (np.ascontiguousarray(e[:N_STATE, :N_STATE]),
-                   np.ascontiguousarray(e[:N_STATE, N_STATE:]), q)
-            if len(self._cache) < 4096:
-                self._cache[key] = hit
-        return hit
-
-    def angular_acceleration(self, x: np.ndarray, thrust: np.ndarray) -> np.ndarray:
-        """(phi'', theta'', psi'') of the linear model at the estimate."""
-        rows = [r + 1 for r in (6, 8, 10)]
-        return self.a[rows] @ x + self.b[rows] @ thrust
-
-    def rotate_input(self, rot: np.ndarray) -> np.ndarray:
-        """B(x_hat) (continuous): thrust along the estimated body axes."""
-        rows = list(DDX_ROWS)
-        self.b_c[rows, 0] = self.b_c[rows, 1] = rot[:, 0] * self.inv_mass
-        for j in (2, 3, 4):
-            self.b_c[rows, j] = -rot[:, 2] * self.inv_mass
-        return self.b_c
 
 
 class StateEstimator:
@@ -172,14 +114,14 @@ class StateEstimator:
         self.settings = settings or EstimatorSettings()
         self._c = params.kernel_constants()
         self.P0 = np.diag(np.square(self.settings.initial_std))
-        self._model = _KFModel(params, self.settings)
+        self._model = LinearKFModel(params, self.settings.q_linear, self.settings.q_angular)
         self._h = 0.0  # the interval of the predict under way (EKF/UKF transition)
         self._bias_layout()
         scale2 = self.settings.noise_scale ** 2
         self._R = [np.ascontiguousarray(s.R * scale2) for s in suite.sensors]
         self._types = [s.TYPE for s in suite.sensors]
         self._work = np.empty((5, N_STATE))
-        self._kf_H = [self._kf_measurement_matrix(t, s.dim) for t, s in
+        self._kf_H = [measurement_matrix(self._model.a, t, s.dim) for t, s in
                       zip(self._types, suite.sensors, strict=True)]
         self._residuals = [wrap_angles(s.angle_components) if s.angle_components else None
                            for s in suite.sensors]
@@ -236,25 +178,6 @@ class StateEstimator:
             if len(self._aug_cache) < 4096:
                 self._aug_cache[key] = hit
         return hit
-
-    def _kf_measurement_matrix(self, typ: str, dim: int) -> np.ndarray:
-        a = self._model.a
-        rows = {
-            "depth": [("state", 4)],
-            "tcm2": [("state", i) for i in ANGLES],
-            "dgs3": [("state", i) for i in ANGLES],
-            "accelerometer": [("accel", i) for i in DDX_ROWS],
-            "motionpak": [("state", i) for i in RATES] + [("accel", i) for i in DDX_ROWS],
-            "dvl": [("state", i) for i in DDX_ROWS],
-            "usbl": [("state", i) for i in POSITION],
-        }[typ]
-        H = np.zeros((dim, N_STATE))
-        for r, (what, idx) in enumerate(rows):
-            if what == "state":
-                H[r, idx] = 1.0
-            else:
-                H[r] = a[idx]
-        return H
 
     def _transition(self, x, u):
         s = np.array(x, dtype=np.float64)
@@ -394,7 +317,7 @@ class StateEstimator:
             D = np.zeros((sensor.dim, N_THRUST))
             D[a:a + 3] = self._model.rotate_input(rot)[list(DDX_ROWS)]
         elif typ == "dvl":
-            body, offset, sign = zk - _skew(w) @ r, 0.0, -1.0
+            body, offset, sign = zk - skew(w) @ r, 0.0, -1.0
         else:  # usbl: z = p + R r, so y = z - R_hat r = p + M e with M = dR/d(angle) r
             body, offset, sign = r, None, 1.0
         coupling = np.stack([dr @ body for dr in partials], axis=1)

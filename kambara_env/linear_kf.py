@@ -1,0 +1,93 @@
+"""The pieces of the linear ``kf`` kind: the thesis' linear model per interval, thrust
+along the estimated body axes, process noise, and each sensor type's constant H.
+
+See :mod:`kambara_env.estimation` for how they are used.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import scipy.linalg
+
+from kambara_env.dynamics import ANGLES, DDX_ROWS, N_STATE, POSITION, RATES
+from kambara_env.linear import linear_model
+from kambara_env.params import VehicleParams
+
+
+def process_noise(h: float, q_linear: float, q_angular: float) -> np.ndarray:
+    """Discrete process noise of white acceleration on the six (position, rate) pairs."""
+    q = np.zeros((N_STATE, N_STATE))
+    block = np.array([[h**3 / 3.0, h**2 / 2.0], [h**2 / 2.0, h]])
+    for pair in range(6):
+        i = 2 * pair
+        q[i:i + 2, i:i + 2] = block * (q_linear if pair < 3 else q_angular)
+    return q
+
+
+def skew(w: np.ndarray) -> np.ndarray:
+    return np.array([[0.0, -w[2], w[1]], [w[2], 0.0, -w[0]], [-w[1], w[0], 0.0]])
+
+
+class LinearKFModel:
+    """The linear model pieces the ``kf`` kind needs; per-interval matrices are cached
+    (the sensor clock is periodic, so only a handful of distinct intervals occur)."""
+
+    def __init__(self, params: VehicleParams, q_linear: float, q_angular: float):
+        a, b, _, _ = linear_model(params)
+        self.a, self.b = a, b
+        self.q_linear, self.q_angular = q_linear, q_angular
+        self.inv_mass = 1.0 / params.mass
+        self.gravity = np.array([0.0, 0.0, params.g])
+        self.b_c = b.copy()
+        self._cache: dict[float, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
+
+    def interval(self, h: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(F = e^{A h}, Gamma = int_0^h e^{A s} ds, Q(h)) for an interval h [s]."""
+        key = round(h, 12)
+        hit = self._cache.get(key)
+        if hit is None:
+            aug = np.zeros((2 * N_STATE, 2 * N_STATE))
+            aug[:N_STATE, :N_STATE] = self.a
+            aug[:N_STATE, N_STATE:] = np.eye(N_STATE)
+            e = scipy.linalg.expm(aug * key)
+            q = process_noise(key, self.q_linear, self.q_angular)
+            hit = (np.ascontiguousarray(e[:N_STATE, :N_STATE]),
+                   np.ascontiguousarray(e[:N_STATE, N_STATE:]), q)
+            if len(self._cache) < 4096:
+                self._cache[key] = hit
+        return hit
+
+    def angular_acceleration(self, x: np.ndarray, thrust: np.ndarray) -> np.ndarray:
+        """(phi'', theta'', psi'') of the linear model at the estimate."""
+        rows = [r + 1 for r in (6, 8, 10)]
+        return self.a[rows] @ x + self.b[rows] @ thrust
+
+    def rotate_input(self, rot: np.ndarray) -> np.ndarray:
+        """B(x_hat) (continuous): thrust along the estimated body axes."""
+        rows = list(DDX_ROWS)
+        self.b_c[rows, 0] = self.b_c[rows, 1] = rot[:, 0] * self.inv_mass
+        for j in (2, 3, 4):
+            self.b_c[rows, j] = -rot[:, 2] * self.inv_mass
+        return self.b_c
+
+
+
+def measurement_matrix(a: np.ndarray, typ: str, dim: int) -> np.ndarray:
+    """The constant H of a sensor type in the linear model's frame (rows of A for the
+    accelerations, unit rows for measured states)."""
+    rows = {
+        "depth": [("state", 4)],
+        "tcm2": [("state", i) for i in ANGLES],
+        "dgs3": [("state", i) for i in ANGLES],
+        "accelerometer": [("accel", i) for i in DDX_ROWS],
+        "motionpak": [("state", i) for i in RATES] + [("accel", i) for i in DDX_ROWS],
+        "dvl": [("state", i) for i in DDX_ROWS],
+        "usbl": [("state", i) for i in POSITION],
+    }[typ]
+    H = np.zeros((dim, N_STATE))
+    for r, (what, idx) in enumerate(rows):
+        if what == "state":
+            H[r, idx] = 1.0
+        else:
+            H[r] = a[idx]
+    return H

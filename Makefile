@@ -23,7 +23,7 @@ $(VENV)/.installed-dev: $(VENV)/.installed-run
 	touch $@
 
 demo: $(VENV)/.installed-run
-	$(BIN)/python -m kambara_env.thesis simulate --out results/thesis
+	$(BIN)/kambara compare
 
 test: $(VENV)/.installed-dev
 	$(BIN)/ruff check .

@@ -71,6 +71,11 @@ def make_controller(spec: str, env, config: dict | None = None):
     config = config or {}
     u = env.unwrapped
     position = u.task.name != "DepthHeading"
+    source = u.settings["observation"]
+    if spec in ("pid", "lqr", "lqg") and source == "sensors":
+        raise ConfigError(f"controller {spec!r} reads the task-relative observation; "
+                          f"observation 'sensors' (raw readings) is not one; use one of "
+                          "['truth', 'filtered', 'filtered_uncertainty']")
     if spec == "pid":
         return PIDController(u.params, u.dt, position, config.get("pid"))
     if spec == "lqr":

@@ -86,3 +86,9 @@ def test_sweep_end_to_end(tmp_path, capsys):
     rows = (out / "sweep.csv").read_text().splitlines()
     assert len(rows) == 1 + 2 * 2 * 2          # levels x observations x seeds
     capsys.readouterr()
+
+
+def test_classical_controller_rejects_raw_sensor_observation(capsys, tmp_path):
+    err = _fails(["evaluate", "--controller", "pid", "--observation", "sensors", "--seeds", "1",
+                  "--workers", "1", "--out", str(tmp_path / "x")], capsys)
+    assert "observation 'sensors'" in err and "'filtered'" in err

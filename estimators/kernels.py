@@ -32,6 +32,14 @@ Shapes: ``n`` states, ``m`` inputs, ``l`` measurements in this update,
     covariance, covariance not positive semi-definite (a Cholesky
     factorisation of ``P + 1e-9 max(diag P) I`` fails).
 
+``kf_predict_block2(x, P, F, B, u, GQGt, work, blk) -> status`` and
+``kf_update_unchecked(...)`` (same arguments as ``kf_update``)
+    The same steps without the final ``kf_health`` (for a caller that runs it once
+    after several calls); ``kf_predict_block2`` takes an ``F`` whose non-zeros lie in
+    blocks of at most two states (``blk`` from :func:`block2_layout`) and costs
+    ``O(n^2)``, with results bit for bit equal to ``kf_predict``'s. ``kf_diag_ok(P)``
+    is the cheap per-call check (every diagonal >= 0).
+
 Status codes (module constants): ``STATUS_OK=0``, ``STATUS_GATED=-1``,
 ``STATUS_X_NONFINITE=1``, ``STATUS_P_NONFINITE=2``, ``STATUS_P_NOT_PSD=3``,
 ``STATUS_S_NOT_PD=4``, ``STATUS_Z_NONFINITE=5``, ``STATUS_U_NONFINITE=6``.
@@ -77,6 +85,10 @@ __all__ = [
     "kf_predict",
     "kf_update",
     "kf_health",
+    "kf_predict_block2",
+    "kf_update_unchecked",
+    "kf_diag_ok",
+    "block2_layout",
     "make_work",
     "STATUS_TEXT",
 ]
@@ -198,8 +210,108 @@ def kf_predict(x, P, F, B, u, GQGt, work):
 
 
 @numba.njit(cache=True, fastmath=_FM, error_model="numpy")
+def kf_predict_block2(x, P, F, B, u, GQGt, work, blk):
+    """:func:`kf_predict` for an ``F`` whose non-zeros lie in blocks of at most two
+    states (``blk[i]``: the block of row ``i``, ascending, ``-1`` padded; see
+    :func:`block2_layout`), without the final :func:`kf_health`: ``O(n^2)`` instead of
+    ``O(n^3)``. The operations, and their order, are those of :func:`kf_predict`'s
+    sparse branch, so ``x`` and ``P`` come out bit for bit the same."""
+    n = x.shape[0]
+    m = u.shape[0]
+    for j in range(m):
+        if not math.isfinite(u[j]):
+            return STATUS_U_NONFINITE
+    xn = work[0, 0]
+    for i in range(n):
+        s = 0.0
+        for k in range(n):
+            s += F[i, k] * x[k]
+        for j in range(m):
+            s += B[i, j] * u[j]
+        xn[i] = s
+    for i in range(n):
+        x[i] = xn[i]
+    W = work[1]
+    for i in range(n):
+        a, b = blk[i, 0], blk[i, 1]
+        fa = F[i, a]
+        fb = F[i, b] if b >= 0 else 0.0
+        for j in range(n):
+            s = 0.0
+            if fa != 0.0:
+                s += fa * P[a, j]
+            if fb != 0.0:
+                s += fb * P[b, j]
+            W[i, j] = s
+    for i in range(n):
+        a, b = blk[i, 0], blk[i, 1]
+        fa = F[i, a]
+        fb = F[i, b] if b >= 0 else 0.0
+        for j in range(n):
+            s = GQGt[i, j]
+            if fa != 0.0:
+                s += fa * W[j, a]
+            if fb != 0.0:
+                s += fb * W[j, b]
+            P[i, j] = s
+    for i in range(n):
+        for j in range(i + 1, n):
+            a = 0.5 * (P[i, j] + P[j, i])
+            P[i, j] = a
+            P[j, i] = a
+    return STATUS_OK
+
+
+def block2_layout(matrices) -> np.ndarray | None:
+    """``blk (n, 2)`` for :func:`kf_predict_block2` if the union of the non-zero patterns
+    of ``matrices`` (each ``(n, n)``) splits the states into blocks of at most two
+    (and :func:`kf_predict` would take its sparse branch for every one), else None."""
+    mats = [np.asarray(F) for F in matrices]
+    if not mats:
+        return None
+    n = mats[0].shape[0]
+    pattern = np.zeros((n, n), bool)
+    for F in mats:
+        if 2 * np.count_nonzero(F) >= n * n:
+            return None
+        pattern |= F != 0
+    pattern |= pattern.T
+    blk = np.full((n, 2), -1, np.int64)
+    for i in range(n):
+        cols = sorted(set(np.flatnonzero(pattern[i]).tolist()) | {i})
+        if len(cols) > 2:
+            return None
+        for c in cols:  # the partner's block must be the same pair
+            if sorted(set(np.flatnonzero(pattern[c]).tolist()) | {c}) != cols:
+                return None
+        blk[i, :len(cols)] = cols
+    return blk
+
+
+@numba.njit(cache=True, fastmath=_FM, error_model="numpy")
+def kf_diag_ok(P):
+    """True if every diagonal entry of ``P`` is >= 0 (not NaN): the cheap part of
+    :func:`kf_health`, for a caller that runs the full check later."""
+    for i in range(P.shape[0]):
+        if not P[i, i] >= 0.0:
+            return False
+    return True
+
+
+@numba.njit(cache=True, fastmath=_FM, error_model="numpy")
 def kf_update(x, P, z, H, D, u, R, y, S, K, work, gate, joseph, symmetrize):
     """Measurement update in place; see the module docstring for shapes."""
+    nis, status = kf_update_unchecked(x, P, z, H, D, u, R, y, S, K, work, gate, joseph,
+                                      symmetrize)
+    if status != STATUS_OK:
+        return nis, status
+    return nis, kf_health(x, P, work)
+
+
+@numba.njit(cache=True, fastmath=_FM, error_model="numpy")
+def kf_update_unchecked(x, P, z, H, D, u, R, y, S, K, work, gate, joseph, symmetrize):
+    """:func:`kf_update` without the final :func:`kf_health` (``STATUS_OK`` when the
+    update was applied): for a caller that checks the covariance itself."""
     n = x.shape[0]
     l = z.shape[0]
     m = u.shape[0]
@@ -318,7 +430,7 @@ def kf_update(x, P, z, H, D, u, R, y, S, K, work, gate, joseph, symmetrize):
                     s += M[i, c] * K[j, c]
                 P[i, j] = s
                 P[j, i] = s
-        return nis, kf_health(x, P, work)
+        return nis, STATUS_OK
     else:
         for i in range(n):
             for j in range(n):
@@ -329,4 +441,4 @@ def kf_update(x, P, z, H, D, u, R, y, S, K, work, gate, joseph, symmetrize):
                 a = 0.5 * (P[i, j] + P[j, i])
                 P[i, j] = a
                 P[j, i] = a
-    return nis, kf_health(x, P, work)
+    return nis, STATUS_OK

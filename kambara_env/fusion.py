@@ -19,11 +19,27 @@ matrices the Python path uses. A suite with no such grid (incommensurate rates) 
 the Python path; so does a step whose intervals fall off the grid (checked before
 anything changes).
 
+Fast pass: where the tabulated F split the states into blocks of at most two (the
+linear model couples only each position/angle with its rate; the bias states are
+diagonal; :func:`estimators.kernels.block2_layout`, detected once when the tables are
+built, header ``I[6]``), the step first runs with
+:func:`~estimators.kernels.kf_predict_block2` (O(n^2), the same operations as
+``kf_predict``'s sparse branch, so bit for bit the same ``P``) and
+:func:`~estimators.kernels.kf_update_unchecked`, checking only that every diagonal of
+``P`` stays >= 0 after each call, and one full :func:`~estimators.kernels.kf_health`
+(finiteness and Cholesky) at the end of the step. Any sign of trouble (a non-OK
+status, a negative or NaN diagonal, a failed final check) restores ``x``/``P`` from the
+start of the step and re-runs it with the checked ``kf_predict``/``kf_update`` calls,
+so resets, their step numbers and the error codes are those of the checked path. The
+one case the fast pass cannot see: a covariance that loses positive semi-definiteness
+inside a step with every diagonal >= 0 and regains it by the end of the step (a
+rounding pathology; the start-of-step ``P`` has passed the full check).
+
 Packing: the constant tables, the per-sensor parameters and the scratch live in one
 float64 and one int64 buffer (views into them), so the kernel call dispatches 13
 arguments. Int header: I[0] states, I[1] sensors, I[2] tables (K + 1), I[3] room for
-reset events, I[4] Joseph form, I[5] symmetrize, I[8:] the offsets of
-``F_FIELDS + I_FIELDS``.
+reset events, I[4] Joseph form, I[5] symmetrize, I[6] fast pass (block F), I[8:] the
+offsets of ``F_FIELDS + I_FIELDS``.
 
 Caching: the kernel is ``cache=True``, and numba keys its cache on this file only; after
 a change to :mod:`estimators.kernels` delete ``kambara_env/__pycache__/fusion.*.nb*``
@@ -61,8 +77,8 @@ ERR_Z_NONFINITE = 3
 
 F_FIELDS = ("ftab", "qtab", "gb0", "gd", "hbase", "rbase", "fbias", "mount", "aang", "bang",
             "gates", "consts", "xinit", "p0r", "xgood", "work", "bmat", "zb", "hb", "rb",
-            "db", "yb", "sb", "kb", "rot4")
-I_FIELDS = ("typ", "dims", "nb", "bch", "bcol", "hoff", "out", "events")
+            "db", "yb", "sb", "kb", "rot4", "xsave", "psave")
+I_FIELDS = ("typ", "dims", "nb", "bch", "bcol", "hoff", "out", "events", "blk")
 N_HEAD = 8 + len(F_FIELDS) + len(I_FIELDS)
 # consts: inverse mass, gravity, grid step, NIS sum (out), last NIS (out)
 C_INV_MASS, C_G, C_DELTA, C_NIS_SUM, C_LAST_NIS = range(5)
@@ -82,9 +98,10 @@ def field_shapes(n: int, n_sensors: int, k1: int, cap: int) -> dict[str, tuple[i
             "gates": (d + 1,), "consts": (N_CONSTS,), "xinit": (n,), "p0r": (n, n),
             "xgood": (n,), "work": (3, n, n), "bmat": (n, N_THRUST), "zb": (d,),
             "hb": (d * n,), "rb": (d * d,), "db": (d * N_THRUST,), "yb": (d,),
-            "sb": (d * d,), "kb": (n * d,), "rot4": (4, 3, 3),
+            "sb": (d * d,), "kb": (n * d,), "rot4": (4, 3, 3), "xsave": (n,),
+            "psave": (n, n),
             "typ": (s,), "dims": (s,), "nb": (s,), "bch": (s, d), "bcol": (s, d),
-            "hoff": (s,), "out": (N_OUT,), "events": (cap, 3)}
+            "hoff": (s,), "out": (N_OUT,), "events": (cap, 3), "blk": (n, 2)}
 
 
 def time_grid(periods, control_period: float, latencies=()) -> tuple[float, int] | None:
@@ -158,6 +175,10 @@ class CompiledFusion:
             v["bcol"][i, :len(chans)] = cols
             v["hoff"][i] = hoff
             hoff += d
+        blk = _k.block2_layout(list(v["ftab"]))
+        self._I[6] = 0 if blk is None else 1
+        if blk is not None:
+            v["blk"][:] = blk
         rows = [r + 1 for r in (6, 8, 10)]
         v["aang"][:] = model.a[rows]
         v["bang"][:] = model.b[rows]
@@ -311,6 +332,10 @@ def _rotation(phi, theta, psi, rot4):
     D[2, 0], D[2, 1], D[2, 2] = 0.0, 0.0, 0.0
 
 
+_TROUBLE = 100
+"""_update / _fuse_loop in fast mode: something may differ from the checked path."""
+
+
 @numba.njit(cache=True, inline="always")
 def _grid_index(h, delta, kmax):
     """k with h = k delta (within _K_TOL), or -1."""
@@ -333,8 +358,9 @@ def _reset(x, P, xgood, xinit, p0r):
 
 @numba.njit(cache=True, inline="always")
 def _predict(k, x, P, thrust, ftab, qtab, gb0, gd, consts, xinit, p0r, xgood, work, bmat,
-             rot4, out, events):
-    """StateEstimator.predict (kf) over k grid steps; False if the thrust is not finite."""
+             rot4, out, events, fast, blk):
+    """StateEstimator.predict (kf) over k grid steps; False if the thrust is not finite
+    or (``fast``: block-structured F, no health check) anything looks wrong."""
     n = x.shape[0]
     inv_m = consts[C_INV_MASS]
     _rotation(x[6], x[8], x[10], rot4)
@@ -356,6 +382,12 @@ def _predict(k, x, P, thrust, ftab, qtab, gb0, gd, consts, xinit, p0r, xgood, wo
                 bmat[i, 4] += gq * c2
     for i in range(n):
         xgood[i] = x[i]
+    if fast:
+        status = _k.kf_predict_block2(x, P, ftab[k], bmat, thrust, qtab[k], work, blk)
+        if status != _k.STATUS_OK or not _k.kf_diag_ok(P):
+            return False
+        x[10] = _wrap(x[10])
+        return True
     status = _k.kf_predict(x, P, ftab[k], bmat, thrust, qtab[k], work)
     if status != _k.STATUS_OK:
         if status == _k.STATUS_U_NONFINITE:
@@ -371,9 +403,10 @@ def _predict(k, x, P, thrust, ftab, qtab, gb0, gd, consts, xinit, p0r, xgood, wo
 
 @numba.njit(cache=True, inline="always")
 def _update(i, vals, x, P, thrust, sens, params, bufs, consts, xinit, p0r, xgood, work, rot4,
-            joseph, symmetrize, out, events):
+            joseph, symmetrize, out, events, fast):
     """StateEstimator.update / _kf_update (kf) for one sample of sensor i; returns the
-    kf_update status. (Tuples of arrays: an inlined call takes at most 30 arguments.)"""
+    kf_update status, or (``fast``: no health check) ``_TROUBLE`` where the checked
+    update could differ. (Tuples of arrays: an inlined call takes at most 30 arguments.)"""
     typ, dims, nb, bch, bcol = sens
     hbase, rbase, fbias, mount, aang, bang, gates = params
     zb, hb, rb, db, yb, sb, kb = bufs
@@ -488,8 +521,14 @@ def _update(i, vals, x, P, thrust, sens, params, bufs, consts, xinit, p0r, xgood
                             H[a + p, bcol[i, c]] = R[p, ch - a]
     for r in range(n):
         xgood[r] = x[r]
-    nis, status = _k.kf_update(x, P, z, H, D, thrust, Rm, y, S, K, work, gates[l],
-                               joseph, symmetrize)
+    if fast:
+        nis, status = _k.kf_update_unchecked(x, P, z, H, D, thrust, Rm, y, S, K, work,
+                                             gates[l], joseph, symmetrize)
+        if status != _k.STATUS_GATED and (status != _k.STATUS_OK or not _k.kf_diag_ok(P)):
+            return _TROUBLE
+    else:
+        nis, status = _k.kf_update(x, P, z, H, D, thrust, Rm, y, S, K, work, gates[l],
+                                   joseph, symmetrize)
     out[O_STEPS] += 1
     consts[C_LAST_NIS] = nis
     if status == _k.STATUS_OK:
@@ -576,30 +615,62 @@ def fuse_kernel(t, dt, thrust, n_samples, sensor_idx, times, values, valid, x, P
     sens = (typ, dims, nb, bch, bcol)
     params = (hbase, rbase, fbias, mount, aang, bang, gates)
     bufs = (zb, hb, rb, db, yb, sb, kb)
-    tf = t
-    for r in range(n_samples):
-        if not valid[r]:
-            continue
-        if times[r] > tf + 1e-12:
-            k = _grid_index(times[r] - tf, delta, kmax)
-            if not _predict(k, x, P, thrust, ftab, qtab, gb0, gd, consts, xinit, p0r, xgood,
-                            work, bmat, rot4, out, events):
+    xsave = F[o[25]:o[25] + n]
+    psave = F[o[26]:o[26] + n * n].reshape((n, n))
+    blk = I[o[nf + 8]:o[nf + 8] + n * 2].reshape((n, 2))
+    # fast pass (block-structured F): no covariance health check per call, one full
+    # check at the end; at the first sign of trouble the step is undone and re-run with
+    # the checked calls (the module docstring)
+    fast = I[6] != 0
+    if fast:
+        for i in range(n):
+            xsave[i] = x[i]
+            for j in range(n):
+                psave[i, j] = P[i, j]
+    while True:
+        for j in range(N_OUT):
+            out[j] = 0
+        consts[C_NIS_SUM] = 0.0
+        trouble = False
+        tf = t
+        for r in range(n_samples):
+            if not valid[r]:
+                continue
+            if times[r] > tf + 1e-12:
+                k = _grid_index(times[r] - tf, delta, kmax)
+                if not _predict(k, x, P, thrust, ftab, qtab, gb0, gd, consts, xinit, p0r,
+                                xgood, work, bmat, rot4, out, events, fast, blk):
+                    if not fast:
+                        return ERR_U_NONFINITE
+                    trouble = True
+                    break
+                tf = times[r]
+            i = sensor_idx[r]
+            status = _update(i, values[r], x, P, thrust, sens, params, bufs, consts, xinit,
+                             p0r, xgood, work, rot4, joseph, symmetrize, out, events, fast)
+            if status == _TROUBLE:
+                trouble = True
+                break
+            if status == _k.STATUS_Z_NONFINITE:
+                out[O_ROW] = r
+                return ERR_Z_NONFINITE
+            if status == _k.STATUS_U_NONFINITE:
                 return ERR_U_NONFINITE
-            tf = times[r]
-        i = sensor_idx[r]
-        status = _update(i, values[r], x, P, thrust, sens, params, bufs, consts, xinit, p0r,
-                         xgood, work, rot4, joseph, symmetrize, out, events)
-        if status == _k.STATUS_Z_NONFINITE:
-            out[O_ROW] = r
-            return ERR_Z_NONFINITE
-        if status == _k.STATUS_U_NONFINITE:
-            return ERR_U_NONFINITE
-        if hold:
-            h0 = hoff[i]
-            for j in range(dims[i]):
-                held[h0 + j] = values[r, j]
-    k = _grid_index(t + dt - tf, delta, kmax)
-    if not _predict(k, x, P, thrust, ftab, qtab, gb0, gd, consts, xinit, p0r, xgood, work,
-                    bmat, rot4, out, events):
-        return ERR_U_NONFINITE
-    return 0
+            if hold:
+                h0 = hoff[i]
+                for j in range(dims[i]):
+                    held[h0 + j] = values[r, j]
+        if not trouble:
+            k = _grid_index(t + dt - tf, delta, kmax)
+            if not _predict(k, x, P, thrust, ftab, qtab, gb0, gd, consts, xinit, p0r, xgood,
+                            work, bmat, rot4, out, events, fast, blk):
+                if not fast:
+                    return ERR_U_NONFINITE
+                trouble = True
+        if not trouble and (not fast or _k.kf_health(x, P, work) == _k.STATUS_OK):
+            return 0
+        for i in range(n):
+            x[i] = xsave[i]
+            for j in range(n):
+                P[i, j] = psave[i, j]
+        fast = False

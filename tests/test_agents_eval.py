@@ -171,10 +171,13 @@ def test_run_dir_never_overwritten(tmp_path):
 
 
 def test_ray_backend_matches_local():
-    pytest.importorskip("ray")
+    ray = pytest.importorskip("ray")
     jobs = make_jobs(["pid", "zero"], ["filtered"], ["kf"], [1, 2], ENV, record_traces=0)
     local = run_jobs(jobs, workers=1, progress=False)
-    remote = run_jobs(jobs, backend="ray", progress=False)
+    try:
+        remote = run_jobs(jobs, backend="ray", progress=False)   # a local Ray instance
+    finally:
+        ray.shutdown()
     assert [r["rows"] for r in local] == [r["rows"] for r in remote]
 
 

@@ -19,11 +19,10 @@ from kambara_env.dynamics import (
     STATE_NAMES,
     THETA,
     Z,
-    derivative_kernel,
-    rk4_kernel,
+    integrate_nodes_kernel,
 )
 from kambara_env.estimation import StateEstimator
-from kambara_env.observation import task_bounds, task_observation
+from kambara_env.observation import estimate_info_kernel, task_bounds, task_observation
 from kambara_env.sensors._kernels import K_DROPOUTS as _K_DROPOUTS
 from kambara_env.sensors._kernels import K_INVALID as _K_INVALID
 from kambara_env.sensors._kernels import K_SPIKES as _K_SPIKES
@@ -212,10 +211,10 @@ class KambaraEnv(gym.Env):
 
     def step(self, action):
         command = check_command(action, "action")
-        n_clip = self.plant_thrusters.n_clipped
-        self.plant_thrusters.set_command(command)
-        self.filter_thrusters.set_command(command)
-        self.counters["clipped_actions"] += self.plant_thrusters.n_clipped - n_clip
+        n_clip = self.plant_thrusters.set_checked_command(command)
+        self.filter_thrusters.set_checked_command(command)
+        if n_clip:
+            self.counters["clipped_actions"] += n_clip
         self._integrate()
         n = self.suite.step_arrays(self.t, self.dt, self._nodes, self._derivs,
                                    self.plant_thrusters.thrust, self.np_random)
@@ -223,7 +222,7 @@ class KambaraEnv(gym.Env):
         self.t += self.dt
         self.n_steps += 1
         self.task.update(self.state)
-        applied = np.clip(command, -1.0, 1.0)
+        applied = np.clip(command, -1.0, 1.0) if n_clip else command
         reward = float(self.task.reward(self.state, applied))
         terminated = self._terminated() or self.task.done_success
         if self._renderer is not None:
@@ -235,16 +234,11 @@ class KambaraEnv(gym.Env):
     def _integrate(self) -> None:
         """RK4 over the control period with the thrust held (the lag is advanced once per
         control step), so the node derivatives the sensors interpolate are continuous."""
-        s, c, h = self.state, self._c, self.h
+        s = self.state
         thrust = self.plant_thrusters.advance(self.dt)
-        self._filter_thrust[:] = self.filter_thrusters.advance(self.dt)
-        self._nodes[0] = s
-        derivative_kernel(s, thrust, c, self._derivs[0])
-        for j in range(self.substeps):
-            rk4_kernel(s, thrust, c, h, self._work)
-            self._nodes[j + 1] = s
-            derivative_kernel(s, thrust, c, self._derivs[j + 1])
-        if not np.all(np.isfinite(s)):
+        self._filter_thrust[0] = self.filter_thrusters.advance(self.dt)
+        integrate_nodes_kernel(s, thrust, self._c, self.h, self._nodes, self._derivs, self._work)
+        if not math.isfinite(s.sum()) and not np.all(np.isfinite(s)):
             raise ValueError(f"the plant state became non-finite at t = {self.t:.3f} s: "
                              f"{dict(zip(STATE_NAMES, s.tolist()))}")
         s[PSI] = wrap_angle(s[PSI])
@@ -256,7 +250,8 @@ class KambaraEnv(gym.Env):
         suite, est = self.suite, self.estimator
         idx, times = suite.out_sensor[:n], suite.out_t[:n]
         values, valid = suite.out_value[:n], suite.out_valid[:n]
-        self._last_samples = (idx.copy(), times.copy(), values.copy(), valid.copy())
+        self._last_samples = None  # copied from the suite's rows on demand
+        self._last_n = n
         counters = self.counters
         counters["sensor_samples"] += n
         resets_before, gated_before = est.n_resets, est.n_gated
@@ -303,16 +298,15 @@ class KambaraEnv(gym.Env):
         if source == "truth":
             return task_observation(self.state, ref)
         if source == "filtered":
-            return task_observation(self.estimator.x, ref)
+            return task_observation(self.estimator.filter.x, ref)  # the first 12 states
         if source == "filtered_uncertainty":
-            return task_observation(self.estimator.x, ref, self.estimator.std)
+            return task_observation(self.estimator.filter.x, ref, self.estimator.std)
         obs = np.concatenate([self._held, self.task.target_vector()])
         return np.clip(obs, self._sensor_low, self._sensor_high).astype(np.float32)
 
     def _info(self) -> dict[str, Any]:
-        x, std = self.estimator.x.copy(), self.estimator.std
-        error = x - self.state
-        error[PSI] = wrap_angle(error[PSI])
+        f = self.estimator.filter
+        x, std, error = estimate_info_kernel(f.x, f.P, self.state)
         nis_sum, dof = self._nis
         return {
             "state": self.state.copy(),
@@ -329,6 +323,10 @@ class KambaraEnv(gym.Env):
 
     def last_samples(self):
         """The sensor samples of the last step: (sensor index, time, values, valid)."""
+        if self._last_samples is None:
+            suite, n = self.suite, self._last_n
+            self._last_samples = (suite.out_sensor[:n].copy(), suite.out_t[:n].copy(),
+                                  suite.out_value[:n].copy(), suite.out_valid[:n].copy())
         return self._last_samples
 
     def render(self):

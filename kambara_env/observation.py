@@ -24,24 +24,19 @@ from __future__ import annotations
 
 import math
 
+import numba
 import numpy as np
 
 from kambara_env.dynamics import (
     DPHI,
     DPSI,
     DTHETA,
-    DX,
-    DY,
-    DZ,
     N_STATE,
     PHI,
     PSI,
     STATE_NAMES,
     THETA,
-    X,
-    Y,
     Z,
-    rotation_matrix,
 )
 from kambara_env.tasks import Reference
 
@@ -71,26 +66,95 @@ def task_bounds(with_std: bool) -> tuple[np.ndarray, np.ndarray]:
 
 def task_observation(state: np.ndarray, ref: Reference, std: np.ndarray | None = None
                      ) -> np.ndarray:
-    """The layout of the module docstring for ``state`` (truth or estimate), float32."""
-    rot = rotation_matrix(state[PHI], state[THETA], state[PSI])
-    delta = ref.position - state[[X, Y, Z]]
-    if not ref.horizontal:
-        delta[:2] = 0.0
-    e_psi = ref.heading - state[PSI]
+    """The layout of the module docstring for ``state`` (truth or estimate), float32
+    (a fresh array every call, as Gymnasium expects). ``std`` (optional, 12) is appended
+    clipped into [0, STD_HIGH]."""
     n = N_TASK_OBS + (0 if std is None else N_STATE)
-    out = np.empty(n, dtype=np.float64)
-    out[0:3] = rot.T @ delta
-    out[3:6] = rot.T @ state[[DX, DY, DZ]]
-    out[6] = state[PHI]
-    out[7] = state[THETA]
-    out[8] = math.sin(e_psi)
-    out[9] = math.cos(e_psi)
-    out[10] = state[DPHI]
-    out[11] = state[DTHETA]
-    out[12] = state[DPSI]
-    out[13] = state[Z]
-    np.clip(out[:N_TASK_OBS], _TASK_LOW, _TASK_HIGH, out=out[:N_TASK_OBS])
-    if std is not None:
-        np.clip(std, 0.0, STD_HIGH, out=out[N_TASK_OBS:])
-    # float32 conversion makes a fresh array every call, as Gymnasium expects.
-    return out.astype(np.float32)
+    out = np.empty(n, dtype=np.float32)
+    task_observation_kernel(np.asarray(state, dtype=np.float64),
+                            np.asarray(ref.position, dtype=np.float64), float(ref.heading),
+                            bool(ref.horizontal), _NO_STD if std is None else std, out)
+    return out
+
+
+_NO_STD = np.zeros(0)
+
+
+@numba.njit(cache=True)
+def rotation_kernel(phi, theta, psi, rot):
+    """:func:`kambara_env.dynamics.rotation_matrix` into ``rot`` (3, 3), same arithmetic."""
+    sphi, cphi = math.sin(phi), math.cos(phi)
+    sth, cth = math.sin(theta), math.cos(theta)
+    spsi, cpsi = math.sin(psi), math.cos(psi)
+    rot[0, 0] = cth * cpsi
+    rot[0, 1] = sth * sphi * cpsi - cphi * spsi
+    rot[0, 2] = sphi * spsi + sth * cphi * cpsi
+    rot[1, 0] = cth * spsi
+    rot[1, 1] = cphi * cpsi + sth * sphi * spsi
+    rot[1, 2] = sth * cphi * spsi - sphi * cpsi
+    rot[2, 0] = -sth
+    rot[2, 1] = cth * sphi
+    rot[2, 2] = cth * cphi
+
+
+@numba.njit(cache=True)
+def task_observation_kernel(state, position, heading, horizontal, std, out):
+    """:func:`task_observation` into the float32 ``out`` (14, or 26 with a 12-``std``;
+    ``std`` of length 0: none). The products ``R' v`` go through ``np.dot`` (the same
+    BLAS call as NumPy's ``@``), so the values are bit for bit NumPy's."""
+    rot = np.empty((3, 3))
+    rotation_kernel(state[PHI], state[THETA], state[PSI], rot)
+    delta = np.empty(3)
+    vel = np.empty(3)
+    for i in range(3):
+        delta[i] = position[i] - state[2 * i]
+        vel[i] = state[2 * i + 1]
+    if not horizontal:
+        delta[0] = 0.0
+        delta[1] = 0.0
+    rt = rot.T
+    a = np.dot(rt, delta)
+    b = np.dot(rt, vel)
+    e_psi = heading - state[PSI]
+    vals = np.empty(N_TASK_OBS)
+    vals[0], vals[1], vals[2] = a[0], a[1], a[2]
+    vals[3], vals[4], vals[5] = b[0], b[1], b[2]
+    vals[6] = state[PHI]
+    vals[7] = state[THETA]
+    vals[8] = math.sin(e_psi)
+    vals[9] = math.cos(e_psi)
+    vals[10] = state[DPHI]
+    vals[11] = state[DTHETA]
+    vals[12] = state[DPSI]
+    vals[13] = state[Z]
+    for i in range(N_TASK_OBS):
+        v = vals[i]
+        if v < _TASK_LOW[i]:
+            v = _TASK_LOW[i]
+        elif v > _TASK_HIGH[i]:
+            v = _TASK_HIGH[i]
+        out[i] = v
+    for i in range(std.shape[0]):
+        v = std[i]
+        if v < 0.0:
+            v = 0.0
+        elif v > STD_HIGH:
+            v = STD_HIGH
+        out[N_TASK_OBS + i] = v
+
+
+@numba.njit(cache=True)
+def estimate_info_kernel(x_full, P_full, state):
+    """(estimate, its std, estimation error with the heading wrapped) as fresh arrays:
+    ``x[:12]``, ``sqrt(max(diag P[:12], 0))`` and ``x - state`` with
+    ``error[psi]`` wrapped into [-pi, pi) (``tasks.wrap_angle``'s arithmetic)."""
+    x = np.empty(N_STATE)
+    std = np.empty(N_STATE)
+    err = np.empty(N_STATE)
+    for i in range(N_STATE):
+        x[i] = x_full[i]
+        d = P_full[i, i]
+        std[i] = math.sqrt(0.0 if d < 0.0 else d)
+        err[i] = x[i] - state[i]
+    err[PSI] = (err[PSI] + math.pi) % (2.0 * math.pi) - math.pi
+    return x, std, err

@@ -72,6 +72,15 @@ class Task:
 
     @staticmethod
     def _action_cost(action: np.ndarray) -> float:
+        """0.02 mean(a^2). For a float64 vector of fewer than 8 entries NumPy's mean is a
+        sequential sum divided by the count, which plain float arithmetic reproduces bit
+        for bit (and faster)."""
+        if isinstance(action, np.ndarray) and action.dtype == np.float64 and action.size < 8:
+            total = 0.0
+            vals = action.tolist()
+            for v in vals:
+                total += v * v
+            return 0.02 * (total / len(vals))
         return 0.02 * float(np.mean(np.square(action)))
 
 
@@ -113,7 +122,8 @@ class StationKeeping(Task):
         return Reference(self.position, self.heading, True)
 
     def _errors(self, s):
-        d = float(np.linalg.norm(s[[X, Y, Z]] - self.position))
+        e = s[X:Z + 1:2] - self.position  # x, y, z
+        d = math.sqrt(e.dot(e))  # np.linalg.norm's arithmetic
         return d, wrap_angle(self.heading - s[PSI])
 
     def reward(self, s, action):
@@ -157,7 +167,7 @@ class DepthHeading(Task):
 
     def update(self, true_state):
         # The reference follows the vehicle horizontally: only depth and heading count.
-        self._xy = true_state[[X, Y]].copy()
+        self._xy = true_state[X:Y + 1:2].copy()
 
     def reference(self):
         return Reference(np.array([self._xy[0], self._xy[1], self.depth]), self.heading, False)
@@ -211,10 +221,11 @@ class Waypoint(Task):
         return s
 
     def _distance(self, s):
-        return float(np.linalg.norm(s[[X, Y, Z]] - self.waypoints[self.index]))
+        e = s[X:Z + 1:2] - self.waypoints[self.index]  # x, y, z
+        return math.sqrt(e.dot(e))  # np.linalg.norm's arithmetic
 
     def update(self, true_state):
-        self._pos = true_state[[X, Y, Z]].copy()
+        self._pos = true_state[X:Z + 1:2].copy()
         if self._last_distance is None:
             self._last_distance = self._distance(true_state)
 

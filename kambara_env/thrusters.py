@@ -137,12 +137,16 @@ class Thrusters:
         Raises ``ValueError`` on a wrong shape or non-finite entry (out-of-range finite
         entries are clipped and counted in :attr:`n_clipped`).
         """
-        cmd = check_command(command, "command")
-        self.n_clipped += thrust_target_kernel(
-            cmd, self.forward_max, self.reverse_max, self.deadband, self.scale, self.stuck,
-            self.stuck_value, self.target,
-        )
+        self.set_checked_command(check_command(command, "command"))
         return self.target
+
+    def set_checked_command(self, cmd: np.ndarray) -> int:
+        """:meth:`set_command` for a ``cmd`` already through :func:`check_command` (float64,
+        shape (5,), finite); returns how many of its entries were clipped."""
+        n = thrust_target_kernel(cmd, self.forward_max, self.reverse_max, self.deadband,
+                                 self.scale, self.stuck, self.stuck_value, self.target)
+        self.n_clipped += n
+        return n
 
     def decay(self, h: float) -> np.ndarray:
         """exp(-h / tau) per thruster, cached for the last h (the env's substep)."""
@@ -167,6 +171,8 @@ def check_command(command, name: str) -> np.ndarray:
     if arr.shape != (N_THRUST,):
         raise ValueError(f"{name} has shape {arr.shape}, expected ({N_THRUST},) "
                          f"(one entry per thruster {', '.join(THRUSTER_NAMES)})")
+    if math.isfinite(arr.dot(arr)):  # cheap: finite (an overflow to inf checks below)
+        return arr
     bad = np.flatnonzero(~np.isfinite(arr))
     if bad.size:
         entries = ", ".join(f"{THRUSTER_NAMES[i]}={float(arr[i])!r}" for i in bad)

@@ -1,0 +1,93 @@
+"""The compiled KambaraVectorEnv path equals N single envs (and the Python loop) bit for bit."""
+
+import numpy as np
+import pytest
+
+from kambara_env.env import KambaraEnv
+from kambara_env.vector_env import KambaraVectorEnv
+
+
+def _same_infos(ia, ib, k):
+    assert ia.keys() == ib.keys()
+    for key in ia:
+        if key == "counters":
+            assert ia[key].keys() == ib[key].keys()
+            for ck in ib[key]:
+                np.testing.assert_array_equal(ia[key][ck], ib[key][ck], err_msg=f"{k} {ck}")
+        else:
+            assert ia[key].dtype == ib[key].dtype, key
+            np.testing.assert_array_equal(ia[key], ib[key], err_msg=f"{k} {key}")
+
+
+@pytest.mark.parametrize("task, sensors, observation", [
+    ("StationKeeping", "thesis", "filtered"), ("DepthHeading", "thesis", "filtered"),
+    ("Waypoint", "thesis", "filtered"), ("StationKeeping", "ideal", "truth"),
+    ("DepthHeading", "ideal", "filtered_uncertainty"), ("Waypoint", "ideal", "filtered"),
+])
+def test_compiled_equals_python_loop_with_autoresets(task, sensors, observation):
+    kw = dict(task=task, sensors=sensors, observation=observation)
+    vec = KambaraVectorEnv(num_envs=3, max_episode_steps=70, **kw)
+    ref = KambaraVectorEnv(num_envs=3, max_episode_steps=70, compiled=False, **kw)
+    assert vec.compiled and not ref.compiled
+    oa, ia = vec.reset(seed=4)
+    ob, ib = ref.reset(seed=4)
+    np.testing.assert_array_equal(oa, ob)
+    rng = np.random.default_rng(1)
+    n_done = 0
+    for k in range(400):
+        a = rng.uniform(-1.2, 1.2, (3, 5)).astype(np.float32)
+        ra, rb = vec.step(a), ref.step(a)
+        for x, y in zip(ra[:4], rb[:4], strict=True):
+            np.testing.assert_array_equal(x, y, err_msg=f"step {k}")
+        _same_infos(ra[4], rb[4], k)
+        n_done += int(np.sum(ra[2] | ra[3]))
+        np.testing.assert_array_equal(vec.FX, np.stack([e.estimator.filter.x for e in ref.envs]))
+        np.testing.assert_array_equal(vec.FP, np.stack([e.estimator.filter.P for e in ref.envs]))
+    assert n_done >= 3  # autoresets happened
+
+
+def test_compiled_equals_single_envs_seeded():
+    n, steps = 4, 150
+    vec = KambaraVectorEnv(num_envs=n, task="StationKeeping", sensors="ideal")
+    assert vec.compiled
+    vec.reset(seed=7)
+    actions = np.random.default_rng(0).uniform(-1, 1, (steps, n, 5)).astype(np.float32)
+    rows = [vec.step(a) for a in actions]
+    for i in range(n):
+        env = KambaraEnv(task="StationKeeping", sensors="ideal")
+        env.reset(seed=7 + i)
+        for k, a in enumerate(actions):
+            obs, r, te, _, info = env.step(a[i])
+            np.testing.assert_array_equal(rows[k][0][i], obs)
+            assert rows[k][1][i] == r and rows[k][2][i] == te
+            np.testing.assert_array_equal(rows[k][4]["state"][i], info["state"])
+            np.testing.assert_array_equal(rows[k][4]["estimate"][i], info["estimate"])
+            if te:
+                break
+
+
+def test_fallback_where_the_compiled_path_does_not_apply():
+    assert not KambaraVectorEnv(num_envs=2, estimator="ekf").compiled
+    assert not KambaraVectorEnv(num_envs=2, observation="sensors").compiled
+    with pytest.raises(ValueError, match="compiled vector path does not apply"):
+        KambaraVectorEnv(num_envs=2, estimator="ukf", compiled=True)
+
+
+def test_poisoned_covariance_resets_like_the_single_env():
+    # the fusion's fast pass must hand a non-PSD covariance with positive diagonals to
+    # the checked path (same reset, same step number)
+    def poison(f):
+        f.P[0, 1] = f.P[1, 0] = 10.0 * np.sqrt(f.P[0, 0] * f.P[1, 1])
+
+    results = []
+    for compiled in (True, False):
+        env = KambaraEnv()
+        env.estimator.use_compiled = compiled
+        env.reset(seed=3)
+        for k in range(40):
+            if k == 20:
+                poison(env.estimator.filter)
+            env.step(np.zeros(5, np.float32))
+        results.append((env.estimator.filter.x.copy(), list(env.estimator.filter.resets)))
+    np.testing.assert_allclose(results[0][0], results[1][0], atol=1e-10)
+    assert results[0][1] == results[1][1] and len(results[0][1]) == 1

@@ -145,13 +145,13 @@ def kf_health(x, P, work):
 
 
 @numba.njit(cache=True, fastmath=_FM, error_model="numpy")
-def kf_predict(x, P, F, B, u, GQGt, work):
-    """Time update in place; see the module docstring for shapes."""
+def _state_predict(x, F, B, u, work):
+    """x <- F x + B u in place (through work[0, 0]); False if u is not finite."""
     n = x.shape[0]
     m = u.shape[0]
     for j in range(m):
         if not math.isfinite(u[j]):
-            return STATUS_U_NONFINITE
+            return False
     xn = work[0, 0]
     for i in range(n):
         s = 0.0
@@ -162,6 +162,15 @@ def kf_predict(x, P, F, B, u, GQGt, work):
         xn[i] = s
     for i in range(n):
         x[i] = xn[i]
+    return True
+
+
+@numba.njit(cache=True, fastmath=_FM, error_model="numpy")
+def kf_predict(x, P, F, B, u, GQGt, work):
+    """Time update in place; see the module docstring for shapes."""
+    n = x.shape[0]
+    if not _state_predict(x, F, B, u, work):
+        return STATUS_U_NONFINITE
     # W = F P   (i-k-j loop order: inner loop contiguous)
     W = work[1]
     for i in range(n):
@@ -217,20 +226,8 @@ def kf_predict_block2(x, P, F, B, u, GQGt, work, blk):
     ``O(n^3)``. The operations, and their order, are those of :func:`kf_predict`'s
     sparse branch, so ``x`` and ``P`` come out bit for bit the same."""
     n = x.shape[0]
-    m = u.shape[0]
-    for j in range(m):
-        if not math.isfinite(u[j]):
-            return STATUS_U_NONFINITE
-    xn = work[0, 0]
-    for i in range(n):
-        s = 0.0
-        for k in range(n):
-            s += F[i, k] * x[k]
-        for j in range(m):
-            s += B[i, j] * u[j]
-        xn[i] = s
-    for i in range(n):
-        x[i] = xn[i]
+    if not _state_predict(x, F, B, u, work):
+        return STATUS_U_NONFINITE
     W = work[1]
     for i in range(n):
         a, b = blk[i, 0], blk[i, 1]

@@ -6,7 +6,7 @@ what :meth:`KambaraEnv.step <kambara_env.env.KambaraEnv.step>` runs: the thruste
 and lag kernels (plant and filter), :func:`~kambara_env.dynamics.integrate_nodes_kernel`,
 the sensor suite's :func:`~kambara_env.sensors._kernels.suite_kernel` on the vehicle's
 packed buffers and random-number rows, the ``kf`` fusion
-:func:`~kambara_env.fusion.fuse_kernel` on its packed tables, then the task
+:func:`~kambara_env.fusion_kernels.fuse_kernel` on its packed tables, then the task
 (update, reward, success; :data:`TASK_SK`, :data:`TASK_DH`, :data:`TASK_WP`), the
 termination test, the task observation and the estimate info, with the arithmetic of
 :mod:`kambara_env.tasks` and :mod:`kambara_env.observation`. The random-number rows are
@@ -22,7 +22,7 @@ import numba
 import numpy as np
 
 from kambara_env.dynamics import integrate_nodes_kernel
-from kambara_env.fusion import fuse_kernel
+from kambara_env.fusion_kernels import fuse_kernel
 from kambara_env.observation import task_observation_kernel
 from kambara_env.sensors._kernels import suite_kernel
 from kambara_env.thrusters import thrust_lag_kernel, thrust_target_kernel

@@ -113,12 +113,12 @@ def main():
     print(f"  step (records)         : {t_rec * us:8.2f} us/step  "
           f"{per_step / t_rec / 1e6:7.2f} M samples/s")
     print(f"dynamics per step ({K} RK4 substeps):")
-    print(f"  rk4_kernel             : {t_dyn * us:8.2f} us/step")
-    print(f"  rk4_kernel + node derivs: {t_dyn_nodes * us:7.2f} us/step")
+    print(f"  rk4_kernel, {K} calls  : {t_dyn * us:8.2f} us/step")
+    print(f"  integrate_nodes_kernel : {t_dyn_nodes * us:8.2f} us/step (RK4 + node derivs, 1 call)")
     print(f"  plain-Python RK4       : {t_py * us:8.2f} us/step")
     print("ratios:")
     print(f"  step_arrays / rk4_kernel        : {t_arr / t_dyn:6.2f}")
-    print(f"  step_arrays / (rk4 + node derivs): {t_arr / t_dyn_nodes:6.2f}")
+    print(f"  step_arrays / integrate_nodes_kernel  : {t_arr / t_dyn_nodes:6.2f}")
     print(f"  step (records) / step_arrays    : {t_rec / t_arr:6.2f}")
     print(f"  plain-Python RK4 / rk4_kernel   : {t_py / t_dyn:6.2f}")
 

@@ -100,6 +100,18 @@ class FilterBookkeeping:
     x: np.ndarray
     P: np.ndarray
 
+    def _init_model(self, f, h, Q, R, x0, P0) -> int:
+        """Validate and store the user model of the nonlinear filters; returns n."""
+        from ._validation import as_covariance, as_vector
+
+        self.x = as_vector("x0", x0).copy()
+        n = self.n = self.x.shape[0]
+        self.P = as_covariance("P0", P0, n, "the length of x0").copy()
+        self.Q = as_covariance("Q", Q, n, "the length of x0")
+        self.R = as_covariance("R", R)
+        self.f, self.h = f, h
+        return n
+
     def _init_bookkeeping(self, P0_reset, gate_probability, on_divergence, n):
         from ._validation import as_covariance
 

@@ -123,12 +123,7 @@ class UnscentedKalmanFilter(FilterBookkeeping):
         P0_reset=None,
         on_divergence: str = "reset",
     ):
-        self.x = as_vector("x0", x0).copy()
-        n = self.n = self.x.shape[0]
-        self.P = as_covariance("P0", P0, n, "the length of x0").copy()
-        self.Q = as_covariance("Q", Q, n, "the length of x0")
-        self.R = as_covariance("R", R)
-        self.f, self.h = f, h
+        n = self._init_model(f, h, Q, R, x0, P0)
         self.Wm, self.Wc, self.lam = merwe_weights(n, alpha, beta, kappa)
         self.residual_x = residual_x or _sub
         self.residual_z = residual_z or _sub

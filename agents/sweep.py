@@ -23,7 +23,10 @@ _SPIKE = {"depth": {"spike_magnitude": 0.5}, "accelerometer": {"spike_magnitude"
 
 
 def _noise(level):
-    return {"randomize": {"noise_scale": [level, level]}}
+    # The filter is told: its R scales with the plant's noise, so the curve shows what
+    # noisier sensors cost a well-tuned filter (the mismatch factor covers mistuning).
+    return {"randomize": {"noise_scale": [level, level]},
+            "estimator_mismatch": {"noise_scale": level}}
 
 
 def _dropout(level):
@@ -54,7 +57,8 @@ def _mismatch(level):
 
 FACTORS = {
     # name: (env kwargs of a level, default levels, what the level means)
-    "noise_scale": (_noise, [0.5, 1.0, 2.0, 4.0, 8.0], "x every sensor's noise std"),
+    "noise_scale": (_noise, [0.5, 1.0, 2.0, 4.0, 8.0],
+                    "x every sensor's noise std (and the filter's R)"),
     "dropout": (_dropout, [0.0, 0.1, 0.3, 0.5], "probability a sample is lost"),
     "spike": (_spike, [0.0, 0.01, 0.05, 0.1], "outlier probability per sample"),
     "hard_iron": (_hard_iron, [0.0, 1.0, 2.0, 4.0],

@@ -191,3 +191,14 @@ def test_every_sweep_factor_builds_a_working_env():
             for _ in range(5):
                 obs, *_ = env.step(np.zeros(5))
             assert np.all(np.isfinite(obs)), (name, level)
+
+
+def test_noise_factor_scales_the_plant_and_the_filter_alike():
+    from agents.sweep import FACTORS
+
+    fn = FACTORS["noise_scale"][0]
+    nominal = gym.make(ENV, **fn(1.0)).unwrapped
+    noisy = gym.make(ENV, **fn(4.0)).unwrapped
+    noisy.reset(seed=0)
+    assert noisy.suite.noise_scale == 4.0 * nominal.suite.noise_scale
+    np.testing.assert_allclose(noisy.estimator._R[0], 16.0 * nominal.estimator._R[0])

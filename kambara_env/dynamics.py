@@ -140,21 +140,31 @@ def check_thrust(thrust) -> np.ndarray:
     return _as_vector(thrust, N_THRUST, "thrust")
 
 
+@numba.njit(cache=True)
+def rotation_kernel(phi, theta, psi, rot):
+    """Body-to-ground R = Rz(psi) Ry(theta) Rx(phi) into ``rot`` (3, 3)."""
+    sphi, cphi = math.sin(phi), math.cos(phi)
+    sth, cth = math.sin(theta), math.cos(theta)
+    spsi, cpsi = math.sin(psi), math.cos(psi)
+    rot[0, 0] = cth * cpsi
+    rot[0, 1] = sth * sphi * cpsi - cphi * spsi
+    rot[0, 2] = sphi * spsi + sth * cphi * cpsi
+    rot[1, 0] = cth * spsi
+    rot[1, 1] = cphi * cpsi + sth * sphi * spsi
+    rot[1, 2] = sth * cphi * spsi - sphi * cpsi
+    rot[2, 0] = -sth
+    rot[2, 1] = cth * sphi
+    rot[2, 2] = cth * cphi
+
+
 def rotation_matrix(phi: float, theta: float, psi: float) -> np.ndarray:
     """Body-to-ground rotation R = Rz(psi) Ry(theta) Rx(phi) (thesis section 2.1.2).
 
     Column j is body axis j expressed in the ground frame; v_ground = R @ v_body.
     """
-    sphi, cphi = math.sin(phi), math.cos(phi)
-    sth, cth = math.sin(theta), math.cos(theta)
-    spsi, cpsi = math.sin(psi), math.cos(psi)
-    return np.array(
-        [
-            [cth * cpsi, sth * sphi * cpsi - cphi * spsi, sphi * spsi + sth * cphi * cpsi],
-            [cth * spsi, cphi * cpsi + sth * sphi * spsi, sth * cphi * spsi - sphi * cpsi],
-            [-sth, cth * sphi, cth * cphi],
-        ]
-    )
+    rot = np.empty((3, 3))
+    rotation_kernel(float(phi), float(theta), float(psi), rot)
+    return rot
 
 
 def ground_frame_derivative(state, thrust, params: VehicleParams) -> np.ndarray:

@@ -37,6 +37,7 @@ from kambara_env.dynamics import (
     STATE_NAMES,
     THETA,
     Z,
+    rotation_kernel,
 )
 from kambara_env.tasks import Reference
 
@@ -78,23 +79,6 @@ def task_observation(state: np.ndarray, ref: Reference, std: np.ndarray | None =
 
 
 _NO_STD = np.zeros(0)
-
-
-@numba.njit(cache=True)
-def rotation_kernel(phi, theta, psi, rot):
-    """:func:`kambara_env.dynamics.rotation_matrix` into ``rot`` (3, 3), same arithmetic."""
-    sphi, cphi = math.sin(phi), math.cos(phi)
-    sth, cth = math.sin(theta), math.cos(theta)
-    spsi, cpsi = math.sin(psi), math.cos(psi)
-    rot[0, 0] = cth * cpsi
-    rot[0, 1] = sth * sphi * cpsi - cphi * spsi
-    rot[0, 2] = sphi * spsi + sth * cphi * cpsi
-    rot[1, 0] = cth * spsi
-    rot[1, 1] = cphi * cpsi + sth * sphi * spsi
-    rot[1, 2] = sth * cphi * spsi - sphi * cpsi
-    rot[2, 0] = -sth
-    rot[2, 1] = cth * sphi
-    rot[2, 2] = cth * cphi
 
 
 @numba.njit(cache=True)

@@ -56,6 +56,7 @@ import numpy as np
 
 from estimators import kernels as _k
 from estimators._common import ResetEvent, gate_threshold
+from kambara_env import _packing as packing
 from kambara_env.dynamics import DDX_ROWS, N_STATE, N_THRUST
 from kambara_env.fusion_kernels import (  # noqa: F401  (re-exported)
     _K_TOL,
@@ -203,18 +204,11 @@ class CompiledFusion:
     def _alloc(self, est, cap: int) -> None:
         """(Re)allocate the packed buffers with room for ``cap`` reset events per step."""
         shapes = field_shapes(self.n, self._n_sensors, self.K + 1, cap)
-        sizes = {k: int(np.prod(v)) for k, v in shapes.items()}
-        f_off = np.cumsum([0] + [sizes[k] for k in F_FIELDS])
-        i_off = N_HEAD + np.cumsum([0] + [sizes[k] for k in I_FIELDS])
-        F = np.zeros(int(f_off[-1]))
-        I = np.zeros(int(i_off[-1]), np.int64)
+        f_off, i_off, f_len, i_len = packing.layout(shapes, F_FIELDS, I_FIELDS, N_HEAD)
+        F, I = np.zeros(f_len), np.zeros(i_len, np.int64)
         I[0], I[1], I[2], I[3] = self.n, self._n_sensors, self.K + 1, cap
-        I[8:N_HEAD] = np.concatenate([f_off[:-1], i_off[:-1]])
-        views = {}
-        for name, off in zip(F_FIELDS, f_off[:-1], strict=True):
-            views[name] = F[off:off + sizes[name]].reshape(shapes[name])
-        for name, off in zip(I_FIELDS, i_off[:-1], strict=True):
-            views[name] = I[off:off + sizes[name]].reshape(shapes[name])
+        I[8:N_HEAD] = np.concatenate([f_off, i_off])
+        views = packing.views(F, I, shapes, F_FIELDS, I_FIELDS, I[8:N_HEAD])
         if self._cap:  # keep the constant part (and the filter flags of the header)
             I[4:8] = self._I[4:8]
             for name, view in self._views.items():
@@ -281,16 +275,14 @@ class CompiledFusion:
 
     def __setstate__(self, state):
         self.__dict__.update(state)
+        self.use_buffers(self._F, self._I)
+
+    def use_buffers(self, F: np.ndarray, I: np.ndarray) -> None:
+        """Keep the packed tables and state in ``F``/``I`` (same layout and contents):
+        the vector env points each vehicle's fusion at a row of its stacked buffers."""
         shapes = field_shapes(self.n, self._n_sensors, self.K + 1, self._cap)
-        sizes = {k: int(np.prod(v)) for k, v in shapes.items()}
-        offs = self._I[8:N_HEAD]
-        views = {}
-        for j, name in enumerate(F_FIELDS):
-            views[name] = self._F[offs[j]:offs[j] + sizes[name]].reshape(shapes[name])
-        for j, name in enumerate(I_FIELDS):
-            o = offs[len(F_FIELDS) + j]
-            views[name] = self._I[o:o + sizes[name]].reshape(shapes[name])
-        self._views = views
+        self._views = packing.views(F, I, shapes, F_FIELDS, I_FIELDS, I[8:N_HEAD])
+        self._F, self._I = F, I
         self._x_initial = None  # re-bind on the next step (the filter was copied too)
 
 

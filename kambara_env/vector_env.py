@@ -68,7 +68,6 @@ from kambara_env.fusion import (
 )
 from kambara_env.fusion import F_FIELDS as _FU_F
 from kambara_env.fusion import I_FIELDS as _FU_I
-from kambara_env.fusion import field_shapes as _fu_shapes
 from kambara_env.sensors import _kernels as SK
 
 _OBS_KIND = {"truth": VK.OBS_TRUTH, "filtered": VK.OBS_FILTERED,
@@ -222,15 +221,12 @@ class KambaraVectorEnv(VectorEnv):
         env._filter_thrust = self.TF[i:i + 1]
         env._nodes, env._derivs, env._work = self.NODES[i], self.DERIVS[i], self.WORK[i]
         su = env.suite
-        su._F, su._I = _rebind(su, self.SF[i], self.SI[i], SK.F_FIELDS, SK.I_FIELDS,
-                               SK.field_shapes(len(su.sensors), int(su._I[1])), su._I[2:])
+        su.use_buffers(self.SF[i], self.SI[i])
         su._normals, su._unif = self.NORM[i], self.UNIF[i]
         su._pos[:] = (self._len_n, self._len_u)
         su.out_sensor, su.out_t = self.OS[i], self.OT[i]
         su.out_value, su.out_valid = self.OV[i], self.OK[i]
-        shapes = _fu_shapes(fusion.n, fusion._n_sensors, fusion.K + 1, fusion._cap)
-        fusion._F, fusion._I = self.FF[i], self.FI[i]
-        fusion._views = _views(self.FF[i], self.FI[i], shapes, fusion._I[8:])
+        fusion.use_buffers(self.FF[i], self.FI[i])
         fusion._x_initial = None
 
     def _load(self, i: int) -> None:
@@ -488,28 +484,3 @@ class KambaraVectorEnv(VectorEnv):
         for env in self.envs:
             env.close()
 
-
-def _views(F, I, shapes, offs):
-    """The named views of packed buffers ``F``/``I`` (fusion layout) at offsets ``offs``."""
-    views = {}
-    for j, name in enumerate(_FU_F):
-        size = int(np.prod(shapes[name]))
-        views[name] = F[offs[j]:offs[j] + size].reshape(shapes[name])
-    for j, name in enumerate(_FU_I):
-        o = offs[len(_FU_F) + j]
-        size = int(np.prod(shapes[name]))
-        views[name] = I[o:o + size].reshape(shapes[name])
-    return views
-
-
-def _rebind(suite, F, I, f_fields, i_fields, shapes, offs):
-    """Point the suite's field attributes (``suite._<name>``) at rows ``F``/``I``."""
-    offs = np.asarray(offs).copy()
-    for j, name in enumerate(f_fields):
-        size = int(np.prod(shapes[name]))
-        setattr(suite, "_" + name, F[offs[j]:offs[j] + size].reshape(shapes[name]))
-    for j, name in enumerate(i_fields):
-        o = offs[len(f_fields) + j]
-        size = int(np.prod(shapes[name]))
-        setattr(suite, "_" + name, I[o:o + size].reshape(shapes[name]))
-    return F, I

@@ -34,6 +34,7 @@ from typing import Any
 
 import numpy as np
 
+from kambara_env import _packing as packing
 from kambara_env._config import load_yaml_mapping
 from kambara_env.params import VehicleParams
 from kambara_env.sensors import _kernels as K
@@ -142,21 +143,13 @@ class SensorSuite:
         self._pend_cap = cap = max([int(math.ceil(s.latency_s * s.rate_hz)) + 64
                                     for s in sensors] + [1])
         # one float64 and one int64 buffer; the attributes below are views into them
-        shapes = K.field_shapes(n, cap)
-        sizes = {k: int(np.prod(v)) for k, v in shapes.items()}
-        f_off = np.cumsum([0] + [sizes[k] for k in K.F_FIELDS])
         i_head = 2 + len(K.F_FIELDS) + len(K.I_FIELDS)
-        i_off = i_head + np.cumsum([0] + [sizes[k] for k in K.I_FIELDS])
-        self._F = np.zeros(int(f_off[-1]))
-        self._I = np.zeros(int(i_off[-1]), np.int64)
-        self._I[0], self._I[1] = n, cap
-        self._I[2:i_head] = np.concatenate([f_off[:-1], i_off[:-1]])
-        for name, off in zip(K.F_FIELDS, f_off[:-1], strict=True):
-            view = self._F[off:off + sizes[name]].reshape(shapes[name])
-            setattr(self, "_" + name, view)
-        for name, off in zip(K.I_FIELDS, i_off[:-1], strict=True):
-            view = self._I[off:off + sizes[name]].reshape(shapes[name])
-            setattr(self, "_" + name, view)
+        f_off, i_off, f_len, i_len = packing.layout(K.field_shapes(n, cap), K.F_FIELDS,
+                                                    K.I_FIELDS, i_head)
+        F, I = np.zeros(f_len), np.zeros(i_len, np.int64)
+        I[0], I[1] = n, cap
+        I[2:i_head] = np.concatenate([f_off, i_off])
+        self.use_buffers(F, I)
         for i, s in enumerate(sensors):
             self._typ[i], self._dims[i] = s.CODE, s.dim
             self._lvl[i], self._comp[i], self._sp[i] = s.lvl, s.comp, s.sp
@@ -169,6 +162,15 @@ class SensorSuite:
         self._normals = np.zeros(0)
         self._unif = np.zeros(0)
         self.reset()
+
+    def use_buffers(self, F: np.ndarray, I: np.ndarray) -> None:
+        """Keep the kernel state in ``F``/``I`` (same layout and contents as this suite's
+        own): the vector env points each suite at a row of its stacked buffers."""
+        n, cap = int(I[0]), int(I[1])
+        fields = packing.views(F, I, K.field_shapes(n, cap), K.F_FIELDS, K.I_FIELDS, I[2:])
+        for name, view in fields.items():
+            setattr(self, "_" + name, view)
+        self._F, self._I = F, I
 
     # ---- construction -------------------------------------------------------------
     @classmethod

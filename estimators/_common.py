@@ -146,6 +146,23 @@ class FilterBookkeeping:
     def _remember_good(self) -> None:
         np.copyto(self._x_good, self.x)
 
+    def _gain_or_gate(self, S: np.ndarray, y: np.ndarray, cross: np.ndarray, l: int):
+        """Kalman gain ``K = cross S^-1`` (``cross`` = P H' or the UKF's Pxz), or None when
+        the update must not be applied: S not positive definite (handled as a divergence)
+        or NIS above the gate (counted in ``n_gated``). Sets ``nis`` and ``K``."""
+        try:
+            L = np.linalg.cholesky(S)
+        except np.linalg.LinAlgError:
+            self._diverged("update", "innovation covariance S is not positive definite", S, "S")
+            return None
+        w = np.linalg.solve(L, y)
+        self.nis = float(w @ w)
+        if self.nis > self._gate(l):
+            self.n_gated += 1
+            return None
+        self.K = np.linalg.solve(L.T, np.linalg.solve(L, cross.T)).T
+        return self.K
+
     def _diverged(self, step: str, reason: str, not_pd_matrix=None, matrix_name="P") -> None:
         """Handle a divergence: raise, or reset around the last good estimate."""
         name = type(self).__name__

@@ -209,18 +209,9 @@ class ExtendedKalmanFilter(FilterBookkeeping):
         S = 0.5 * (S + S.T)
         self.y, self.S = y, S
         self.n_steps += 1
-        try:
-            L = np.linalg.cholesky(S)
-        except np.linalg.LinAlgError:
-            self._diverged("update", "innovation covariance S is not positive definite", S, "S")
+        K = self._gain_or_gate(S, y, PHt, l)
+        if K is None:
             return False
-        w = np.linalg.solve(L, y)
-        self.nis = float(w @ w)
-        if self.nis > self._gate(l):
-            self.n_gated += 1
-            return False
-        K = np.linalg.solve(L.T, np.linalg.solve(L, PHt.T)).T
-        self.K = K
         xn = self.x + K @ y
         IKH = np.eye(self.n) - K @ H
         if self.joseph:

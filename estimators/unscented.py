@@ -201,20 +201,9 @@ class UnscentedKalmanFilter(FilterBookkeeping):
         y = np.asarray(rz(z, zm), dtype=float).reshape(-1)
         self.y, self.S = y, S
         self.n_steps += 1
-        try:
-            L = np.linalg.cholesky(S)
-        except np.linalg.LinAlgError:
-            if self.on_divergence == "raise":
-                raise CovarianceNotPositiveDefinite(type(self).__name__, "update", "S", S) from None
-            self._diverged("update", "innovation covariance S is not positive definite")
+        K = self._gain_or_gate(S, y, Pxz, l)
+        if K is None:
             return False
-        w = np.linalg.solve(L, y)
-        self.nis = float(w @ w)
-        if self.nis > self._gate(l):
-            self.n_gated += 1
-            return False
-        K = np.linalg.solve(L.T, np.linalg.solve(L, Pxz.T)).T
-        self.K = K
         P = self.P - K @ S @ K.T
         return self._commit("update", self.x + K @ y, 0.5 * (P + P.T))
 

@@ -19,9 +19,11 @@ Three kinds, all on the ground-frame state of :mod:`kambara_env.dynamics`:
     covariance sequence (given the sensor schedule).
 ``ekf``, ``ukf``
     The estimators library's EKF/UKF on the nonlinear model: the transition is RK4 of
-    :func:`~kambara_env.dynamics.rk4_kernel` over one substep, and each sensor's own
+    :func:`~kambara_env.dynamics.rk4_kernel` over the interval, and each sensor's own
     ``h(state, thrust)`` (the definition that generates its data) with angle residuals
     wrapped.
+
+All three append a bias state for every drifting sensor output (``_bias_layout``).
 
 Process noise: white acceleration noise of spectral density ``q`` on each degree of
 freedom, discretised exactly for a double integrator, Q = q [[h^3/3, h^2/2], [h^2/2, h]].
@@ -132,20 +134,21 @@ class StateEstimator:
 
     # ---- set-up --------------------------------------------------------------------
     def _bias_layout(self) -> None:
-        """The ``kf`` kind estimates every drifting sensor output as an extra state.
+        """Every kind estimates every drifting sensor output as an extra state.
 
         A drift the filter ignores makes it overconfident where it hurts most: an
         accelerometer bias walk of 1e-3 m/s^2/sqrt(s) is, through the friction term,
         a velocity error of M b / mu, several times the filter's own velocity sigma after
         a minute. Each output with ``bias_walk > 0`` gets a state b (random walk, or
-        Gauss-Markov with ``bias_tau_s``); the sample reads h(x) + b (body-frame vectors
-        enter as R_hat b after compensation).
+        Gauss-Markov with ``bias_tau_s``); the sample reads h(x) + b: in the sensor's own
+        frame for ``ekf``/``ukf``, as R_hat b after the ``kf``'s attitude compensation for
+        body-frame vectors. :attr:`x`, :attr:`P` and :attr:`std` are the 12 vehicle states.
         """
         self.bias_states: list[np.ndarray] = []
         self._bias_walk, self._bias_tau = [], []
         n = N_STATE
         for sensor in self.suite.sensors:
-            channels = np.flatnonzero(sensor.bias_walk > 0) if self.kind == "kf" else []
+            channels = np.flatnonzero(sensor.bias_walk > 0)
             self.bias_states.append(np.arange(n, n + len(channels)))
             self._bias_walk.extend(sensor.bias_walk[channels])
             self._bias_tau.extend([sensor.bias_tau_s or math.inf] * len(channels))
@@ -153,8 +156,8 @@ class StateEstimator:
         self.n = n
         self._bias_walk = np.asarray(self._bias_walk)
         self._bias_tau = np.asarray(self._bias_tau)
-        self._bias_channels = [np.flatnonzero(s.bias_walk > 0) if self.kind == "kf" else
-                               np.zeros(0, int) for s in self.suite.sensors]
+        self._bias_channels = [np.flatnonzero(s.bias_walk > 0) for s in self.suite.sensors]
+        self._bias_decay = np.ones(n - N_STATE)
         self._aug_cache: dict[float, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
 
     def _augmented_interval(self, h: float):
@@ -180,41 +183,58 @@ class StateEstimator:
         return hit
 
     def _transition(self, x, u):
+        """EKF/UKF transition: RK4 of the vehicle over the interval; bias states decay
+        (Gauss-Markov) or stay (random walk)."""
         s = np.array(x, dtype=np.float64)
-        rk4_kernel(s, np.asarray(u, dtype=np.float64), self._c, self._h, self._work)
+        rk4_kernel(s[:N_STATE], np.asarray(u, dtype=np.float64), self._c, self._h, self._work)
+        s[N_STATE:] *= self._bias_decay
         return s
 
     def _transition_jacobian(self, x, u):
-        a, _ = linearize(self.params, x, u)
+        a, _ = linearize(self.params, x[:N_STATE], u)
         ah = a * self._h
-        return np.eye(N_STATE) + ah + 0.5 * ah @ ah
+        jac = np.diag(np.concatenate([np.ones(N_STATE), self._bias_decay]))
+        jac[:N_STATE, :N_STATE] = np.eye(N_STATE) + ah + 0.5 * ah @ ah
+        return jac
+
+    def _measurement(self, x, u, sensor, index):
+        """A sensor's h on the vehicle states plus its bias states (sensor frame)."""
+        z = sensor.h(x[:N_STATE], u)
+        z[self._bias_channels[index]] += x[self.bias_states[index]]
+        return z
+
+    def _measurement_jacobian(self, x, u, sensor, index):
+        H = np.zeros((sensor.dim, self.n))
+        H[:, :N_STATE] = sensor.jacobian(x[:N_STATE], u)
+        H[self._bias_channels[index], self.bias_states[index]] = 1.0
+        return H
 
     def reset(self, x0, P0=None) -> None:
         """Start from ``x0`` with covariance ``P0`` (default ``diag(initial_std^2)``)."""
         x0 = np.asarray(x0, dtype=np.float64)
         P0 = self.P0 if P0 is None else np.asarray(P0, dtype=np.float64)
         gate = self.settings.gate_probability
-        F, _, Q = self._model.interval(0.05)  # placeholders: predict() sets them per interval
+        # Drift starts at zero with the plant, so the bias states start (nearly) known.
+        n = self.n
+        xa = np.zeros(n)
+        xa[:N_STATE] = x0
+        Pa, Pr = np.eye(n) * 1e-12, np.eye(n) * 1e-12
+        Pa[:N_STATE, :N_STATE], Pr[:N_STATE, :N_STATE] = P0, self.P0
+        # placeholders: predict() sets F, B and Q for each interval
+        Fa, _, Qa = self._augmented_interval(0.05)
         if self.kind == "kf":
-            # Drift starts at zero with the plant, so the bias states start (nearly) known.
-            n = self.n
-            xa = np.zeros(n)
-            xa[:N_STATE] = x0
-            Pa, Pr = np.eye(n) * 1e-12, np.eye(n) * 1e-12
-            Pa[:N_STATE, :N_STATE], Pr[:N_STATE, :N_STATE] = P0, self.P0
-            Fa, _, Qa = self._augmented_interval(0.05)
             self.filter = KalmanFilter(Fa, np.zeros((n, N_THRUST)), np.zeros((1, n)),
                                        Qa, np.eye(1), xa, Pa, gate_probability=gate,
                                        P0_reset=Pr)
         elif self.kind == "ekf":
             self.filter = ExtendedKalmanFilter(
-                self._transition, _no_default_measurement, Q, np.eye(1), x0, P0,
-                F_jac=self._transition_jacobian, gate_probability=gate, P0_reset=self.P0)
+                self._transition, _no_default_measurement, Qa, np.eye(1), xa, Pa,
+                F_jac=self._transition_jacobian, gate_probability=gate, P0_reset=Pr)
         else:
             self.filter = UnscentedKalmanFilter(
-                self._transition, _no_default_measurement, Q, np.eye(1), x0, P0,
+                self._transition, _no_default_measurement, Qa, np.eye(1), xa, Pa,
                 alpha=0.3, residual_x=wrap_angles([PSI]), mean_x=circular_mean([PSI]),
-                gate_probability=gate, P0_reset=self.P0)
+                gate_probability=gate, P0_reset=Pr)
         self.nis_sum = 0.0
         self.nis_dof = 0
         self.n_updates = 0
@@ -251,8 +271,10 @@ class StateEstimator:
             f.GQGt = Q
             np.copyto(f.B, gamma @ self._model.rotate_input(rotation_matrix(x[6], x[8], x[10])))
         else:
+            F, _, Q = self._augmented_interval(h)
             self._h = h
-            f.Q = self._model.interval(h)[2]
+            self._bias_decay = np.diag(F)[N_STATE:]
+            f.Q = Q
         f.predict(thrust)
         f.x[PSI] = wrap_to_pi(f.x[PSI])
 
@@ -264,9 +286,9 @@ class StateEstimator:
             ok = self._kf_update(index, sensor, z, R, thrust)
         else:
             ok = self.filter.update(
-                z, thrust, h=lambda x, u, s=sensor: s.h(x, u),
-                **({"H_jac": lambda x, u, s=sensor: s.jacobian(x, u)} if self.kind == "ekf"
-                   else {}),
+                z, thrust, h=lambda x, u: self._measurement(x, u, sensor, index),
+                **({"H_jac": lambda x, u: self._measurement_jacobian(x, u, sensor, index)}
+                   if self.kind == "ekf" else {}),
                 R=R, **({"residual": self._residuals[index]} if self.kind == "ekf"
                         else {"residual_z": self._residuals[index],
                               "mean_z": self._means[index]}))

@@ -214,3 +214,21 @@ def test_mismatch_and_randomisation_reach_the_filter_and_the_plant():
     heavy = VehicleParams(m_bottom=100, m_top=50, m_motor=14)  # the same mass, doubled
     np.testing.assert_allclose(state[:6], rk4_step(s0, np.zeros(5), heavy, 0.05, 2)[:6],
                                atol=1e-12)
+
+
+@pytest.mark.parametrize("kind,steps", [("ekf", 400), ("ukf", 150)])
+def test_nonlinear_filters_are_consistent_on_the_thesis_suite(kind, steps):
+    # The EKF/UKF carry the same bias states as the KF; without them the accelerometer's
+    # bias walk made the EKF's NEES per dof about 2.6 in a 30 s episode.
+    env = KambaraEnv(task="DepthHeading", sensors="thesis", observation="truth", estimator=kind)
+    _, info = env.reset(seed=11, options={"target": [1.5, 1.0]})
+    assert env.estimator.n > 12  # bias states appended
+    rng = np.random.default_rng(1)
+    inside, nis, dof = [], 0.0, 0
+    for _ in range(steps):
+        action = hold_depth_action(info["state"]) + rng.uniform(-0.2, 0.2, 5)
+        _, _, _, _, info = env.step(action)
+        inside.append(np.abs(info["estimation_error"]) < 3 * info["estimate_std"])
+        nis, dof = nis + info["nis"], dof + info["nis_dof"]
+    assert np.all(np.mean(inside, axis=0) >= 0.95)
+    assert 0.85 < nis / dof < 1.15

@@ -260,3 +260,32 @@ def test_observes_and_angle_components():
     assert suite["compass"].observes == ("phi", "theta", "psi")
     assert suite["compass"].angle_components == (0, 1, 2)
     assert suite["accelerometer"].angle_components == ()
+
+
+def test_motionpak_gyro_bandwidth_is_a_first_order_low_pass():
+    # A rate step seen through the gyro's low-pass (60 Hz, sampled at 100 Hz): sample k
+    # after the step reads w (1 - (1 - a)^k), a = 1 - exp(-2 pi f / rate), to within half
+    # an LSB of the 12-bit A/D over +-50 deg/s.
+    quiet = {"gyro_noise_std_deg_s": 0.0, "gyro_bias_walk_deg_s": 0.0,
+             "accel_noise_std": 0.0, "accel_bias_walk": 0.0}
+    suite = SensorSuite({"sensors": {"mp": {"type": "motionpak", "rate_hz": 100, **quiet}}},
+                        source="test.yaml")
+    rng = np.random.default_rng(0)
+    suite.reset()
+    rest = np.zeros(12)
+    rest[Z] = 1.0
+    suite.step(0.0, 0.05, *const_nodes(rest), np.zeros(5), rng)
+    turning = rest.copy()
+    omega = math.radians(20.0)
+    turning[DPSI] = omega
+    # a constant yaw rate with zero yaw acceleration: the derivative is given explicitly
+    deriv = np.zeros(12)
+    deriv[PSI] = omega
+    out = suite.step(0.05, 0.05, *const_nodes(turning, deriv), np.zeros(5), rng)
+    a = 1.0 - math.exp(-2.0 * math.pi * 60.0 / 100.0)
+    lsb = math.radians(100.0) / 4096
+    expected = [omega * (1.0 - (1.0 - a) ** k) for k in range(1, 6)]
+    got = [o.value[2] for o in out]
+    assert len(got) == 5
+    np.testing.assert_allclose(got, expected, atol=lsb / 2 + 1e-12)
+    assert omega - got[0] > 10 * lsb  # the filter really lags (by 2.3 % on the first sample)

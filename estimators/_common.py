@@ -91,6 +91,16 @@ def gate_threshold(dof: int, probability: float) -> float:
     return float(stats.chi2.ppf(probability, int(dof)))
 
 
+def _is_psd(P: np.ndarray) -> bool:
+    """Cholesky of P plus a jitter of 1e-9 of its largest diagonal succeeds."""
+    d = max(float(np.max(np.abs(np.diag(P)))), 1e-300)
+    try:
+        np.linalg.cholesky(P + 1e-9 * d * np.eye(P.shape[0]))
+    except np.linalg.LinAlgError:
+        return False
+    return True
+
+
 class FilterBookkeeping:
     """Gating, divergence counting and resets common to the filters.
 
@@ -145,6 +155,24 @@ class FilterBookkeeping:
 
     def _remember_good(self) -> None:
         np.copyto(self._x_good, self.x)
+
+    def _commit(self, step, xn, P, check_psd: bool = True) -> bool:
+        """Store ``xn``/``P`` if healthy (True), otherwise handle the divergence (False).
+
+        ``check_psd=False`` skips the Cholesky test (the UKF factorises P for its next
+        sigma points anyway and reports a failure there)."""
+        if not np.all(np.isfinite(xn)):
+            self._diverged(step, "state estimate is not finite")
+            return False
+        if not np.all(np.isfinite(P)):
+            self._diverged(step, "covariance is not finite")
+            return False
+        if check_psd and not _is_psd(P):
+            self._diverged(step, "covariance is not positive semi-definite", P)
+            return False
+        np.copyto(self.x, xn)
+        np.copyto(self.P, P)
+        return True
 
     def _gain_or_gate(self, S: np.ndarray, y: np.ndarray, cross: np.ndarray, l: int):
         """Kalman gain ``K = cross S^-1`` (``cross`` = P H' or the UKF's Pxz), or None when

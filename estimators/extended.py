@@ -219,21 +219,3 @@ class ExtendedKalmanFilter(FilterBookkeeping):
         else:
             P = IKH @ self.P
         return self._commit("update", xn, 0.5 * (P + P.T))
-
-    def _commit(self, step, xn, P) -> bool:
-        """Store ``xn``/``P`` if healthy (True), otherwise handle the divergence (False)."""
-        if not np.all(np.isfinite(xn)):
-            self._diverged(step, "state estimate is not finite")
-            return False
-        if not np.all(np.isfinite(P)):
-            self._diverged(step, "covariance is not finite")
-            return False
-        d = max(float(np.max(np.abs(np.diag(P)))), 1e-300)
-        try:
-            np.linalg.cholesky(P + 1e-9 * d * np.eye(self.n))
-        except np.linalg.LinAlgError:
-            self._diverged(step, "covariance is not positive semi-definite", P)
-            return False
-        np.copyto(self.x, xn)
-        np.copyto(self.P, P)
-        return True

@@ -205,15 +205,4 @@ class UnscentedKalmanFilter(FilterBookkeeping):
         if K is None:
             return False
         P = self.P - K @ S @ K.T
-        return self._commit("update", self.x + K @ y, 0.5 * (P + P.T))
-
-    def _commit(self, step, xn, P) -> bool:
-        if not np.all(np.isfinite(xn)):
-            self._diverged(step, "state estimate is not finite")
-            return False
-        if not np.all(np.isfinite(P)):
-            self._diverged(step, "covariance is not finite")
-            return False
-        np.copyto(self.x, xn)
-        np.copyto(self.P, P)
-        return True
+        return self._commit("update", self.x + K @ y, 0.5 * (P + P.T), check_psd=False)

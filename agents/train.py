@@ -15,10 +15,13 @@ Run directory ``runs/<env>__<algo>__<observation>__<seed>__<time>/``::
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import shlex
+import signal
 import sys
+import threading
 import time
 from pathlib import Path
 from typing import Any
@@ -57,18 +60,38 @@ def new_run_dir(root: str | Path, name: str) -> Path:
     raise FileExistsError(f"{root}: could not find a free run directory name for {name}")
 
 
+@contextlib.contextmanager
+def _sigint_deferred():
+    """Hold Ctrl-C until the block ends: a SIGINT inside torch's zip writer surfaces as
+    a RuntimeError from C++ ("unexpected pos"), not as KeyboardInterrupt, and loses the
+    checkpoint. Only the main thread may install handlers; elsewhere this is a no-op."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    caught = []
+    previous = signal.signal(signal.SIGINT, lambda signum, frame: caught.append(signum))
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, previous)
+    if caught:
+        raise KeyboardInterrupt
+
+
 def _atomic_save_model(model, path: Path) -> None:
     tmp = path.with_name(f".{path.stem}.tmp.zip")
-    model.save(str(tmp))
-    os.replace(tmp, path)
+    with _sigint_deferred():
+        model.save(str(tmp))
+        os.replace(tmp, path)
 
 
 def _atomic_save_normalizer(vec, path: Path) -> None:
     if vec is None:
         return
     tmp = path.with_name(f".{path.name}.tmp")
-    vec.save(str(tmp))
-    os.replace(tmp, path)
+    with _sigint_deferred():
+        vec.save(str(tmp))
+        os.replace(tmp, path)
 
 
 def make_vec_env(env_id: str, observation: str, env_kwargs: dict, n_envs: int, seed: int,

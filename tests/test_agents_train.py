@@ -165,3 +165,20 @@ def test_shipped_configs_are_valid():
     for path in sorted((REPO / "configs" / "train").glob("*.yaml")):
         cfg = load_train_config(path)
         assert cfg["algo"] in ("ppo", "sac", "td3")
+
+
+def test_ctrl_c_during_a_save_is_held_until_the_file_is_complete(tmp_path):
+    # A SIGINT that lands inside torch's zip writer used to surface as a RuntimeError and
+    # lose the checkpoint; the save now finishes first, then the interrupt is raised.
+    from agents.train import _atomic_save_model
+
+    class Model:
+        def save(self, path):
+            os.kill(os.getpid(), signal.SIGINT)
+            with open(path, "w") as fh:
+                fh.write("complete")
+
+    target = tmp_path / "model.zip"
+    with pytest.raises(KeyboardInterrupt):
+        _atomic_save_model(Model(), target)
+    assert target.read_text() == "complete"

@@ -5,7 +5,7 @@ Every controller, classical or learned, has the same two methods:
 * ``reset(seed=None)``: start an episode (integrators, guidance mode, random stream);
 * ``act(obs, info) -> action``: a 5-vector of thruster commands in [-1, 1].
 
-They read only the 14-entry task-relative observation of :mod:`kambara_env.observation`
+They read only the 14-entry task-relative observation of :mod:`kambara_env.envs.observation`
 (the first 14 entries, so ``filtered_uncertainty`` works too), which is the same layout
 for the true state and for the estimate: one controller runs on ``truth`` and on
 ``filtered`` alike. LQG is the LQR acting on the estimator's state: on the ``filtered``
@@ -23,8 +23,8 @@ import math
 
 import numpy as np
 
-from kambara_env.linear import discretize, linear_model
-from kambara_env.params import VehicleParams
+from kambara_env.vehicle.linear import discretize, linear_model
+from kambara_env.vehicle.params import VehicleParams
 
 N_ACTION = 5
 # indices into the task-relative observation

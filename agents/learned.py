@@ -12,7 +12,7 @@ import numpy as np
 
 from agents.config import ALGOS, ConfigError, algo_class
 from agents.controllers import Controller
-from kambara_env.observation import N_TASK_OBS, task_bounds, task_observation
+from kambara_env.envs.observation import N_TASK_OBS, task_bounds, task_observation
 
 
 class AsymmetricObservation(gym.Wrapper):

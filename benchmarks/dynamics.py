@@ -19,8 +19,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from _reference import python_rk4  # noqa: E402
 from _timing import per_call_seconds  # noqa: E402
 
-from kambara_env.dynamics import rk4_kernel, rk4_step  # noqa: E402
-from kambara_env.params import VehicleParams  # noqa: E402
+from kambara_env.vehicle.dynamics import rk4_kernel, rk4_step  # noqa: E402
+from kambara_env.vehicle.params import VehicleParams  # noqa: E402
 
 
 def main() -> None:

@@ -24,9 +24,9 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from _reference import python_rk4  # noqa: E402
 
-from kambara_env.dynamics import integrate_nodes_kernel, rk4_kernel  # noqa: E402
-from kambara_env.params import VehicleParams  # noqa: E402
 from kambara_env.sensors import SensorSuite  # noqa: E402
+from kambara_env.vehicle.dynamics import integrate_nodes_kernel, rk4_kernel  # noqa: E402
+from kambara_env.vehicle.params import VehicleParams  # noqa: E402
 
 DT, K = 0.05, 2
 C = VehicleParams().kernel_constants()

@@ -4,7 +4,7 @@ Prints, in one run: the compiled vector path at N = 1024 (StationKeeping, filter
 thesis suite; and the ideal suite), the Python-loop path at N = 64, and
 ``gym.make_vec("CartPole-v1", 64, vectorization_mode="vector_entry_point")``, all with
 pre-sampled actions and NEXT_STEP autoreset, plus the ratios. The issue's goal
-(>= 1,000,000 env-steps/s) is far off: see kambara_env/vector_env.py's docstring.
+(>= 1,000,000 env-steps/s) is far off: see kambara_env/envs/vector_env.py's docstring.
 
     OPENBLAS_NUM_THREADS=1 .venv/bin/python benchmarks/vector_env.py
 """
@@ -22,7 +22,7 @@ import numpy as np  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from kambara_env.vector_env import KambaraVectorEnv  # noqa: E402
+from kambara_env.envs.vector_env import KambaraVectorEnv  # noqa: E402
 
 
 def env_steps_per_second(vec, n_steps: int, repeats: int = 3) -> float:

@@ -6,7 +6,7 @@ points): ``gym.make("Kambara-DepthHeading-v0", observation="filtered")``.
 
 from gymnasium.envs.registration import register, registry
 
-from kambara_env.params import VehicleParams
+from kambara_env.vehicle.params import VehicleParams
 
 TASK_IDS = {
     "Kambara-StationKeeping-v0": ("StationKeeping", 600),
@@ -18,8 +18,8 @@ for _env_id, (_task, _steps) in TASK_IDS.items():
     if _env_id not in registry:
         register(
             id=_env_id,
-            entry_point="kambara_env.env:KambaraEnv",
-            vector_entry_point="kambara_env.vector_env:KambaraVectorEnv",
+            entry_point="kambara_env.envs.env:KambaraEnv",
+            vector_entry_point="kambara_env.envs.vector_env:KambaraVectorEnv",
             max_episode_steps=_steps,
             kwargs={"task": _task},
         )

@@ -10,7 +10,7 @@ import pytest
 import kambara_env  # noqa: F401
 from agents.controllers import Allocator, PIDAxis, allocation_matrix
 from agents.registry import make_controller
-from kambara_env.params import VehicleParams
+from kambara_env.vehicle.params import VehicleParams
 
 
 def _run(env_id, controller, observation, seed, options, sensors="thesis", steps=600):

@@ -5,8 +5,8 @@ import math
 import numpy as np
 import pytest
 
-from kambara_env import dynamics as dyn
-from kambara_env.params import VehicleParams
+from kambara_env.vehicle import dynamics as dyn
+from kambara_env.vehicle.params import VehicleParams
 
 P = VehicleParams.thesis()
 

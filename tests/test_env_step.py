@@ -7,9 +7,9 @@ import numpy as np
 import pytest
 
 import kambara_env  # noqa: F401  (registers the ids)
-from kambara_env.dynamics import PHI, PSI, THETA, Z, rk4_step
-from kambara_env.env import KambaraEnv
-from kambara_env.params import VehicleParams
+from kambara_env.envs.env import KambaraEnv
+from kambara_env.vehicle.dynamics import PHI, PSI, THETA, Z, rk4_step
+from kambara_env.vehicle.params import VehicleParams
 
 P = VehicleParams.thesis()
 

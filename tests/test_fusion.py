@@ -1,4 +1,4 @@
-"""The compiled fusion step (kambara_env.fusion) equals the Python predict/update path."""
+"""The compiled fusion step (kambara_env.fusion.compiled) equals the Python predict/update path."""
 
 import copy
 import pickle
@@ -6,8 +6,8 @@ import pickle
 import numpy as np
 import pytest
 
-from kambara_env.env import KambaraEnv
-from kambara_env.fusion import time_grid
+from kambara_env.envs.env import KambaraEnv
+from kambara_env.fusion.compiled import time_grid
 
 FAULTY_ACCEL = {"include": "thesis", "sensors": {"accelerometer": {
     "dropout_prob": 0.2, "spike_prob": 0.1, "spike_magnitude": 3.0}}}

@@ -4,9 +4,9 @@ import numpy as np
 import pytest
 import scipy.linalg
 
-from kambara_env import dynamics as dyn
-from kambara_env.linear import discretize, linear_model, linearize
-from kambara_env.params import VehicleParams
+from kambara_env.vehicle import dynamics as dyn
+from kambara_env.vehicle.linear import discretize, linear_model, linearize
+from kambara_env.vehicle.params import VehicleParams
 
 P = VehicleParams.thesis()
 

@@ -3,7 +3,7 @@
 import pytest
 import yaml
 
-from kambara_env.params import VehicleParams
+from kambara_env.vehicle.params import VehicleParams
 
 THESIS_YAML = "configs/vehicle/kambara.yaml"
 

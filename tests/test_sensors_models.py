@@ -5,7 +5,8 @@ import math
 import numpy as np
 import pytest
 
-from kambara_env.dynamics import (
+from kambara_env.sensors import SensorSuite
+from kambara_env.vehicle.dynamics import (
     DPHI,
     DPSI,
     DTHETA,
@@ -16,8 +17,7 @@ from kambara_env.dynamics import (
     derivative_kernel,
     rotation_matrix,
 )
-from kambara_env.params import VehicleParams
-from kambara_env.sensors import SensorSuite
+from kambara_env.vehicle.params import VehicleParams
 
 G = 9.81
 C = VehicleParams().kernel_constants()

@@ -8,10 +8,16 @@ import numpy as np
 import pytest
 from scipy import stats
 
-from kambara_env.dynamics import PSI, Z, derivative_kernel, integrate_nodes_kernel, rk4_kernel
-from kambara_env.params import VehicleParams
 from kambara_env.sensors import SensorSuite
 from kambara_env.sensors._kernels import hermite_kernel
+from kambara_env.vehicle.dynamics import (
+    PSI,
+    Z,
+    derivative_kernel,
+    integrate_nodes_kernel,
+    rk4_kernel,
+)
+from kambara_env.vehicle.params import VehicleParams
 
 C = VehicleParams().kernel_constants()
 DT = 0.05

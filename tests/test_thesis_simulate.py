@@ -4,7 +4,6 @@ import math
 
 import numpy as np
 
-from kambara_env.params import VehicleParams
 from kambara_env.thesis.__main__ import main
 from kambara_env.thesis.simulate import (
     glide_turn_inputs,
@@ -12,6 +11,7 @@ from kambara_env.thesis.simulate import (
     simulate,
     thesis_inputs,
 )
+from kambara_env.vehicle.params import VehicleParams
 
 
 def test_thesis_input_profile():

@@ -5,8 +5,8 @@ import math
 import numpy as np
 import pytest
 
-from kambara_env.params import VehicleParams
-from kambara_env.thrusters import Thrusters
+from kambara_env.vehicle.params import VehicleParams
+from kambara_env.vehicle.thrusters import Thrusters
 
 P = VehicleParams.thesis()
 

@@ -3,8 +3,8 @@
 import numpy as np
 import pytest
 
-from kambara_env.env import KambaraEnv
-from kambara_env.vector_env import KambaraVectorEnv
+from kambara_env.envs.env import KambaraEnv
+from kambara_env.envs.vector_env import KambaraVectorEnv
 
 
 def _same_infos(ia, ib, k):

@@ -34,9 +34,9 @@ import math
 
 import numpy as np
 
-from kambara_env.dynamics import STATE_NAMES, check_state, check_thrust, derivative_kernel
 from kambara_env.sensors import _kernels as K
 from kambara_env.sensors._reader import UNIT_FACTORS, Reader
+from kambara_env.vehicle.dynamics import STATE_NAMES, check_state, check_thrust, derivative_kernel
 
 
 class Sensor:

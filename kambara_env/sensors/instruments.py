@@ -182,7 +182,7 @@ class TCM2(Sensor):
 
     def field_body(self, state, thrust) -> np.ndarray:
         """Modelled magnetometer field in the body frame [uT]."""
-        from kambara_env.dynamics import rotation_matrix
+        from kambara_env.vehicle.dynamics import rotation_matrix
 
         s, u = np.asarray(state, float), np.asarray(thrust, float)
         sp = self.sp

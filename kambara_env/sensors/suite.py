@@ -36,10 +36,10 @@ import numpy as np
 
 from kambara_env import _packing as packing
 from kambara_env._config import load_yaml_mapping
-from kambara_env.params import VehicleParams
 from kambara_env.sensors import _kernels as K
 from kambara_env.sensors.base import Sensor
 from kambara_env.sensors.instruments import SENSOR_TYPES
+from kambara_env.vehicle.params import VehicleParams
 
 _PKG = Path(__file__).resolve().parent.parent
 CONFIG_DIRS = (_PKG.parent / "configs" / "sensors", _PKG / "configs" / "sensors")

@@ -35,7 +35,8 @@ import numpy as np
 
 from estimators import KalmanFilter, NoSteadyStateError, observability, steady_state_gain
 from kambara_env._io import atomic_savefig, atomic_write_text
-from kambara_env.dynamics import (
+from kambara_env.thesis.simulate import DURATION, TS, thesis_inputs
+from kambara_env.vehicle.dynamics import (
     DX,
     DY,
     DZ,
@@ -48,9 +49,8 @@ from kambara_env.dynamics import (
     Z,
     rotation_matrix,
 )
-from kambara_env.linear import discretize, linear_model
-from kambara_env.params import VehicleParams
-from kambara_env.thesis.simulate import DURATION, TS, thesis_inputs
+from kambara_env.vehicle.linear import discretize, linear_model
+from kambara_env.vehicle.params import VehicleParams
 
 R_DIAG = (1.5, 1.5, 1.5, 1.0, 1.0, 1.0, 0.1)
 G_DIAG = (0, 1, 0, 1, 0, 1, 0, 1, 0, 1, 0, 1)

@@ -8,7 +8,7 @@ t = 0:0.05:65 s.
   state whose velocities live in the body frame {K}; each sample the velocities are
   turned into the ground frame {0} with the current angles and integrated (Euler) into
   positions.
-* *Ground-frame model*: :func:`kambara_env.dynamics.rk4_step` on the nonlinear model.
+* *Ground-frame model*: :func:`kambara_env.vehicle.dynamics.rk4_step` on the nonlinear model.
 
 The second figure is the thesis' own failure case: during a glide a pure yaw moment
 turns the body; in the sketch the velocity turns with it (wrong), in the ground-frame
@@ -25,9 +25,21 @@ from pathlib import Path
 import numpy as np
 
 from kambara_env._io import atomic_savefig, atomic_write_text
-from kambara_env.dynamics import DX, DY, DZ, PHI, PSI, THETA, X, Y, Z, rk4_step, rotation_matrix
-from kambara_env.linear import discretize, linear_model
-from kambara_env.params import VehicleParams
+from kambara_env.vehicle.dynamics import (
+    DX,
+    DY,
+    DZ,
+    PHI,
+    PSI,
+    THETA,
+    X,
+    Y,
+    Z,
+    rk4_step,
+    rotation_matrix,
+)
+from kambara_env.vehicle.linear import discretize, linear_model
+from kambara_env.vehicle.params import VehicleParams
 
 TS = 0.05
 DURATION = 65.0

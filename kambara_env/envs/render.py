@@ -9,7 +9,7 @@ import math
 
 import numpy as np
 
-from kambara_env.dynamics import PHI, PSI, THETA, X, Y, Z
+from kambara_env.vehicle.dynamics import PHI, PSI, THETA, X, Y, Z
 
 _HISTORY = 2000
 

@@ -10,8 +10,14 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from kambara_env import env_config
-from kambara_env.dynamics import (
+from kambara_env.envs import config as env_config
+from kambara_env.envs.observation import estimate_info_kernel, task_bounds, task_observation
+from kambara_env.envs.tasks import make_task, wrap_angle
+from kambara_env.fusion.estimation import StateEstimator
+from kambara_env.sensors._kernels import K_DROPOUTS as _K_DROPOUTS
+from kambara_env.sensors._kernels import K_INVALID as _K_INVALID
+from kambara_env.sensors._kernels import K_SPIKES as _K_SPIKES
+from kambara_env.vehicle.dynamics import (
     N_STATE,
     N_THRUST,
     PHI,
@@ -21,13 +27,7 @@ from kambara_env.dynamics import (
     Z,
     integrate_nodes_kernel,
 )
-from kambara_env.estimation import StateEstimator
-from kambara_env.observation import estimate_info_kernel, task_bounds, task_observation
-from kambara_env.sensors._kernels import K_DROPOUTS as _K_DROPOUTS
-from kambara_env.sensors._kernels import K_INVALID as _K_INVALID
-from kambara_env.sensors._kernels import K_SPIKES as _K_SPIKES
-from kambara_env.tasks import make_task, wrap_angle
-from kambara_env.thrusters import Thrusters, check_command
+from kambara_env.vehicle.thrusters import Thrusters, check_command
 
 RESET_OPTIONS = ("initial_state", "target", "initial_estimate", "initial_std")
 
@@ -52,14 +52,14 @@ class KambaraEnv(gym.Env):
 
     ## Observation Space
     ``truth``, ``filtered``: 14 float32 in one task-relative layout
-    (:mod:`kambara_env.observation`): target error in body axes, body velocity, roll,
+    (:mod:`kambara_env.envs.observation`): target error in body axes, body velocity, roll,
     pitch, sin/cos of the heading error, Euler rates, depth. ``filtered_uncertainty``
     appends the estimate's 12 standard deviations (26). ``sensors``: the latest valid
     sample of every sensor (zero-order hold; SI), then the target [x, y, z, sin(psi),
     cos(psi)].
 
     ## Rewards
-    Per task (on the true state), see :mod:`kambara_env.tasks`:
+    Per task (on the true state), see :mod:`kambara_env.envs.tasks`:
     StationKeeping 0.6 exp(-(d/0.5)^2) + 0.4 exp(-(e_psi/0.35)^2) - 0.02 mean(a^2);
     DepthHeading 0.6 exp(-(e_z/0.3)^2) + 0.4 exp(-(e_psi/0.35)^2) - 0.01 |rates|^2 -
     0.02 mean(a^2); Waypoint: progress [m] per step, +5 per waypoint reached.
@@ -337,7 +337,7 @@ class KambaraEnv(gym.Env):
 
     def _get_renderer(self):
         if self._renderer is None:
-            from kambara_env.render import Renderer
+            from kambara_env.envs.render import Renderer
 
             self._renderer = Renderer(self)
         return self._renderer

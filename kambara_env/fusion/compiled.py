@@ -1,6 +1,6 @@
 """One compiled kernel per control step for the ``kf`` estimator.
 
-:meth:`KambaraEnv._fuse <kambara_env.env.KambaraEnv._fuse>` with the ``kf`` kind fuses
+:meth:`KambaraEnv._fuse <kambara_env.envs.env.KambaraEnv._fuse>` with the ``kf`` kind fuses
 every valid sample of the step at its own time: predict to it, update with the
 attitude-compensated measurement of its sensor type, and finally predict to the end of
 the control step (:meth:`StateEstimator.predict`, :meth:`StateEstimator._kf_update`).
@@ -14,7 +14,7 @@ is a multiple of one time step ``delta``, the largest step of which every sensor
 every latency and the control period are integer multiples (:func:`time_grid`). The
 transition F, Gamma and Q of the augmented state (bias states appended) are tabulated
 for ``k delta``, ``k = 0..K``, with the estimator's own
-:meth:`~kambara_env.estimation.StateEstimator._augmented_interval`, so they are the very
+:meth:`~kambara_env.fusion.estimation.StateEstimator._augmented_interval`, so they are the very
 matrices the Python path uses. A suite with no such grid (incommensurate rates) keeps
 the Python path; so does a step whose intervals fall off the grid (checked before
 anything changes).
@@ -41,7 +41,7 @@ arguments. Int header: I[0] states, I[1] sensors, I[2] tables (K + 1), I[3] room
 reset events, I[4] Joseph form, I[5] symmetrize, I[6] fast pass (block F), I[8:] the
 offsets of ``F_FIELDS + I_FIELDS``.
 
-Caching: the kernel (:mod:`kambara_env.fusion_kernels`) is ``cache=True``, and numba
+Caching: the kernel (:mod:`kambara_env.fusion.kernels`) is ``cache=True``, and numba
 keys its cache on that file only; after a change to :mod:`estimators.kernels` delete
 ``kambara_env/__pycache__/fusion_kernels.*.nb*``
 (or touch this file) so the kernel is rebuilt with the new filter kernels.
@@ -57,8 +57,7 @@ import numpy as np
 from estimators import kernels as _k
 from estimators._common import ResetEvent, gate_threshold
 from kambara_env import _packing as packing
-from kambara_env.dynamics import DDX_ROWS, N_STATE, N_THRUST
-from kambara_env.fusion_kernels import (  # noqa: F401  (re-exported)
+from kambara_env.fusion.kernels import (  # noqa: F401  (re-exported)
     _K_TOL,
     C_DELTA,
     C_G,
@@ -86,6 +85,7 @@ from kambara_env.fusion_kernels import (  # noqa: F401  (re-exported)
     fuse_kernel,
 )
 from kambara_env.sensors import _kernels as SK
+from kambara_env.vehicle.dynamics import DDX_ROWS, N_STATE, N_THRUST
 
 _EMPTY = np.zeros(0)
 
@@ -140,7 +140,7 @@ def time_grid(periods, control_period: float, latencies=()) -> tuple[float, int]
 
 
 class CompiledFusion:
-    """The packed tables of one :class:`~kambara_env.estimation.StateEstimator` (``kf``)
+    """The packed tables of one :class:`~kambara_env.fusion.estimation.StateEstimator` (``kf``)
     for one control period; :meth:`fuse` runs one step. Build with :meth:`build`."""
 
     def __init__(self, est, dt: float, delta: float, k: int):

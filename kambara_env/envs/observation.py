@@ -27,7 +27,8 @@ import math
 import numba
 import numpy as np
 
-from kambara_env.dynamics import (
+from kambara_env.envs.tasks import Reference
+from kambara_env.vehicle.dynamics import (
     DPHI,
     DPSI,
     DTHETA,
@@ -39,7 +40,6 @@ from kambara_env.dynamics import (
     Z,
     rotation_kernel,
 )
-from kambara_env.tasks import Reference
 
 TASK_OBS_NAMES = (
     "err_body_x", "err_body_y", "err_body_z", "u", "v", "w", "phi", "theta",

@@ -1,4 +1,4 @@
-"""The compiled kernel of :mod:`kambara_env.fusion`: one call fuses a control step's
+"""The compiled kernel of :mod:`kambara_env.fusion.compiled`: one call fuses a control step's
 samples for the ``kf`` estimator (see that module for the method, the packing of the
 buffers and the cache caveat)."""
 
@@ -9,8 +9,8 @@ import math
 import numba
 
 from estimators import kernels as _k
-from kambara_env.dynamics import N_STATE, N_THRUST, RATES
 from kambara_env.sensors import _kernels as SK
+from kambara_env.vehicle.dynamics import N_STATE, N_THRUST, RATES
 
 MAX_DIM = SK.MAX_DIM
 MAX_TABLE = 4096

@@ -1,15 +1,15 @@
-"""The compiled step of :class:`~kambara_env.vector_env.KambaraVectorEnv`: N vehicles in one
+"""The compiled step of :class:`~kambara_env.envs.vector_env.KambaraVectorEnv`: N vehicles in one
 call, each through the single env's own kernels on its rows of stacked arrays.
 
 Per vehicle ``i`` (rows ``[i]`` of every array), :func:`vector_step_kernel` runs exactly
-what :meth:`KambaraEnv.step <kambara_env.env.KambaraEnv.step>` runs: the thruster target
-and lag kernels (plant and filter), :func:`~kambara_env.dynamics.integrate_nodes_kernel`,
+what :meth:`KambaraEnv.step <kambara_env.envs.env.KambaraEnv.step>` runs: the thruster target
+and lag kernels (plant and filter), :func:`~kambara_env.vehicle.dynamics.integrate_nodes_kernel`,
 the sensor suite's :func:`~kambara_env.sensors._kernels.suite_kernel` on the vehicle's
 packed buffers and random-number rows, the ``kf`` fusion
-:func:`~kambara_env.fusion_kernels.fuse_kernel` on its packed tables, then the task
+:func:`~kambara_env.fusion.kernels.fuse_kernel` on its packed tables, then the task
 (update, reward, success; :data:`TASK_SK`, :data:`TASK_DH`, :data:`TASK_WP`), the
 termination test, the task observation and the estimate info, with the arithmetic of
-:mod:`kambara_env.tasks` and :mod:`kambara_env.observation`. The random-number rows are
+:mod:`kambara_env.envs.tasks` and :mod:`kambara_env.envs.observation`. The random-number rows are
 refilled beforehand, per vehicle, from its own Generator (only the rows that run short),
 so every vehicle draws exactly the numbers its single env draws.
 """
@@ -21,11 +21,11 @@ import math
 import numba
 import numpy as np
 
-from kambara_env.dynamics import integrate_nodes_kernel
-from kambara_env.fusion_kernels import fuse_kernel
-from kambara_env.observation import task_observation_kernel
+from kambara_env.envs.observation import task_observation_kernel
+from kambara_env.fusion.kernels import fuse_kernel
 from kambara_env.sensors._kernels import suite_kernel
-from kambara_env.thrusters import thrust_lag_kernel, thrust_target_kernel
+from kambara_env.vehicle.dynamics import integrate_nodes_kernel
+from kambara_env.vehicle.thrusters import thrust_lag_kernel, thrust_target_kernel
 
 TASK_SK, TASK_DH, TASK_WP = 0, 1, 2
 """Task codes: StationKeeping, DepthHeading, Waypoint."""

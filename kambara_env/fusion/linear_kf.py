@@ -1,7 +1,7 @@
 """The pieces of the linear ``kf`` kind: the thesis' linear model per interval, thrust
 along the estimated body axes, process noise, and each sensor type's constant H.
 
-See :mod:`kambara_env.estimation` for how they are used.
+See :mod:`kambara_env.fusion.estimation` for how they are used.
 """
 
 from __future__ import annotations
@@ -9,9 +9,9 @@ from __future__ import annotations
 import numpy as np
 import scipy.linalg
 
-from kambara_env.dynamics import ANGLES, DDX_ROWS, N_STATE, POSITION, RATES
-from kambara_env.linear import linear_model
-from kambara_env.params import VehicleParams
+from kambara_env.vehicle.dynamics import ANGLES, DDX_ROWS, N_STATE, POSITION, RATES
+from kambara_env.vehicle.linear import linear_model
+from kambara_env.vehicle.params import VehicleParams
 
 
 def process_noise(h: float, q_linear: float, q_angular: float) -> np.ndarray:

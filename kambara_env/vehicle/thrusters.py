@@ -19,8 +19,8 @@ import math
 import numba
 import numpy as np
 
-from kambara_env.dynamics import N_THRUST, THRUSTER_NAMES
-from kambara_env.params import VehicleParams
+from kambara_env.vehicle.dynamics import N_THRUST, THRUSTER_NAMES
+from kambara_env.vehicle.params import VehicleParams
 
 FAILURE_MODES = ("ok", "dead", "stuck", "scaled")
 

@@ -17,7 +17,7 @@ import math
 import numpy as np
 import scipy.signal
 
-from kambara_env.dynamics import (
+from kambara_env.vehicle.dynamics import (
     DDX_ROWS,
     DPHI,
     DPSI,
@@ -34,7 +34,7 @@ from kambara_env.dynamics import (
     check_state,
     check_thrust,
 )
-from kambara_env.params import VehicleParams
+from kambara_env.vehicle.params import VehicleParams
 
 MEASUREMENT_NAMES = ("ddx", "ddy", "ddz", "phi", "theta", "psi", "z")
 N_MEAS = 7

@@ -12,12 +12,12 @@ from pathlib import Path
 from typing import Any
 
 from kambara_env._config import load_yaml_mapping
-from kambara_env.estimation import ESTIMATORS, EstimatorSettings
-from kambara_env.params import VehicleParams
-from kambara_env.tasks import TASKS
+from kambara_env.envs.tasks import TASKS
+from kambara_env.fusion.estimation import ESTIMATORS, EstimatorSettings
+from kambara_env.vehicle.params import VehicleParams
 
 OBSERVATIONS = ("truth", "sensors", "filtered", "filtered_uncertainty")
-_REPO = Path(__file__).resolve().parent.parent
+_REPO = Path(__file__).resolve().parents[2]
 
 DEFAULTS: dict[str, Any] = {
     "task": "DepthHeading",

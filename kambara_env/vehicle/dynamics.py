@@ -32,7 +32,7 @@ import math
 import numba
 import numpy as np
 
-from kambara_env.params import VehicleParams
+from kambara_env.vehicle.params import VehicleParams
 
 STATE_NAMES = ("x", "dx", "y", "dy", "z", "dz", "phi", "dphi", "theta", "dtheta", "psi", "dpsi")
 THRUSTER_NAMES = ("T1", "T2", "T3", "T4", "T5")

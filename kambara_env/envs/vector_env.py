@@ -1,7 +1,7 @@
 """KambaraVectorEnv: N vehicles behind Gymnasium's ``VectorEnv`` API (NEXT_STEP autoreset).
 
 ``gym.make_vec("Kambara-DepthHeading-v0", num_envs=N)`` builds it through the registered
-``vector_entry_point``. Vehicle i is a :class:`~kambara_env.env.KambaraEnv` seeded with
+``vector_entry_point``. Vehicle i is a :class:`~kambara_env.envs.env.KambaraEnv` seeded with
 ``seed + i`` (as ``SyncVectorEnv`` does), so its trajectory equals the single env's with
 that seed; observations, rewards and flags are returned as arrays and the per-vehicle
 info as Gymnasium's vector info dict (``info[key]`` arrays with ``info["_" + key]``
@@ -13,7 +13,7 @@ Two paths:
   state, thruster state, the sensor suite's packed kernel buffers and random-number
   buffers, the ``kf`` fusion's packed tables, the filter's ``x``/``P``) is re-bound as a
   row of one stacked array, and one call of
-  :func:`kambara_env.vector_kernels.vector_step_kernel` steps all N vehicles (a numba
+  :func:`kambara_env.envs.vector_kernels.vector_step_kernel` steps all N vehicles (a numba
   loop over the vehicles calling the single env's kernels on their rows; task, reward,
   termination, observation and info compiled too). Before the call each vehicle whose
   random-number rows run short refills them from its own Generator, so every vehicle
@@ -50,10 +50,9 @@ import numpy as np
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
-from kambara_env import vector_kernels as VK
-from kambara_env.env import KambaraEnv
-from kambara_env.estimation import StateEstimator  # noqa: F401  (type of env.estimator)
-from kambara_env.fusion import (
+from kambara_env.envs import vector_kernels as VK
+from kambara_env.envs.env import KambaraEnv
+from kambara_env.fusion.compiled import (
     C_LAST_NIS,
     C_NIS_SUM,
     ERR_U_NONFINITE,
@@ -66,8 +65,9 @@ from kambara_env.fusion import (
     O_UPDATES,
     CompiledFusion,
 )
-from kambara_env.fusion import F_FIELDS as _FU_F
-from kambara_env.fusion import I_FIELDS as _FU_I
+from kambara_env.fusion.compiled import F_FIELDS as _FU_F
+from kambara_env.fusion.compiled import I_FIELDS as _FU_I
+from kambara_env.fusion.estimation import StateEstimator  # noqa: F401  (type of env.estimator)
 from kambara_env.sensors import _kernels as SK
 
 _OBS_KIND = {"truth": VK.OBS_TRUTH, "filtered": VK.OBS_FILTERED,
@@ -333,7 +333,7 @@ class KambaraVectorEnv(VectorEnv):
         if not math.isfinite(float(np.einsum("ij,ij->", cmds, cmds))):
             bad = np.flatnonzero(~np.isfinite(cmds).all(axis=1))
             if bad.size:  # the single env's message
-                from kambara_env.thrusters import check_command
+                from kambara_env.vehicle.thrusters import check_command
 
                 check_command(cmds[bad[0]], "action")
         resetting = self._autoreset.copy()

@@ -201,7 +201,7 @@ class VehicleParams:
 
     def kernel_constants(self) -> np.ndarray:
         """The constants the compiled dynamics kernel reads, packed in a read-only float64
-        array (computed once per instance). Layout (see :mod:`kambara_env.dynamics`): M,
+        array (computed once per instance). Layout (see :mod:`kambara_env.vehicle.dynamics`): M,
         Ixx, Iyy, Izz, l1, l2, l3, l4, l5, l6, mu_x, mu_y, mu_z, mu_phi, mu_theta, mu_psi, g.
         """
         return self._nominal_constants

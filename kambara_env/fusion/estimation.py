@@ -1,6 +1,6 @@
 """The estimator inside the observation pipeline: sensor samples in, a 12-state estimate out.
 
-Three kinds, all on the ground-frame state of :mod:`kambara_env.dynamics`:
+Three kinds, all on the ground-frame state of :mod:`kambara_env.vehicle.dynamics`:
 
 ``kf``
     The thesis' linear Kalman filter (sections 2.2.2-2.2.3), made to work at any heading
@@ -19,7 +19,7 @@ Three kinds, all on the ground-frame state of :mod:`kambara_env.dynamics`:
     covariance sequence (given the sensor schedule).
 ``ekf``, ``ukf``
     The estimators library's EKF/UKF on the nonlinear model: the transition is RK4 of
-    :func:`~kambara_env.dynamics.rk4_kernel` over the interval, and each sensor's own
+    :func:`~kambara_env.vehicle.dynamics.rk4_kernel` over the interval, and each sensor's own
     ``h(state, thrust)`` (the definition that generates its data) with angle residuals
     wrapped.
 
@@ -40,7 +40,9 @@ import numpy as np
 from estimators import ExtendedKalmanFilter, KalmanFilter, UnscentedKalmanFilter
 from estimators.extended import wrap_angles, wrap_to_pi
 from estimators.unscented import circular_mean
-from kambara_env.dynamics import (
+from kambara_env.fusion.linear_kf import LinearKFModel, measurement_matrix, skew
+from kambara_env.sensors._kernels import P_R
+from kambara_env.vehicle.dynamics import (
     ANGLES,
     DDX_ROWS,
     N_STATE,
@@ -51,10 +53,8 @@ from kambara_env.dynamics import (
     rk4_kernel,
     rotation_matrix,
 )
-from kambara_env.linear import linearize, rotation_and_partials
-from kambara_env.linear_kf import LinearKFModel, measurement_matrix, skew
-from kambara_env.params import VehicleParams
-from kambara_env.sensors._kernels import P_R
+from kambara_env.vehicle.linear import linearize, rotation_and_partials
+from kambara_env.vehicle.params import VehicleParams
 
 ESTIMATORS = ("kf", "ekf", "ukf")
 
@@ -364,7 +364,7 @@ class StateEstimator:
     def fuse_compiled(self, t: float, dt: float, thrust: np.ndarray, n: int, sensor_idx,
                       times, values, valid, held=None) -> bool:
         """One control step [t, t + dt) of :meth:`predict`/:meth:`update` calls in one
-        compiled kernel (:mod:`kambara_env.fusion`): every valid sample of the rows
+        compiled kernel (:mod:`kambara_env.fusion.compiled`): every valid sample of the rows
         ``[:n]`` (sorted by time) fused at its own time, then a predict to ``t + dt``;
         ``held`` (optional) receives each valid sample at its sensor's offset in the
         concatenated outputs. Same estimate, covariance, gating, NIS sums and
@@ -375,7 +375,7 @@ class StateEstimator:
             return False
         cached = self.__dict__.get("_fusion")
         if cached is None or cached[0] != dt:
-            from kambara_env.fusion import CompiledFusion
+            from kambara_env.fusion.compiled import CompiledFusion
 
             cached = self._fusion = (dt, CompiledFusion.build(self, dt))
         fusion = cached[1]

@@ -13,7 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from kambara_env.dynamics import DPHI, DPSI, DTHETA, N_STATE, PSI, X, Y, Z
+from kambara_env.vehicle.dynamics import DPHI, DPSI, DTHETA, N_STATE, PSI, X, Y, Z
 
 
 def wrap_angle(a: float) -> float:

@@ -1,0 +1,50 @@
+"""The suite compiles into its own numba cache, keyed by the kernel sources (conftest)."""
+
+import os
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import numba.core.config
+
+from tests.conftest import NUMBA_CACHE_DIR, REPO, numba_source_key
+
+
+def test_numba_reads_the_keyed_cache_directory():
+    assert os.environ["NUMBA_CACHE_DIR"] == str(NUMBA_CACHE_DIR)
+    assert numba.core.config.CACHE_DIR == str(NUMBA_CACHE_DIR)
+    assert NUMBA_CACHE_DIR.parent == REPO / ".numba_cache"
+    assert NUMBA_CACHE_DIR.name == numba_source_key()
+    assert NUMBA_CACHE_DIR.is_dir()
+
+
+def test_child_processes_inherit_the_cache_directory():
+    code = "import numba.core.config as c; print(c.CACHE_DIR)"
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         check=True).stdout.strip()
+    assert out == str(NUMBA_CACHE_DIR)
+
+
+def _copy_sources(dst: Path) -> None:
+    for package in ("kambara_env", "estimators"):
+        shutil.copytree(REPO / package, dst / package,
+                        ignore=shutil.ignore_patterns("__pycache__", "*.nbi", "*.nbc"))
+
+
+def test_key_changes_with_an_inlined_kernel_and_nothing_else(tmp_path):
+    # estimators/kernels.py is inlined into kambara_env/fusion/kernels.py: numba's own
+    # cache does not see an edit there, the key must.
+    _copy_sources(tmp_path)
+    key = numba_source_key(tmp_path)
+    assert key == numba_source_key(REPO)          # a copy of the same sources
+    (tmp_path / "agents").mkdir()
+    (tmp_path / "agents" / "x.py").write_text("y = 1\n")
+    (tmp_path / "estimators" / "notes.txt").write_text("not a source\n")
+    assert numba_source_key(tmp_path) == key      # no kernel source changed
+    kernels = tmp_path / "estimators" / "kernels.py"
+    kernels.write_text(kernels.read_text() + "\n# edited\n")
+    edited = numba_source_key(tmp_path)
+    assert edited != key
+    (tmp_path / "kambara_env" / "new_module.py").write_text("z = 2\n")
+    assert numba_source_key(tmp_path) not in (key, edited)

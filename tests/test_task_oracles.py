@@ -14,6 +14,7 @@ import pytest
 from kambara_env.envs.env import KambaraEnv
 from kambara_env.envs.observation import task_observation
 from kambara_env.envs.tasks import DepthHeading, Reference, StationKeeping, Waypoint
+from tests._hand import rotation_section_2_1_2
 
 E1 = math.exp(-1.0)
 RNG = np.random.default_rng(0)  # only for Task.reset's unused draws when a target is pinned
@@ -184,26 +185,13 @@ def test_attitude_limit_terminates(axis, start_deg, rate, limit_deg, expected):
 
 
 # ---- the body-frame observation ------------------------------------------------------
-def _rotation_section_2_1_2(phi, theta, psi):
-    """R = Rz(psi) Ry(theta) Rx(phi), element by element as printed in the thesis'
-    section 2.1.2 (body to ground: the columns are the body axes in ground axes)."""
-    sf, cf = math.sin(phi), math.cos(phi)
-    st, ct = math.sin(theta), math.cos(theta)
-    sp, cp = math.sin(psi), math.cos(psi)
-    return np.array([
-        [ct * cp, st * sf * cp - cf * sp, sf * sp + st * cf * cp],
-        [ct * sp, cf * cp + st * sf * sp, st * cf * sp - sf * cp],
-        [-st, ct * sf, ct * cf],
-    ])
-
-
 @pytest.mark.parametrize("horizontal", [True, False])
 def test_task_observation_layout_against_an_explicit_rotation(horizontal):
     s = _state(x=1.0, dx=0.4, y=-2.0, dy=-0.2, z=1.2, dz=0.1, phi=0.3, dphi=0.05,
                theta=-0.2, dtheta=-0.04, psi=2.5, dpsi=0.3)
     ref = Reference(np.array([4.0, 2.0, 2.0]), -2.9, horizontal)
     obs = task_observation(s, ref)
-    R = _rotation_section_2_1_2(0.3, -0.2, 2.5)
+    R = rotation_section_2_1_2(0.3, -0.2, 2.5)
     err_ground = np.array([3.0 if horizontal else 0.0, 4.0 if horizontal else 0.0, 0.8])
     velocity_ground = np.array([0.4, -0.2, 0.1])
     np.testing.assert_allclose(obs[0:3], R.T @ err_ground, atol=1e-6)   # float32

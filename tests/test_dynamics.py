@@ -65,7 +65,12 @@ def test_roll_and_pitch_natural_frequencies(axis, inertia_index):
     times = [(i + a[i] / (a[i] - a[i + 1])) * dt for i in idx]
     half_period = np.mean(np.diff(times))
     assert math.pi / half_period == pytest.approx(wd, rel=1e-4)
-    assert w0 == pytest.approx(math.sqrt(P.mass * P.g * P.l6 / inertia))
+    # The envelope decays as exp(-mu t / 2I): successive positive peaks (one damped
+    # period 2 pi / wd apart) shrink by exp(-mu pi / (I wd)).
+    peaks = [a[i] for i in range(1, len(a) - 1) if a[i - 1] < a[i] >= a[i + 1] and a[i] > 0]
+    assert len(peaks) >= 3
+    ratios = np.array(peaks[1:]) / np.array(peaks[:-1])
+    np.testing.assert_allclose(ratios, math.exp(-10.0 * math.pi / (inertia * wd)), rtol=1e-3)
 
 
 def test_rk4_global_error_falls_sixteen_fold_when_dt_halves():

@@ -1,8 +1,9 @@
 """Consistency (NEES/NIS), gating and divergence recovery."""
 
+import math
+
 import numpy as np
 import pytest
-from scipy import stats
 
 from estimators import (
     FilterDivergedError,
@@ -136,6 +137,33 @@ def test_divergence_in_update_and_raise_mode():
         strict.predict()
 
 
+def _chi2_even_cdf(x: float, k: int) -> float:
+    """Closed form for even k = 2m: 1 - exp(-x/2) sum_{j<m} (x/2)^j / j!."""
+    term, total = 1.0, 0.0
+    for j in range(k // 2):
+        total += term
+        term *= (x / 2.0) / (j + 1)
+    return 1.0 - math.exp(-x / 2.0) * total
+
+
+def _chi2_even_ppf(p: float, k: int) -> float:
+    lo, hi = 0.0, 10.0 * k + 100.0
+    for _ in range(200):                 # bisection of the closed-form CDF
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if _chi2_even_cdf(mid, k) < p else (lo, mid)
+    return 0.5 * (lo + hi)
+
+
 def test_chi2_bounds_reference_values():
+    # chi2 with 2 dof is exponential with mean 2: the quantile of p is -2 ln(1 - p).
     lo, hi = chi2_bounds(2, 1, 0.95)
-    assert (lo, hi) == pytest.approx(tuple(stats.chi2.ppf([0.025, 0.975], 2)))
+    assert (lo, hi) == pytest.approx((-2.0 * math.log(0.975), -2.0 * math.log(0.025)),
+                                     rel=1e-12)
+    assert (lo, hi) == pytest.approx((0.0506356, 7.3777589), abs=1e-7)
+    # the mean of N values: N mean ~ chi2(N dof), here 3 x 2 = 6 and 1 x 10 dof
+    lo, hi = chi2_bounds(2, 3, 0.9)
+    assert (lo, hi) == pytest.approx((_chi2_even_ppf(0.05, 6) / 3, _chi2_even_ppf(0.95, 6) / 3),
+                                     rel=1e-9)
+    lo, hi = chi2_bounds(10, 1, 0.99)
+    assert (lo, hi) == pytest.approx((_chi2_even_ppf(0.005, 10), _chi2_even_ppf(0.995, 10)),
+                                     rel=1e-9)

@@ -132,23 +132,40 @@ def test_joseph_and_simple_forms_agree_with_a_numpy_reference():
         np.testing.assert_allclose(kf.P, P, rtol=1e-8, atol=1e-12)
 
 
-def test_raw_kernels_equal_the_class():
+def test_raw_kernels_equal_the_textbook_recursion():
+    # The compiled kernels against the plain-NumPy textbook filter (predict: F x + B u,
+    # F P F' + Q; update: y = z - H x - D u, S = H P H' + R, K = P H' S^-1, Joseph form
+    # (I - K H) P (I - K H)' + K R K'), on a 12-state, 7-output model.
     rng = np.random.default_rng(5)
     F, B, H, D, Q, R = _random_model(rng, 12, 5, 7)
     kf = KalmanFilter(F, B, H, Q, R, np.zeros(12), np.eye(12), D=D)
     x, P = np.zeros(12), np.eye(12)
+    x_ref, P_ref = np.zeros(12), np.eye(12)
     y, S, K = np.zeros(7), np.zeros((7, 7)), np.zeros((12, 7))
     work = kernels.make_work(12, 7)
+    I = np.eye(12)
     for _ in range(5):
         u, z = rng.standard_normal(5), rng.standard_normal(7)
-        kf.predict(u)
-        kf.update(z, u)
-        assert kernels.kf_predict(x, P, F, B, u, kf.GQGt, work) == 0
+        x_ref = F @ x_ref + B @ u
+        P_ref = F @ P_ref @ F.T + Q
+        y_ref = z - H @ x_ref - D @ u
+        S_ref = H @ P_ref @ H.T + R
+        K_ref = P_ref @ H.T @ np.linalg.inv(S_ref)
+        x_ref = x_ref + K_ref @ y_ref
+        IKH = I - K_ref @ H
+        P_ref = IKH @ P_ref @ IKH.T + K_ref @ R @ K_ref.T
+        assert kernels.kf_predict(x, P, F, B, u, Q, work) == 0
         nis, status = kernels.kf_update(x, P, z, H, D, u, R, y, S, K, work, np.inf, True, True)
         assert status == 0
+        np.testing.assert_allclose(S, S_ref, rtol=1e-10)
+        np.testing.assert_allclose(K, K_ref, rtol=1e-8, atol=1e-12)
+        assert nis == pytest.approx(y_ref @ np.linalg.solve(S_ref, y_ref), rel=1e-10)
+        kf.predict(u)                     # an extra: the class runs the same kernels
+        kf.update(z, u)
         assert nis == pytest.approx(kf.nis, rel=1e-12)
+    np.testing.assert_allclose(x, x_ref, rtol=1e-9, atol=1e-12)
+    np.testing.assert_allclose(P, P_ref, rtol=1e-8, atol=1e-12)
     np.testing.assert_allclose(x, kf.x, rtol=1e-12, atol=1e-12)
-    np.testing.assert_allclose(P, kf.P, rtol=1e-12, atol=1e-12)
 
 
 def test_seeded_runs_are_deterministic():

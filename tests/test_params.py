@@ -1,11 +1,14 @@
 """VehicleParams: the thesis' numbers and every bad-config case."""
 
+from pathlib import Path
+
 import pytest
 import yaml
 
 from kambara_env.vehicle.params import VehicleParams
 
-THESIS_YAML = "configs/vehicle/kambara.yaml"
+# Absolute, so the tests do not depend on the directory pytest is started from.
+THESIS_YAML = Path(__file__).resolve().parent.parent / "configs" / "vehicle" / "kambara.yaml"
 
 
 def test_inertia_matches_the_thesis_script_numbers():

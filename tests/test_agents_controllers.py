@@ -74,15 +74,32 @@ def test_station_keeping_positioning_suite(controller):
 
 def test_station_keeping_thesis_suite_drifts():
     # The contrast: with the thesis suite x and y are unobservable (THESIS-NOTES item 5),
-    # so the same controller holds the *estimate* but not the truth: the true distance
-    # is set by the initial estimate error (0.3 m std per axis, seeded).
-    errs = []
+    # so the same controller holds the *estimate* but not the truth. The horizontal
+    # estimation error starts as a P0 draw (0.3 m std per axis) and only drifts from
+    # there (nothing measures x or y): after 30 s it is past the task tolerance (0.25 m)
+    # in every seed, inside the filter's own sigma bound, and the true distance to the
+    # target averages past the tolerance too (with positioning it stays below it).
+    late_true, late_err = [], []
     for seed in range(3):
-        log = _run("Kambara-StationKeeping-v0", "lqg", "filtered", seed,
-                   {"initial_state": STATION_START, "target": [0.0, 0.0, 1.5, 0.0]},
-                   steps=600)
-        errs.append(log[-100:, 2].mean())
-    assert max(errs) > 0.15
+        env = gym.make("Kambara-StationKeeping-v0", observation="filtered", sensors="thesis",
+                       max_episode_steps=600)
+        ctrl = make_controller("lqg", env)
+        obs, info = env.reset(seed=seed, options={"initial_state": STATION_START,
+                                                  "target": [0.0, 0.0, 1.5, 0.0]})
+        ctrl.reset(seed)
+        true_d, err = [], []
+        for _ in range(600):
+            obs, _, term, _, info = env.step(ctrl.act(obs, info))
+            assert not term
+            true_d.append(math.hypot(info["state"][0], info["state"][2]))
+            err.append(math.hypot(*info["estimation_error"][[0, 2]]))
+        sigma = info["estimate_std"][[0, 2]]
+        late_true.append(np.mean(true_d[-100:]))
+        late_err.append(np.mean(err[-100:]))
+        assert late_err[-1] > 0.25, seed
+        # |e|^2 / sigma^2 ~ chi2(2): P(|e| > 3.5 sigma) = exp(-3.5^2 / 2) = 0.2 %
+        assert err[-1] < 3.5 * sigma.max(), seed
+    assert np.mean(late_true) > 0.3, late_true
 
 
 def test_allocation_inverts_geometry_and_prioritises_moments():

@@ -6,7 +6,6 @@ import os
 import signal
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import gymnasium as gym
@@ -73,22 +72,40 @@ def test_ppo_trains_saves_and_loads_to_the_same_actions(tmp_path):
     assert not np.allclose(a.normalizer.obs_rms.mean, 0.0)   # statistics were learnt
 
 
+# The training CLI, with each completed model save announced on stdout: the test waits
+# for the child's own report instead of watching the clock.
+_ANNOUNCING_TRAIN = """
+import sys
+import agents.train
+save = agents.train._atomic_save_model
+def announce(model, path):
+    save(model, path)
+    print(f"saved {path}", flush=True)
+agents.train._atomic_save_model = announce
+from agents.cli import main
+sys.exit(main(sys.argv[1:]))
+"""
+
+
 def test_interrupted_run_leaves_a_loadable_checkpoint(tmp_path):
     cfg = _config(tmp_path, n_timesteps=10_000_000, checkpoint_freq=128, eval_freq=10**9)
     env = {**os.environ, "OPENBLAS_NUM_THREADS": "1"}
-    proc = subprocess.Popen([sys.executable, "-m", "agents.cli", "train", "--config", str(cfg),
-                             "--observation", "truth", "--runs-dir", str(tmp_path / "runs"),
-                             "--no-progress"], cwd=REPO, env=env,
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE)
-    deadline = time.time() + 120
-    ckpts = []
-    while time.time() < deadline and len(ckpts) < 2:
-        time.sleep(0.5)
-        ckpts = list((tmp_path / "runs").glob("*/checkpoints/model_*_steps.zip"))
-        assert proc.poll() is None, proc.stderr.read().decode()
+    stderr = (tmp_path / "stderr.txt").open("w")
+    proc = subprocess.Popen([sys.executable, "-c", _ANNOUNCING_TRAIN, "train", "--config",
+                             str(cfg), "--observation", "truth", "--runs-dir",
+                             str(tmp_path / "runs"), "--no-progress"], cwd=REPO, env=env,
+                            stdout=subprocess.PIPE, stderr=stderr, text=True)
+    checkpoints = 0
+    for line in proc.stdout:              # blocks until the child reports; ends if it exits
+        checkpoints += "checkpoints/model_" in line
+        if checkpoints == 2:
+            break
+    assert checkpoints == 2, (tmp_path / "stderr.txt").read_text()
+    assert len(list((tmp_path / "runs").glob("*/checkpoints/model_*_steps.zip"))) >= 2
     proc.send_signal(signal.SIGINT)
-    _, err = proc.communicate(timeout=60)
-    assert proc.returncode == 0, err.decode()
+    proc.communicate(timeout=120)          # a guard against a hang, not a measurement
+    stderr.close()
+    assert proc.returncode == 0, (tmp_path / "stderr.txt").read_text()
     (run,) = list((tmp_path / "runs").iterdir())
     meta = json.loads((run / "run.json").read_text())
     assert meta["status"] == "interrupted" and 0 < meta["timesteps"] < 10_000_000
@@ -108,9 +125,18 @@ def test_sac_td3_train_and_load(tmp_path, algo):
         cfg.write_text(yaml.safe_dump(data))
     run = train(cfg, observation="filtered", runs_root=tmp_path / "runs", timesteps=200,
                 progress=False, evaluate=False, tensorboard=False)
+    import stable_baselines3
+    from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
+
     c = SB3Controller(run)
-    obs = _obs_batch(n=3)
-    np.testing.assert_array_equal(c.act(obs[0]), SB3Controller(run).act(obs[0]))
+    # the reference path: SB3's own loaders and its deterministic predict
+    venv = VecNormalize.load(str(run / "vecnormalize.pkl"),
+                             DummyVecEnv([lambda: gym.make(ENV, observation="filtered")]))
+    venv.training = False
+    model = getattr(stable_baselines3, algo.upper()).load(str(run / "model.zip"), device="cpu")
+    for obs in _obs_batch(n=3):
+        ref, _ = model.predict(venv.normalize_obs(obs[None]), deterministic=True)
+        np.testing.assert_allclose(c.act(obs), ref[0], atol=1e-6)
 
 
 def test_asymmetric_ppo_actor_ignores_truth(tmp_path):

@@ -48,3 +48,45 @@ def test_key_changes_with_an_inlined_kernel_and_nothing_else(tmp_path):
     assert edited != key
     (tmp_path / "kambara_env" / "new_module.py").write_text("z = 2\n")
     assert numba_source_key(tmp_path) not in (key, edited)
+
+
+_CALLEE = """
+import numba
+
+@numba.njit(cache=True)
+def value():
+    return {}
+"""
+_CALLER = """
+import numba
+from estimators.callee import value
+
+@numba.njit(cache=True)
+def read():
+    return value()
+"""
+
+
+def _read(root: Path, cache_dir: Path) -> float:
+    env = {**os.environ, "PYTHONPATH": str(root), "NUMBA_CACHE_DIR": str(cache_dir)}
+    code = "from kambara_env.caller import read; print(read())"
+    return float(subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                                check=True, env=env, cwd=root).stdout)
+
+
+def test_the_keyed_directory_sees_an_edit_that_numbas_own_cache_misses(tmp_path):
+    # The premise, on two tiny modules: a cached kernel compiled with another module's
+    # kernel inside keeps the old machine code after that other module changes (numba
+    # checks only the caller's file); a directory keyed by the sources compiles anew.
+    for package, name, text in (("estimators", "callee", _CALLEE.format("1.0")),
+                                ("kambara_env", "caller", _CALLER)):
+        (tmp_path / package).mkdir()
+        (tmp_path / package / "__init__.py").write_text("")
+        (tmp_path / package / f"{name}.py").write_text(text)
+    first = tmp_path / "cache" / numba_source_key(tmp_path)
+    assert _read(tmp_path, first) == 1.0
+    (tmp_path / "estimators" / "callee.py").write_text(_CALLEE.format("2.0"))
+    assert _read(tmp_path, first) == 1.0                  # stale: numba's own check
+    second = tmp_path / "cache" / numba_source_key(tmp_path)
+    assert second != first
+    assert _read(tmp_path, second) == 2.0

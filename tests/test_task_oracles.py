@@ -145,19 +145,6 @@ def test_waypoint_reference_heading_points_at_the_current_waypoint():
     np.testing.assert_array_equal(ref.position, [-2.0, 2.0, 1.0])
 
 
-def test_waypoint_episode_in_the_env_pays_the_bonus_and_terminates_on_success():
-    # Two waypoints 0.1 m apart around a vehicle at rest: with zero thrust it stays at rest
-    # (neutral buoyancy), so step 1 reaches the first (reward 0 progress + 5), step 2 the
-    # second (+5 again), and the episode ends with success, not earlier.
-    env = KambaraEnv(task="Waypoint", observation="truth")
-    env.reset(seed=0, options={"initial_state": _state(z=1.5),
-                               "target": [[0.0, 0.0, 1.5], [0.1, 0.0, 1.5]]})
-    _, r1, term1, trunc1, _ = env.step(np.zeros(5))
-    assert r1 == pytest.approx(5.0, abs=1e-9) and not term1 and not trunc1
-    _, r2, term2, _, _ = env.step(np.zeros(5))
-    assert r2 == pytest.approx(5.0, abs=1e-9) and term2
-
-
 # ---- the attitude limit --------------------------------------------------------------
 # From rest, the restoring moment M g l6 sin(angle) / I (M g l6 / I = 16.3 rad/s^2 in
 # roll, 15.4 in pitch) pulls the angle back by about (1/2) (M g l6 / I) sin(angle) dt^2,
@@ -222,3 +209,75 @@ def test_task_observation_cardinal_headings_by_hand():
     ]
     for s, expected in cases:
         np.testing.assert_allclose(task_observation(s, ref)[0:3], expected, atol=1e-6)
+
+
+# ---- the same numbers through a step of the single env and of the compiled vector env
+# (which has its own copy of the rewards and the episode end). At rest, level and with
+# no thrust the vehicle stays where it is (neutral buoyancy), so the reward after one
+# step is the reward of the pinned state. Commands inside the 2 % deadband give no
+# thrust but are still charged: 0.02 mean(a^2).
+def _steps(kind, task, options, actions, **kwargs):
+    """(rewards, terminated, states) of the steps ``actions`` from ``options``."""
+    if kind == "single":
+        env = KambaraEnv(task=task, observation="truth", **kwargs)
+        env.reset(seed=0, options=options)
+        out = [env.step(a) for a in actions]
+        return ([o[1] for o in out], [o[2] for o in out], [o[4]["state"] for o in out])
+    from kambara_env.envs.vector_env import KambaraVectorEnv
+
+    venv = KambaraVectorEnv(num_envs=2, compiled=True, task=task, observation="truth",
+                            **kwargs)
+    venv.reset(seed=0, options=options)
+    out = [venv.step(np.tile(a, (2, 1))) for a in actions]
+    return ([o[1][0] for o in out], [bool(o[2][0]) for o in out],
+            [o[4]["state"][0] for o in out])
+
+
+DEADBAND = np.full(5, 0.019)          # mean square 0.019^2: cost 7.22e-6
+
+
+@pytest.mark.parametrize("kind", ["single", "vector"])
+def test_rewards_through_a_step_at_rest(kind):
+    cost = 0.02 * 0.019**2
+    s = _state(x=1.3, y=1.6, z=1.5, psi=0.15)     # d = 0.5 m, e_psi = 0.35 rad
+    (r,), (term,), (end,) = _steps(kind, "StationKeeping",
+                                   {"initial_state": s, "target": [1.0, 2.0, 1.5, 0.5]},
+                                   [DEADBAND])
+    np.testing.assert_allclose(end, s, atol=1e-15)
+    assert r == pytest.approx(E1 - cost, abs=1e-12) and not term
+    s = _state(x=5.0, y=-3.0, z=1.7, psi=-0.65)   # e_z = 0.3 m, e_psi = 0.35 rad
+    (r,), _, _ = _steps(kind, "DepthHeading", {"initial_state": s, "target": [2.0, -1.0]},
+                        [DEADBAND])
+    assert r == pytest.approx(0.6 * E1 + 0.4 * E1 - cost, abs=1e-12)
+
+
+@pytest.mark.parametrize("kind", ["single", "vector"])
+def test_waypoint_bonus_and_success_through_steps(kind):
+    # At rest between two waypoints 0.1 m apart: step 1 reaches the first (no progress,
+    # +5), step 2 the second (+5) and ends the episode with success.
+    rewards, terms, _ = _steps(kind, "Waypoint",
+                               {"initial_state": _state(z=1.5),
+                                "target": [[0.0, 0.0, 1.5], [0.1, 0.0, 1.5]]},
+                               [np.zeros(5), np.zeros(5)])
+    assert rewards == pytest.approx([5.0, 5.0], abs=1e-12)
+    assert terms == [False, True]
+    # 2 m from a single waypoint, at rest: no progress, no bonus, no end
+    rewards, terms, _ = _steps(kind, "Waypoint", {"initial_state": _state(z=1.5),
+                                                  "target": [[2.0, 0.0, 1.5]]},
+                               [DEADBAND])
+    assert rewards == pytest.approx([-0.02 * 0.019**2], abs=1e-15) and terms == [False]
+
+
+@pytest.mark.parametrize("kind", ["single", "vector"])
+@pytest.mark.parametrize("start_deg, limit_deg, expected", [
+    (62.5, None, True), (60.5, None, False), (-62.5, None, True), (32.0, 30.0, True),
+    (28.0, 30.0, False),
+])
+def test_attitude_limit_through_a_step(kind, start_deg, limit_deg, expected):
+    kwargs = {} if limit_deg is None else {"attitude_limit_deg": limit_deg}
+    for axis in ("theta", "phi"):
+        s = _state(z=1.5, **{axis: math.radians(start_deg)})
+        _, (term,), _ = _steps(kind, "DepthHeading", {"initial_state": s,
+                                                      "target": [1.5, 0.0]},
+                               [np.zeros(5)], **kwargs)
+        assert term is expected, axis

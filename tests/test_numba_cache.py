@@ -8,7 +8,7 @@ from pathlib import Path
 
 import numba.core.config
 
-from tests.conftest import NUMBA_CACHE_DIR, REPO, numba_source_key
+from tests.conftest import NUMBA_CACHE_DIR, REPO, numba_source_key, prune_caches
 
 
 def test_numba_reads_the_keyed_cache_directory():
@@ -90,3 +90,12 @@ def test_the_keyed_directory_sees_an_edit_that_numbas_own_cache_misses(tmp_path)
     second = tmp_path / "cache" / numba_source_key(tmp_path)
     assert second != first
     assert _read(tmp_path, second) == 2.0
+
+
+def test_only_the_most_recently_used_caches_are_kept(tmp_path):
+    dirs = [tmp_path / f"key{i}" for i in range(6)]
+    for age, d in enumerate(dirs):                 # key0 the newest, key5 the oldest
+        d.mkdir()
+        os.utime(d, (1_000_000 - age, 1_000_000 - age))
+    prune_caches(tmp_path, dirs[5], keep=3)       # the oldest is in use again
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["key0", "key1", "key5"]

@@ -13,9 +13,7 @@
 
 from __future__ import annotations
 
-import multiprocessing as mp
 import time
-from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
 from agents.config import load_train_config
@@ -23,6 +21,7 @@ from agents.evaluate import make_jobs, run_jobs, split
 from agents.report import cell, write_report
 from agents.stats import price_of_estimation, summarize
 from agents.train import new_run_dir
+from agents.workers import process_pool
 from kambara_env._io import atomic_write_text
 
 DEFAULT_CONFIG = Path(__file__).resolve().parent.parent / "configs/train/ppo_compare.yaml"
@@ -82,7 +81,7 @@ def compare(out: str | Path = "results/compare", quick: bool = False,
     t0 = time.time()
     args = [(cfg, obs, str(runs_root), timesteps, seed) for obs in ("truth", "filtered")]
     if workers > 1:
-        with ProcessPoolExecutor(max_workers=2, mp_context=mp.get_context("spawn")) as pool:
+        with process_pool(2) as pool:
             runs = list(pool.map(_train_one, args))
     else:
         runs = [_train_one(a) for a in args]

@@ -23,13 +23,13 @@ per-step NIS over its degrees of freedom); both are 1 for a consistent filter.
 from __future__ import annotations
 
 import math
-import os
 from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 
 from agents.config import check_env_id, check_observation
+from agents.workers import one_thread, process_pool
 
 METRICS = ("return", "pos_rmse_m", "heading_rmse_deg", "time_in_tol", "thrust_energy",
            "failed", "est_pos_rmse_m", "est_depth_rmse_m", "est_heading_rmse_deg", "nees",
@@ -161,16 +161,6 @@ def run_job(job: Job) -> dict[str, Any]:
             "observation": job.observation, "estimator": job.estimator, "labels": job.labels}
 
 
-def _init_worker() -> None:
-    os.environ["OPENBLAS_NUM_THREADS"] = "1"
-    try:
-        import torch
-
-        torch.set_num_threads(1)
-    except ImportError:
-        pass
-
-
 def split(jobs: list[Job], max_seeds: int) -> list[Job]:
     """Cut jobs into chunks of at most ``max_seeds`` seeds (load balancing)."""
     out = []
@@ -193,13 +183,10 @@ def run_jobs(jobs: list[Job], workers: int = 1, backend: str = "local",
     if backend != "local":
         raise ValueError(f"--backend {backend!r}; expected one of ['local', 'ray']")
     if workers <= 1 or len(jobs) == 1:
-        _init_worker()
+        one_thread()
         return [run_job(j) for j in _progress(jobs, progress)]
-    import multiprocessing as mp
-    from concurrent.futures import ProcessPoolExecutor
 
-    with ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn"),
-                             initializer=_init_worker) as pool:
+    with process_pool(workers) as pool:
         return list(_progress(pool.map(run_job, jobs), progress, len(jobs)))
 
 
@@ -229,7 +216,7 @@ def _run_ray(jobs: list[Job], address: str | None) -> list[dict]:
 
 
 def _ray_job(job: Job) -> dict:
-    _init_worker()
+    one_thread()
     return run_job(job)
 
 

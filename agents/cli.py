@@ -137,7 +137,7 @@ def _evaluate(parser, args, check_env_id) -> None:
     from agents.evaluate import make_jobs, run_jobs, split
     from agents.registry import check_spec, load_controller_config
     from agents.report import write_report
-    from agents.train import new_run_dir
+    from kambara_env._io import partial_dir, publish_dir
 
     _positive(parser, "--seeds", args.seeds)
     check_env_id(args.env, "--env")
@@ -151,9 +151,11 @@ def _evaluate(parser, args, check_env_id) -> None:
                      cfg)
     t0 = time.time()
     results = run_jobs(split(jobs, max(1, (args.seeds + 1) // 2)), workers=args.workers)
-    out = new_run_dir(Path(args.out).parent, Path(args.out).name)
-    files = write_report(out, results, "kambara evaluate", plots=not args.no_plots)
-    print(files["summary_md"].read_text())
+    partial = partial_dir(args.out)
+    files = write_report(partial, results, "kambara evaluate", plots=not args.no_plots)
+    summary = files["summary_md"].read_text()
+    out = publish_dir(partial, args.out)
+    print(summary)
     print(f"{len(jobs)} cells x {args.seeds} seeds in {time.time() - t0:.0f} s; wrote {out}")
 
 

@@ -20,9 +20,8 @@ from agents.config import load_train_config
 from agents.evaluate import make_jobs, run_jobs, split
 from agents.report import cell, write_report
 from agents.stats import price_of_estimation, summarize
-from agents.train import new_run_dir
 from agents.workers import process_pool
-from kambara_env._io import atomic_write_text
+from kambara_env._io import atomic_write_text, partial_dir, publish_dir
 
 DEFAULT_CONFIG = Path(__file__).resolve().parent.parent / "configs/train/ppo_compare.yaml"
 PROFILES = {  # (PPO timesteps per source, seeds per cell)
@@ -70,11 +69,9 @@ def compare(out: str | Path = "results/compare", quick: bool = False,
     timesteps = timesteps or default_steps
     n_seeds = seeds or default_seeds
     cfg = load_train_config(config, "Kambara-DepthHeading-v0")   # fail early on bad config
-    out = Path(out)
-    requested = out
-    out = new_run_dir(out.parent, out.name)
-    if out != requested:
-        log(f"{requested} exists; writing to {out} instead (results are never overwritten)")
+    requested = Path(out)
+    out = partial_dir(requested)          # renamed to `requested` when complete
+    log(f"building the results in {out}")
     runs_root = out / "runs"
 
     log(f"[1/3] training PPO on truth and on filtered, {timesteps} steps each ...")
@@ -117,6 +114,9 @@ def compare(out: str | Path = "results/compare", quick: bool = False,
             f"\nWall time: {wall:.0f} s (training {t_train:.0f} s, evaluation "
             f"{t_eval:.0f} s) with {workers} worker process(es).\n")
     atomic_write_text(out / "compare.md", text)
+    final = publish_dir(out, requested)
+    if final != requested:
+        log(f"{requested} exists; wrote {final} instead (results are never overwritten)")
     log(text)
-    log(f"files: {out}/compare.md, " + ", ".join(sorted(p.name for p in files.values())))
-    return out
+    log(f"files: {final}/compare.md, " + ", ".join(sorted(p.name for p in files.values())))
+    return final

@@ -14,8 +14,7 @@ from pathlib import Path
 from agents.evaluate import make_jobs, run_jobs, split
 from agents.report import TITLES, _plt, write_csv, write_report
 from agents.stats import price_of_estimation, summarize
-from agents.train import new_run_dir
-from kambara_env._io import atomic_savefig
+from kambara_env._io import atomic_savefig, partial_dir, publish_dir
 
 _THESIS = ("depth", "accelerometer", "compass")
 _SPIKE = {"depth": {"spike_magnitude": 0.5}, "accelerometer": {"spike_magnitude": 2.0},
@@ -137,13 +136,14 @@ def sweep(factors, controllers, estimators=("kf",), n_seeds: int = 5,
     log(f"sweep: {len(jobs)} cells x {n_seeds} seeds on backend {backend}")
     results = run_jobs(split(jobs, max(1, (n_seeds + 1) // 2)), workers=workers,
                        backend=backend, address=address, progress=True)
-    out = new_run_dir(Path(out).parent, Path(out).name)
-    write_report(out, results, f"kambara sweep ({', '.join(factors)})", seed=seed,
+    partial = partial_dir(out)
+    write_report(partial, results, f"kambara sweep ({', '.join(factors)})", seed=seed,
                  plots=False)
     rows = [r for res in results for r in res["rows"]]
-    write_csv(out / "sweep.csv", rows)
+    write_csv(partial / "sweep.csv", rows)
     summary, price = summarize(rows, seed), price_of_estimation(rows, seed)
     for f in factors:
-        plot_curves(summary, price, f, metric, out / f"curves_{f}.png")
+        plot_curves(summary, price, f, metric, partial / f"curves_{f}.png")
+    out = publish_dir(partial, out)
     log(f"sweep: wrote {out}")
     return out, rows

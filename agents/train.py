@@ -35,7 +35,7 @@ from agents.config import (
     load_train_config,
     policy_kwargs,
 )
-from kambara_env._io import atomic_write_text
+from kambara_env._io import atomic_write_text, run_names
 
 
 def set_threads() -> None:
@@ -47,11 +47,10 @@ def set_threads() -> None:
 
 
 def new_run_dir(root: str | Path, name: str) -> Path:
-    """Create ``root/name`` (or ``name-2``, ``name-3``, ...): never reuse a directory."""
-    root = Path(root)
-    root.mkdir(parents=True, exist_ok=True)
-    for k in range(1, 1000):
-        path = root / (name if k == 1 else f"{name}-{k}")
+    """Create ``root/name`` (or ``name-2``, ``name-3``, ...): never reuse a directory.
+    (A training run is written in place: its ``run.json`` status says how far it got.)"""
+    Path(root).mkdir(parents=True, exist_ok=True)
+    for path in run_names(root, name):
         try:
             path.mkdir()
             return path

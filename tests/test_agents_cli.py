@@ -92,3 +92,70 @@ def test_classical_controller_rejects_raw_sensor_observation(capsys, tmp_path):
     err = _fails(["evaluate", "--controller", "pid", "--observation", "sensors", "--seeds", "1",
                   "--workers", "1", "--out", str(tmp_path / "x")], capsys)
     assert "observation 'sensors'" in err and "'filtered'" in err
+
+
+class _Killed(Exception):
+    """Stands in for the process dying half-way through writing its results."""
+
+
+def _die(*args, **kwargs):
+    raise _Killed
+
+
+def _only_partial(parent, name):
+    """The run left nothing named ``name`` (or ``name-2``...), only a partial folder."""
+    names = sorted(p.name for p in parent.iterdir())
+    assert not [n for n in names if n == name or n.startswith(f"{name}-")], names
+    (partial,) = [parent / n for n in names if n.startswith(f"{name}.partial-")]
+    return partial
+
+
+def test_evaluate_killed_while_writing_leaves_only_a_partial_folder(tmp_path, monkeypatch,
+                                                                   capsys):
+    monkeypatch.setattr("agents.report.plot_traces", _die)      # after the CSVs and bars
+    with pytest.raises(_Killed):
+        main(["evaluate", "--controller", "zero", "--observation", "truth", "--seeds", "1",
+              "--workers", "1", "--out", str(tmp_path / "ev")])
+    partial = _only_partial(tmp_path, "ev")
+    assert (partial / "episodes.csv").is_file()
+    capsys.readouterr()
+
+
+def test_sweep_killed_while_writing_leaves_only_a_partial_folder(tmp_path, monkeypatch,
+                                                                capsys):
+    monkeypatch.setattr("agents.sweep.plot_curves", _die)
+    with pytest.raises(_Killed):
+        main(["sweep", "--factor", "dropout", "--levels", "0", "--controller", "zero",
+              "--seeds", "1", "--workers", "1", "--out", str(tmp_path / "sw")])
+    assert (_only_partial(tmp_path, "sw") / "sweep.csv").is_file()
+    capsys.readouterr()
+
+
+def test_compare_trains_inside_its_partial_folder(tmp_path, monkeypatch, capsys):
+    roots = []
+
+    def train_one(args):
+        roots.append(args[2])
+        raise _Killed
+
+    monkeypatch.setattr("agents.compare._train_one", train_one)
+    with pytest.raises(_Killed):
+        main(["compare", "--quick", "--workers", "1", "--out", str(tmp_path / "cmp")])
+    partial = _only_partial(tmp_path, "cmp")
+    assert roots == [str(partial / "runs")]
+    capsys.readouterr()
+
+
+def test_publish_never_replaces_an_existing_run(tmp_path):
+    from kambara_env._io import partial_dir, publish_dir
+
+    (tmp_path / "out").mkdir()
+    (tmp_path / "out" / "keep.txt").write_text("old")
+    (tmp_path / "out-2").mkdir()                   # even an empty folder is not replaced
+    partial = partial_dir(tmp_path / "out")
+    assert partial.name.startswith("out.partial-")
+    (partial / "new.txt").write_text("new")
+    final = publish_dir(partial, tmp_path / "out")
+    assert final == tmp_path / "out-3" and (final / "new.txt").read_text() == "new"
+    assert (tmp_path / "out" / "keep.txt").read_text() == "old"
+    assert list((tmp_path / "out-2").iterdir()) == [] and not partial.exists()

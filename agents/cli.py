@@ -130,6 +130,9 @@ def main(argv: list[str] | None = None) -> int:
                     workers=args.workers, config=args.config or DEFAULT_CONFIG)
     except (ConfigError, ValueError, FileExistsError, RuntimeError) as exc:
         sub.error(str(exc))
+    except KeyboardInterrupt:
+        print(f"kambara {args.command}: interrupted", file=sys.stderr)
+        return 130
     return 0
 
 

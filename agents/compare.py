@@ -18,6 +18,7 @@ from pathlib import Path
 
 from agents.config import load_train_config
 from agents.evaluate import make_jobs, run_jobs, split
+from agents.learned import require_rl
 from agents.report import cell, write_report
 from agents.stats import price_of_estimation, summarize
 from agents.workers import process_pool
@@ -64,6 +65,7 @@ def compare(out: str | Path = "results/compare", quick: bool = False,
             seeds: int | None = None, timesteps: int | None = None, workers: int = 2,
             config: str | Path = DEFAULT_CONFIG, seed: int = 0, plots: bool = True,
             log=print) -> Path:
+    require_rl("kambara compare (it trains PPO)")
     t_start = time.time()
     default_steps, default_seeds = PROFILES["quick" if quick else "default"]
     timesteps = timesteps or default_steps

@@ -14,6 +14,26 @@ from agents.config import ALGOS, ConfigError, algo_class
 from agents.controllers import Controller
 from kambara_env.envs.observation import N_TASK_OBS, task_bounds, task_observation
 
+RL_EXTRA = 'pip install -e ".[rl]"'
+
+
+class MissingExtraError(RuntimeError):
+    """An optional dependency group is not installed; the message names the extra."""
+
+
+def require_rl(what: str) -> None:
+    """Raise :class:`MissingExtraError` naming the ``rl`` extra if stable-baselines3 or
+    torch cannot be imported (they are optional: the env and the classical controllers
+    do without them)."""
+    for module in ("torch", "stable_baselines3"):
+        try:
+            __import__(module)
+        except ImportError as exc:
+            raise MissingExtraError(
+                f"{what} needs the optional 'rl' dependencies ({module} could not be "
+                f"imported: {exc}); install them with {RL_EXTRA} in a source checkout, or "
+                "pip install 'kambara-env[rl]'") from None
+
 
 class AsymmetricObservation(gym.Wrapper):
     """Appends the task-relative observation of the *true* state (from ``info``) to the

@@ -35,6 +35,7 @@ from agents.config import (
     load_train_config,
     policy_kwargs,
 )
+from agents.learned import require_rl
 from kambara_env._io import atomic_write_text, run_names
 
 
@@ -144,13 +145,64 @@ def _callbacks(run: Path, cfg: dict, eval_env, progress: bool):
     return cbs
 
 
+def _make_envs(cfg: dict, observation: str, evaluate: bool):
+    """The training VecEnv (normalised if configured) and the evaluation env or None."""
+    from stable_baselines3.common.vec_env import VecNormalize
+
+    env_kwargs, asym = cfg["env_kwargs"], cfg["asymmetric"]
+    venv = make_vec_env(cfg["env_id"], observation, env_kwargs, cfg["n_envs"], cfg["seed"], asym)
+    if cfg["normalize"]:
+        venv = VecNormalize(venv, gamma=cfg.get("gamma", 0.99), **cfg["normalize"])
+    if not evaluate:
+        return venv, None
+    eval_env = make_vec_env(cfg["env_id"], observation, env_kwargs, 1, cfg["seed"] + 10_000,
+                            asym)
+    if cfg["normalize"]:
+        eval_env = VecNormalize(eval_env, training=False, norm_reward=False,
+                                **{k: v for k, v in cfg["normalize"].items()
+                                   if k not in ("norm_reward", "gamma")})
+    return venv, eval_env
+
+
+def _make_model(cfg: dict, venv, run: Path, tensorboard: bool):
+    pk = policy_kwargs(cfg)
+    policy = cfg["policy"]
+    if cfg["asymmetric"]:
+        from agents.learned import asymmetric_policy_class
+
+        policy = asymmetric_policy_class()
+        pk["actor_dims"] = int(venv.observation_space.shape[0]) - 14
+    return algo_class(cfg["algo"])(policy, venv, seed=cfg["seed"], policy_kwargs=pk,
+                                   device="cpu",
+                                   tensorboard_log=str(run / "tb") if tensorboard else None,
+                                   verbose=0, **algo_hyperparameters(cfg))
+
+
+def _finish(run: Path, meta: dict, status: str, model, envs, t0: float) -> None:
+    """Save the model (if one was built), write the final run.json, close the envs."""
+    if model is not None:
+        _atomic_save_normalizer(model.get_vec_normalize_env(), run / "vecnormalize.pkl")
+        _atomic_save_model(model, run / "model.zip")
+    meta.update(status=status, timesteps=int(model.num_timesteps) if model is not None else 0,
+                wall_s=round(time.time() - t0, 2))
+    with _sigint_deferred():
+        atomic_write_text(run / "run.json", json.dumps(meta, indent=2))
+    for env in envs:
+        if env is not None:
+            env.close()
+
+
 def train(config: str | Path | dict, observation: str = "filtered", env_id: str | None = None,
           seed: int | None = None, runs_root: str | Path = "runs", timesteps: int | None = None,
           progress: bool = True, evaluate: bool = True, tensorboard: bool = True,
           run_name: str | None = None, callbacks=(), command: list[str] | None = None
           ) -> Path:
     """Train one model; returns its run directory. ``config`` is a YAML path or an
-    already-resolved block (:func:`agents.config.load_train_config`)."""
+    already-resolved block (:func:`agents.config.load_train_config`).
+
+    Ctrl-C at any point after the run directory exists ends the run cleanly: ``run.json``
+    says ``interrupted``, and the model is saved if it had been built."""
+    require_rl("kambara train")
     set_threads()
     check_observation(observation)
     cfg = load_train_config(config, env_id) if not isinstance(config, dict) else dict(config)
@@ -159,8 +211,6 @@ def train(config: str | Path | dict, observation: str = "filtered", env_id: str 
     if timesteps is not None:
         cfg["n_timesteps"] = int(timesteps)
     algo = cfg["algo"]
-    from stable_baselines3.common.vec_env import VecNormalize
-
     stamp = time.strftime("%Y%m%d-%H%M%S")
     name = run_name or f"{cfg['env_id']}__{algo}__{observation}__{cfg['seed']}__{stamp}"
     run = new_run_dir(runs_root, name)
@@ -172,45 +222,20 @@ def train(config: str | Path | dict, observation: str = "filtered", env_id: str 
             "n_timesteps": cfg["n_timesteps"], "started": stamp}
     atomic_write_text(run / "run.json", json.dumps(meta, indent=2))
 
-    env_kwargs, asym = cfg["env_kwargs"], cfg["asymmetric"]
-    venv = make_vec_env(cfg["env_id"], observation, env_kwargs, cfg["n_envs"], cfg["seed"], asym)
-    eval_env = None
-    if cfg["normalize"]:
-        venv = VecNormalize(venv, gamma=cfg.get("gamma", 0.99), **cfg["normalize"])
-    if evaluate:
-        eval_env = make_vec_env(cfg["env_id"], observation, env_kwargs, 1, cfg["seed"] + 10_000,
-                                asym)
-        if cfg["normalize"]:
-            eval_env = VecNormalize(eval_env, training=False, norm_reward=False,
-                                    **{k: v for k, v in cfg["normalize"].items()
-                                       if k not in ("norm_reward", "gamma")})
-    pk = policy_kwargs(cfg)
-    policy = cfg["policy"]
-    if asym:
-        from agents.learned import asymmetric_policy_class
-
-        policy = asymmetric_policy_class()
-        pk["actor_dims"] = int(venv.observation_space.shape[0]) - 14
-    model = algo_class(algo)(policy, venv, seed=cfg["seed"], policy_kwargs=pk, device="cpu",
-                             tensorboard_log=str(run / "tb") if tensorboard else None,
-                             verbose=0, **algo_hyperparameters(cfg))
-    cbs = _callbacks(run, cfg, eval_env, progress) + list(callbacks)
     t0 = time.time()
-    status = "finished"
+    model, envs, status = None, (None, None), "failed"
     try:
+        envs = _make_envs(cfg, observation, evaluate)
+        model = _make_model(cfg, envs[0], run, tensorboard)
+        cbs = _callbacks(run, cfg, envs[1], progress) + list(callbacks)
         model.learn(total_timesteps=cfg["n_timesteps"], callback=cbs, progress_bar=progress,
                     tb_log_name=algo)
+        status = "finished"
     except KeyboardInterrupt:
         status = "interrupted"
-        print(f"\ninterrupted at {model.num_timesteps} steps; saving {run / 'model.zip'}",
-              file=sys.stderr)
+        where = (f"at {model.num_timesteps} steps; saving {run / 'model.zip'}"
+                 if model is not None else "during start-up; no model to save")
+        print(f"\ninterrupted {where}", file=sys.stderr)
     finally:
-        _atomic_save_normalizer(model.get_vec_normalize_env(), run / "vecnormalize.pkl")
-        _atomic_save_model(model, run / "model.zip")
-        meta.update(status=status if sys.exc_info()[0] is None else "failed",
-                    timesteps=int(model.num_timesteps), wall_s=round(time.time() - t0, 2))
-        atomic_write_text(run / "run.json", json.dumps(meta, indent=2))
-        venv.close()
-        if eval_env is not None:
-            eval_env.close()
+        _finish(run, meta, status, model, envs, t0)
     return run

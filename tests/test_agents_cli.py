@@ -159,3 +159,48 @@ def test_publish_never_replaces_an_existing_run(tmp_path):
     assert final == tmp_path / "out-3" and (final / "new.txt").read_text() == "new"
     assert (tmp_path / "out" / "keep.txt").read_text() == "old"
     assert list((tmp_path / "out-2").iterdir()) == [] and not partial.exists()
+
+
+def _train_config(tmp_path):
+    path = tmp_path / "c.yaml"
+    path.write_text(yaml.safe_dump({"Kambara-DepthHeading-v0": {
+        "algo": "ppo", "n_timesteps": 64, "policy": "MlpPolicy", "n_steps": 32,
+        "batch_size": 32, "n_epochs": 1, "policy_kwargs": {"net_arch": [8]}}}))
+    return path
+
+
+def test_ctrl_c_during_train_start_up_marks_the_run_interrupted(tmp_path, monkeypatch, capsys):
+    import json
+    import os
+    import signal
+
+    def make_vec_env(*args, **kwargs):            # a real SIGINT while the envs are built
+        os.kill(os.getpid(), signal.SIGINT)
+        for _ in range(10**6):                    # the handler runs between bytecodes
+            pass
+        raise AssertionError("SIGINT was not delivered")
+
+    monkeypatch.setattr("agents.train.make_vec_env", make_vec_env)
+    try:
+        code = main(["train", "--config", str(_train_config(tmp_path)), "--runs-dir",
+                     str(tmp_path / "runs"), "--no-progress"])
+    except KeyboardInterrupt:
+        pytest.fail("KeyboardInterrupt escaped: the user sees a traceback")
+    assert code == 0
+    (run,) = list((tmp_path / "runs").iterdir())
+    meta = json.loads((run / "run.json").read_text())
+    assert meta["status"] == "interrupted" and meta["timesteps"] == 0
+    assert not (run / "model.zip").exists()
+    assert "during start-up" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("module", ["stable_baselines3", "torch"])
+def test_train_without_the_rl_extra_names_the_extra(tmp_path, monkeypatch, capsys, module):
+    import sys
+
+    monkeypatch.setitem(sys.modules, module, None)     # `import module` now fails
+    err = _fails(["train", "--config", str(_train_config(tmp_path)), "--runs-dir",
+                  str(tmp_path / "runs")], capsys)
+    assert 'pip install -e ".[rl]"' in err and module in err
+    assert "Traceback" not in err
+    assert not (tmp_path / "runs").exists()

@@ -52,6 +52,7 @@ class Job:
     controller_config: dict | None = None
     record_traces: int = 0                          # how many of the seeds keep trajectories
     record_samples: bool = False                    # keep every sensor sample (pairing test)
+    label: str | None = None                        # table label; default controller_label
 
     def check(self) -> None:
         from agents.registry import check_spec
@@ -145,7 +146,7 @@ def run_job(job: Job) -> dict[str, Any]:
     env = gym.make(job.env_id, observation=job.observation, estimator=job.estimator,
                    **job.env_kwargs)
     ctrl = make_controller(job.controller, env, job.controller_config)
-    label = controller_label(job.controller)
+    label = job.label or controller_label(job.controller)
     rows, traces, samples = [], {}, {}
     for k, seed in enumerate(job.seeds):
         m, tr, rec = run_episode(env, ctrl, seed, trace=k < job.record_traces,
@@ -222,7 +223,13 @@ def _ray_job(job: Job) -> dict:
 
 def make_jobs(controllers, observations, estimators, seeds, env_id, env_kwargs=None,
               labels=None, controller_config=None, record_traces: int = 1) -> list[Job]:
-    """The full cross product, one job per (controller, observation, estimator)."""
+    """The full cross product, one job per (controller, observation, estimator); each
+    controller's table label is fixed here, where all of them are known."""
+    from agents.registry import check_spec, controller_labels
+
+    for c in controllers:
+        check_spec(c)
+    names = controller_labels(controllers)
     return [Job(c, o, e, env_id, list(seeds), dict(env_kwargs or {}), dict(labels or {}),
-                controller_config, record_traces)
+                controller_config, record_traces, label=names[c])
             for c in controllers for o in observations for e in estimators]

@@ -33,6 +33,9 @@ def check_spec(spec: str) -> str:
         return spec
     algo, sep, run = spec.partition(":")
     if sep and algo in ALGOS:
+        from agents.learned import require_rl
+
+        require_rl(f"controller {spec!r}")
         if not Path(run).is_dir():
             raise ConfigError(f"controller {spec!r}: run directory {run!r} does not exist")
         return spec
@@ -110,3 +113,31 @@ def controller_label(spec: str) -> str:
     except (OSError, ValueError):
         obs = "?"
     return f"{algo}[{obs}]"
+
+
+def controller_labels(specs) -> dict[str, str]:
+    """Table labels for the controllers of one evaluation: :func:`controller_label`, and
+    for trained runs that would share one (two PPO runs trained on ``filtered``) the run
+    folder appended, ``ppo[filtered]#<run folder>``, so distinct runs are never pooled
+    into one row. The same run given twice is an error."""
+    specs = list(dict.fromkeys(specs))
+    runs = {}
+    for spec in specs:
+        if spec not in CLASSICAL:
+            run = Path(spec.partition(":")[2]).resolve()
+            if run in runs:
+                raise ConfigError(f"controller {spec!r}: the run {run} is already given as "
+                                  f"{runs[run]!r}")
+            runs[run] = spec
+    labels = {s: controller_label(s) for s in specs}
+    for label in set(labels.values()):
+        same = [s for s in specs if labels[s] == label]
+        if len(same) < 2:
+            continue
+        paths = [Path(s.partition(":")[2]).resolve().parts for s in same]
+        depth = 1
+        while len({p[-depth:] for p in paths}) < len(paths):
+            depth += 1
+        for s, parts in zip(same, paths):
+            labels[s] = f"{label}#{'/'.join(parts[-depth:])}"
+    return labels

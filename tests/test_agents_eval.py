@@ -202,3 +202,37 @@ def test_noise_factor_scales_the_plant_and_the_filter_alike():
     noisy.reset(seed=0)
     assert noisy.suite.noise_scale == 4.0 * nominal.suite.noise_scale
     np.testing.assert_allclose(noisy.estimator._R[0], 16.0 * nominal.estimator._R[0])
+
+
+def _fake_run(path, observation):
+    import json
+
+    path.mkdir(parents=True)
+    (path / "run.json").write_text(json.dumps({"algo": "ppo", "observation": observation}))
+    return f"ppo:{path}"
+
+
+def test_two_runs_trained_on_the_same_source_are_not_pooled(tmp_path, monkeypatch):
+    from agents.config import ConfigError
+    from agents.controllers import ZeroController
+
+    a = _fake_run(tmp_path / "A-name", "filtered")
+    b = _fake_run(tmp_path / "B-name", "filtered")
+    c = _fake_run(tmp_path / "other" / "A-name", "filtered")    # same folder name as a
+    t = _fake_run(tmp_path / "T", "truth")
+    jobs = make_jobs([a, b, t, "pid"], ["truth"], ["kf"], [0], ENV)
+    assert [j.label for j in jobs] == ["ppo[filtered]#A-name", "ppo[filtered]#B-name",
+                                       "ppo[truth]", "pid"]
+    labels = [j.label for j in make_jobs([a, c], ["truth"], ["kf"], [0], ENV)]
+    assert labels == [f"ppo[filtered]#{tmp_path.name}/A-name", "ppo[filtered]#other/A-name"]
+    with pytest.raises(ConfigError, match="already given"):
+        make_jobs([a, f"ppo:{tmp_path}/other/../A-name"], ["truth"], ["kf"], [0], ENV)
+    # the rows carry the labels, so the summary has one row per run
+    monkeypatch.setattr("agents.registry.make_controller",
+                        lambda spec, env, config=None: ZeroController())
+    rows = [r for res in run_jobs(make_jobs([a, b], ["truth"], ["kf"], [3], ENV),
+                                  progress=False) for r in res["rows"]]
+    summ = summarize(rows, metrics=("return",))
+    assert sorted(r["controller"] for r in summ) == ["ppo[filtered]#A-name",
+                                                     "ppo[filtered]#B-name"]
+    assert [r["n"] for r in summ] == [1, 1]

@@ -12,9 +12,13 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 OBSERVATIONS = ("truth", "sensors", "filtered", "filtered_uncertainty")
 ESTIMATORS = ("kf", "ekf", "ukf")
+_OUT_HELP = ("results folder (default: %(default)s); built as <out>.partial-<pid> and renamed "
+             "when complete; if <out> exists, <out>-2, <out>-3, ... (never overwritten)")
+_WORKERS_HELP = "worker processes (default: %(default)s; 1 runs in this process)"
 
 
 def _parser() -> argparse.ArgumentParser:
+    from agents.evaluate import METRICS
     from kambara_env import TASK_IDS
 
     envs = sorted(TASK_IDS)
@@ -22,14 +26,16 @@ def _parser() -> argparse.ArgumentParser:
         "Controllers on the AUV Kambara's filtered state vs ground truth: train SB3 agents, "
         "evaluate controllers on paired seeds, sweep sensor/vehicle degradations, and the "
         "main comparison job."))
-    sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND",
+                         help="one of train, evaluate, sweep, compare")
 
     t = sub.add_parser("train", help="train an SB3 agent from a YAML config",
                        description="Train PPO/SAC/TD3 from an rl-zoo3 style YAML; writes "
                        "runs/<env>__<algo>__<observation>__<seed>__<time>/. Ctrl-C saves a "
                        "loadable model.")
     t.add_argument("--config", required=True, help="YAML keyed by env id (configs/train/)")
-    t.add_argument("--observation", default="filtered", choices=OBSERVATIONS)
+    t.add_argument("--observation", default="filtered", choices=OBSERVATIONS,
+                   help="what the agent observes (default: %(default)s)")
     t.add_argument("--env", default=None, help=f"env id block of the config; one of {envs}")
     t.add_argument("--seed", type=int, default=None, help="overrides the config's seed")
     t.add_argument("--timesteps", type=int, default=None, help="overrides n_timesteps")
@@ -42,16 +48,18 @@ def _parser() -> argparse.ArgumentParser:
     e.add_argument("--controller", nargs="+", default=["pid", "lqg"],
                    help="pid lqr lqg random zero, or ALGO:RUN_DIR (ppo/sac/td3)")
     e.add_argument("--observation", nargs="+", default=["truth", "filtered"],
-                   choices=OBSERVATIONS)
-    e.add_argument("--estimator", nargs="+", default=["kf"], choices=ESTIMATORS)
-    e.add_argument("--seeds", type=int, default=20, help="number of paired seeds")
+                   choices=OBSERVATIONS, help="observation sources (default: truth filtered)")
+    e.add_argument("--estimator", nargs="+", default=["kf"], choices=ESTIMATORS,
+                   help="estimators inside the env (default: kf)")
+    e.add_argument("--seeds", type=int, default=20,
+                   help="number of paired seeds (default: %(default)s)")
     e.add_argument("--seed-base", type=int, default=0, help="first episode seed")
     e.add_argument("--env", default="Kambara-DepthHeading-v0", help=f"one of {envs}")
     e.add_argument("--sensors", default="thesis", help="sensor config name or YAML path")
     e.add_argument("--controller-config", default=None, help="YAML with pid/lqr gains")
-    e.add_argument("--out", default="results/evaluate", help="results directory (new)")
-    e.add_argument("--workers", type=int, default=2)
-    e.add_argument("--no-plots", action="store_true")
+    e.add_argument("--out", default="results/evaluate", help=_OUT_HELP)
+    e.add_argument("--workers", type=int, default=2, help=_WORKERS_HELP)
+    e.add_argument("--no-plots", action="store_true", help="CSV and Markdown only")
 
     s = sub.add_parser("sweep", help="robustness study: performance vs degradation level",
                        description="Noise, dropouts, spikes, hard iron, thruster failure, "
@@ -61,15 +69,21 @@ def _parser() -> argparse.ArgumentParser:
                    help="noise_scale dropout spike hard_iron thruster mismatch")
     s.add_argument("--levels", nargs="+", type=float, default=None,
                    help="grid for a single factor (default: the factor's own)")
-    s.add_argument("--controller", nargs="+", default=["pid", "lqg"])
-    s.add_argument("--estimator", nargs="+", default=["kf"], choices=ESTIMATORS)
-    s.add_argument("--seeds", type=int, default=5)
+    s.add_argument("--controller", nargs="+", default=["pid", "lqg"],
+                   help="controllers, as for evaluate (default: pid lqg)")
+    s.add_argument("--estimator", nargs="+", default=["kf"], choices=ESTIMATORS,
+                   help="estimators inside the env (default: kf)")
+    s.add_argument("--seeds", type=int, default=5,
+                   help="paired seeds per level (default: %(default)s)")
     s.add_argument("--env", default="Kambara-DepthHeading-v0", help=f"one of {envs}")
-    s.add_argument("--metric", default="return", help="metric of the curves")
-    s.add_argument("--controller-config", default=None)
-    s.add_argument("--out", default="results/sweep")
-    s.add_argument("--workers", type=int, default=2)
-    s.add_argument("--backend", default="local", choices=("local", "ray"))
+    s.add_argument("--metric", default="return", choices=METRICS, metavar="METRIC",
+                   help=f"metric of the curves, one of: {', '.join(METRICS)} "
+                   "(default: %(default)s)")
+    s.add_argument("--controller-config", default=None, help="YAML with pid/lqr gains")
+    s.add_argument("--out", default="results/sweep", help=_OUT_HELP)
+    s.add_argument("--workers", type=int, default=2, help=_WORKERS_HELP)
+    s.add_argument("--backend", default="local", choices=("local", "ray"),
+                   help="local processes or a Ray cluster (default: %(default)s)")
     s.add_argument("--address", default=None, help="Ray cluster address (backend ray)")
 
     c = sub.add_parser("compare", help="the main job: PPO (truth, filtered) vs PID and LQG",
@@ -78,10 +92,12 @@ def _parser() -> argparse.ArgumentParser:
                        "hold; station keeping with the thesis and positioning suites) and "
                        "writes results/compare/.")
     c.add_argument("--quick", action="store_true", help="short training, fewer seeds")
-    c.add_argument("--out", default="results/compare")
-    c.add_argument("--seeds", type=int, default=None)
-    c.add_argument("--timesteps", type=int, default=None, help="PPO steps per source")
-    c.add_argument("--workers", type=int, default=2)
+    c.add_argument("--out", default="results/compare", help=_OUT_HELP)
+    c.add_argument("--seeds", type=int, default=None,
+                   help="paired seeds per cell (default: 20, --quick 8)")
+    c.add_argument("--timesteps", type=int, default=None,
+                   help="PPO steps per source (default: 600000, --quick 120000)")
+    c.add_argument("--workers", type=int, default=2, help=_WORKERS_HELP)
     c.add_argument("--config", default=None, help="PPO config (configs/train/ppo_compare.yaml)")
     return p
 

@@ -11,7 +11,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from agents.evaluate import make_jobs, run_jobs, split
+from agents.evaluate import METRICS, make_jobs, run_jobs, split
 from agents.report import TITLES, _plt, write_csv, write_report
 from agents.stats import price_of_estimation, summarize
 from kambara_env._io import atomic_savefig, partial_dir, publish_dir
@@ -128,6 +128,8 @@ def sweep(factors, controllers, estimators=("kf",), n_seeds: int = 5,
           workers: int = 2, backend: str = "local", address: str | None = None,
           metric: str = "return", seed: int = 0, controller_config=None, log=print):
     factors = [check_factor(f) for f in factors]
+    if metric not in METRICS:
+        raise ValueError(f"--metric {metric!r}; expected one of {list(METRICS)}")
     if levels is not None and len(factors) != 1:
         raise ValueError("--levels needs exactly one --factor")
     seeds = list(range(2000 + seed, 2000 + seed + n_seeds))

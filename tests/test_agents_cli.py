@@ -204,3 +204,37 @@ def test_train_without_the_rl_extra_names_the_extra(tmp_path, monkeypatch, capsy
     assert 'pip install -e ".[rl]"' in err and module in err
     assert "Traceback" not in err
     assert not (tmp_path / "runs").exists()
+
+
+def _no_jobs(*args, **kwargs):
+    raise AssertionError("jobs ran before the arguments were validated")
+
+
+def test_sweep_metric_is_validated_before_any_job(monkeypatch, capsys, tmp_path):
+    from agents.sweep import sweep
+
+    monkeypatch.setattr("agents.sweep.run_jobs", _no_jobs)
+    err = _fails(["sweep", "--factor", "dropout", "--metric", "foo", "--seeds", "1",
+                  "--out", str(tmp_path / "sw")], capsys)
+    assert "'foo'" in err and "pos_rmse_m" in err and "heading_rmse_deg" in err
+    with pytest.raises(ValueError, match="--metric 'foo'; expected one of"):
+        sweep(["dropout"], ["pid"], metric="foo", out=tmp_path / "sw")
+    with pytest.raises(SystemExit):
+        main(["sweep", "--help"])
+    help_text = " ".join(capsys.readouterr().out.split())
+    assert "est_heading_rmse_deg, nees, nis" in help_text
+
+
+def _parsers():
+    from agents.cli import _parser
+
+    top = _parser()
+    (sub,) = [a for a in top._actions if a.__class__.__name__ == "_SubParsersAction"]
+    return [("kambara", top)] + [(f"kambara {n}", p) for n, p in sub.choices.items()]
+
+
+def test_every_option_has_help_text():
+    missing = [f"{name} {'/'.join(a.option_strings) or a.dest}"
+               for name, parser in _parsers() for a in parser._actions
+               if a.help is None or not str(a.help).strip()]
+    assert not missing, f"options without help: {missing}"

@@ -30,6 +30,7 @@ import numpy as np
 
 from agents.config import check_env_id, check_observation
 from agents.workers import one_thread, process_pool
+from estimators import wrap_to_pi
 
 METRICS = ("return", "pos_rmse_m", "heading_rmse_deg", "time_in_tol", "thrust_energy",
            "failed", "est_pos_rmse_m", "est_depth_rmse_m", "est_heading_rmse_deg", "nees",
@@ -64,10 +65,6 @@ class Job:
             raise ValueError(f"--estimator {self.estimator!r}; expected one of {list(ESTIMATORS)}")
 
 
-def _wrap(a):
-    return (a + np.pi) % (2.0 * np.pi) - np.pi
-
-
 def run_episode(env, ctrl, seed: int, trace: bool = False, samples: bool = False):
     """One episode; returns (metrics dict, trace dict or None, samples list or None)."""
     u = env.unwrapped
@@ -79,7 +76,7 @@ def run_episode(env, ctrl, seed: int, trace: bool = False, samples: bool = False
     nees, n_nees, nis, n_nis = 0.0, 0, 0.0, 0
     failed = False
     tr = {k: [] for k in ("t", "x", "y", "z", "psi", "x_hat", "y_hat", "z_hat", "psi_hat",
-                          "z_ref", "psi_ref")} if trace else None
+                          "x_ref", "y_ref", "z_ref", "psi_ref")} if trace else None
     rec = [] if samples else None
     while True:
         action = ctrl.act(obs, info)
@@ -94,7 +91,7 @@ def run_episode(env, ctrl, seed: int, trace: bool = False, samples: bool = False
         in_tol += bool(info["within_tolerance"])
         energy += float(np.sum(np.square(info["thrust"]))) * dt
         pos2 += float(perr @ perr)
-        head2 += float(_wrap(ref.heading - s[_PSI])) ** 2
+        head2 += float(wrap_to_pi(ref.heading - s[_PSI])) ** 2
         ep = e[[_X, _Y, _Z]]
         epos2 += float(ep @ ep)
         edep2 += float(e[_Z]) ** 2
@@ -114,6 +111,8 @@ def run_episode(env, ctrl, seed: int, trace: bool = False, samples: bool = False
             for k, v in (("t", info["time"]), ("x", s[_X]), ("y", s[_Y]), ("z", s[_Z]),
                          ("psi", s[_PSI]), ("x_hat", x_hat[_X]), ("y_hat", x_hat[_Y]),
                          ("z_hat", x_hat[_Z]), ("psi_hat", x_hat[_PSI]),
+                         ("x_ref", ref.position[0] if ref.horizontal else math.nan),
+                         ("y_ref", ref.position[1] if ref.horizontal else math.nan),
                          ("z_ref", ref.position[2]), ("psi_ref", ref.heading)):
                 tr[k].append(float(v))
         if samples:

@@ -13,6 +13,7 @@ import numpy as np
 
 from agents.evaluate import METRICS
 from agents.stats import price_of_estimation, summarize
+from estimators import wrap_to_pi
 from kambara_env._io import atomic_savefig, atomic_write_text
 
 FORMATS = {"return": ".1f", "pos_rmse_m": ".3f", "heading_rmse_deg": ".2f",
@@ -86,12 +87,13 @@ def _plt():
     return plt
 
 
-def plot_bars(summary: list[dict], path: Path, metrics, title: str) -> Path:
-    """Bars with 95 % CIs: controllers along x, one bar per observation/estimator."""
+def bars_figure(summary: list[dict], metrics, title: str):
+    """Bars with 95 % CIs: controllers along x, one bar per observation/estimator. The
+    legend sits below the panels, outside every bar."""
     plt = _plt()
     ctrls = list(dict.fromkeys(r["controller"] for r in summary))
     hues = list(dict.fromkeys((r["observation"], r["estimator"]) for r in summary))
-    fig, axes = plt.subplots(1, len(metrics), figsize=(3.4 * len(metrics), 3.4), squeeze=False)
+    fig, axes = plt.subplots(1, len(metrics), figsize=(3.4 * len(metrics), 3.8), squeeze=False)
     width = 0.8 / max(1, len(hues))
     for ax, m in zip(axes[0], metrics):
         for h, hue in enumerate(hues):
@@ -105,21 +107,42 @@ def plot_bars(summary: list[dict], path: Path, metrics, title: str) -> Path:
                 ys.append(r[m])
                 err[0].append(max(0.0, r[m] - r[f"{m}_lo"]))
                 err[1].append(max(0.0, r[f"{m}_hi"] - r[m]))
-            ax.bar(xs, ys, width, yerr=err, capsize=3, label=f"{hue[0]}/{hue[1]}")
+            ax.bar(xs, ys, width, yerr=err, capsize=3, color=f"C{h}",
+                   label=f"acting on {hue[0]}, estimator {hue[1]}")
         ax.set_xticks(range(len(ctrls)), ctrls, rotation=30, ha="right", fontsize=8)
         ax.set_title(TITLES.get(m, m), fontsize=9)
-    axes[0][0].legend(fontsize=7)
     fig.suptitle(title, fontsize=10)
-    fig.tight_layout()
+    handles, labels = axes[0][0].get_legend_handles_labels()
+    legend = fig.legend(handles, labels, loc="lower center", ncol=min(len(hues), 4),
+                        fontsize=7, frameon=False, bbox_to_anchor=(0.5, 0.0))
+    fig.canvas.draw()
+    bottom = legend.get_window_extent().transformed(fig.transFigure.inverted()).y1
+    fig.tight_layout(rect=(0.0, bottom + 0.01, 1.0, 0.95))
+    return fig
+
+
+def plot_bars(summary: list[dict], path: Path, metrics, title: str) -> Path:
+    plt = _plt()
+    fig = bars_figure(summary, metrics, title)
     atomic_savefig(fig, path, dpi=110)
     plt.close(fig)
     return path
 
 
-def plot_traces(results: list[dict], path: Path, title: str) -> Path | None:
-    """Depth, heading and x of one seed per controller: truth (solid) vs estimate
-    (dashed), reference dotted. Uses the ``filtered`` runs where available."""
-    plt = _plt()
+def heading_series_deg(psi, psi_hat, psi_ref):
+    """Heading, its estimate and the reference [deg] as continuous curves: the true
+    heading unwrapped (no jumps at +-180 deg), the estimate as that plus the wrapped
+    estimation error, the reference unwrapped and moved by whole turns to start within
+    half a turn of the truth."""
+    truth = np.unwrap(np.asarray(psi, float))
+    est = truth + wrap_to_pi(np.asarray(psi_hat, float) - np.asarray(psi, float))
+    ref = np.unwrap(np.asarray(psi_ref, float))
+    ref = ref + 2.0 * np.pi * np.round((truth[0] - ref[0]) / (2.0 * np.pi))
+    return np.degrees(truth), np.degrees(est), np.degrees(ref)
+
+
+def _chosen_traces(results: list[dict]) -> dict[str, dict]:
+    """One result per controller with traces, the ``filtered`` run where available."""
     chosen: dict[str, dict] = {}
     for res in results:
         if not res["traces"]:
@@ -128,33 +151,52 @@ def plot_traces(results: list[dict], path: Path, title: str) -> Path | None:
         if c not in chosen or (res["observation"] == "filtered"
                                and chosen[c]["observation"] != "filtered"):
             chosen[c] = res
+    return chosen
+
+
+def traces_figure(results: list[dict], title: str):
+    """Depth, heading and x of one seed per controller: truth (solid), the estimate of
+    the named estimator (dashed), the reference (dotted; x only when the task holds a
+    horizontal position). None if no result has traces."""
+    chosen = _chosen_traces(results)
     if not chosen:
         return None
+    plt = _plt()
     fig, axes = plt.subplots(3, 1, figsize=(8, 7.5), sharex=True)
-    colors = plt.rcParams["axes.prop_cycle"].by_key()["color"]
     for k, (ctrl, res) in enumerate(chosen.items()):
         seed, tr = next(iter(res["traces"].items()))
-        col = colors[k % len(colors)]
-        lab = f"{ctrl} ({res['observation']}, seed {seed})"
+        col = f"C{k % 10}"
+        lab = (f"{ctrl} acting on {res['observation']}; estimate: {res['estimator']}; "
+               f"seed {seed}")
         axes[0].plot(tr["t"], tr["z"], color=col, label=lab)
         axes[0].plot(tr["t"], tr["z_hat"], "--", color=col, lw=0.9)
         axes[0].plot(tr["t"], tr["z_ref"], ":", color=col, lw=0.9)
-        axes[1].plot(tr["t"], np.degrees(tr["psi"]), color=col)
-        axes[1].plot(tr["t"], np.degrees(tr["psi_hat"]), "--", color=col, lw=0.9)
-        axes[1].plot(tr["t"], np.degrees(tr["psi_ref"]), ":", color=col, lw=0.9)
+        psi, psi_hat, psi_ref = heading_series_deg(tr["psi"], tr["psi_hat"], tr["psi_ref"])
+        axes[1].plot(tr["t"], psi, color=col)
+        axes[1].plot(tr["t"], psi_hat, "--", color=col, lw=0.9)
+        axes[1].plot(tr["t"], psi_ref, ":", color=col, lw=0.9)
         axes[2].plot(tr["t"], tr["x"], color=col)
         axes[2].plot(tr["t"], tr["x_hat"], "--", color=col, lw=0.9)
+        if "x_ref" in tr and np.any(np.isfinite(tr["x_ref"])):
+            axes[2].plot(tr["t"], tr["x_ref"], ":", color=col, lw=0.9)
     axes[0].invert_yaxis()
     axes[0].set_ylabel("depth z [m]")
-    axes[1].set_ylabel("heading [deg]")
+    axes[1].set_ylabel("heading, unwrapped [deg]")
     axes[2].set_ylabel("x [m]")
     axes[2].set_xlabel("time [s]")
     axes[0].legend(fontsize=7)
     axes[0].set_title(f"{title}: truth (solid), estimate (dashed), reference (dotted)",
                       fontsize=9)
     fig.tight_layout()
+    return fig
+
+
+def plot_traces(results: list[dict], path: Path, title: str) -> Path | None:
+    fig = traces_figure(results, title)
+    if fig is None:
+        return None
     atomic_savefig(fig, path, dpi=110)
-    plt.close(fig)
+    _plt().close(fig)
     return path
 
 
@@ -170,7 +212,9 @@ def write_report(out: str | Path, results: list[dict], title: str, seed: int = 0
              "summary_csv": write_csv(out / "summary.csv", summary),
              "price_csv": write_csv(out / "price.csv", price)}
     md = [f"# {title}\n", "Mean and 95 % bootstrap CI over paired seeds; every metric on the "
-          "true state.\n", "## Control\n", markdown_table(summary, CONTROL_METRICS),
+          "true state. pos RMSE is depth-only for DepthHeading (the task holds no x, y) and "
+          "3-D for StationKeeping and Waypoint.\n", "## Control\n",
+          markdown_table(summary, CONTROL_METRICS),
           "\n## Estimation\n", markdown_table(summary, ESTIMATION_METRICS)]
     if price:
         md += ["\n## Price of estimation (filtered - truth, paired by seed)\n",

@@ -55,15 +55,15 @@ def _mismatch(level):
 
 
 FACTORS = {
-    # name: (env kwargs of a level, default levels, what the level means)
+    # name: (env kwargs of a level, default levels, the level in words: the x axis label)
     "noise_scale": (_noise, [0.5, 1.0, 2.0, 4.0, 8.0],
-                    "x every sensor's noise std (and the filter's R)"),
-    "dropout": (_dropout, [0.0, 0.1, 0.3, 0.5], "probability a sample is lost"),
-    "spike": (_spike, [0.0, 0.01, 0.05, 0.1], "outlier probability per sample"),
+                    "sensor noise std / nominal (the filter's R scales alike)"),
+    "dropout": (_dropout, [0.0, 0.1, 0.3, 0.5], "probability that a sample is lost"),
+    "spike": (_spike, [0.0, 0.01, 0.05, 0.1], "probability that a sample is an outlier"),
     "hard_iron": (_hard_iron, [0.0, 1.0, 2.0, 4.0],
-                  "x thesis hard-iron uT/A, heading from the raw field"),
-    "thruster": (_thruster, [1.0, 0.75, 0.5, 0.25, 0.0], "efficiency of T1 (port forward)"),
-    "mismatch": (_mismatch, [1.0, 1.2, 1.5, 2.0], "filter's mass and inertia / true"),
+                  "compass hard iron / thesis value (heading from the raw field)"),
+    "thruster": (_thruster, [1.0, 0.75, 0.5, 0.25, 0.0], "efficiency of thruster T1"),
+    "mismatch": (_mismatch, [1.0, 1.2, 1.5, 2.0], "filter's mass and inertia / true value"),
 }
 
 
@@ -88,36 +88,61 @@ def sweep_jobs(factors, controllers, estimators, seeds, env_id, levels=None,
     return jobs
 
 
+def _cell_points(rows, factor: str, **match):
+    return sorted((r["level"], r["_value"], r["_lo"], r["_hi"], r["n"]) for r in rows
+                  if r["factor"] == factor and all(r[k] == v for k, v in match.items()))
+
+
+def curves_figure(summary, price, factor: str, metric: str):
+    """Left: each controller's metric vs the level, acting on ``filtered`` (solid, filled
+    markers) and on ``truth`` (dashed, open markers); right: the paired price of
+    estimation (filtered - truth) with its 95 % CI band."""
+    from matplotlib.lines import Line2D
+
+    plt = _plt()
+    fig, (ax, axp) = plt.subplots(1, 2, figsize=(11, 4.2))
+    mine = [{**r, "_value": r[metric], "_lo": r[f"{metric}_lo"], "_hi": r[f"{metric}_hi"]}
+            for r in summary if r["factor"] == factor]
+    paid = [{**r, "_value": r[metric], "_lo": r[f"{metric}_lo"], "_hi": r[f"{metric}_hi"]}
+            for r in price if r["factor"] == factor]
+    keys = list(dict.fromkeys((r["controller"], r["estimator"]) for r in mine))
+    handles = []
+    for k, (ctrl, est) in enumerate(keys):
+        col = f"C{k % 10}"
+        handles.append(Line2D([], [], color=col, lw=2.5, label=f"{ctrl}, estimator {est}"))
+        for obs, style, face in (("filtered", "-", col), ("truth", "--", "white")):
+            pts = _cell_points(mine, factor, controller=ctrl, estimator=est, observation=obs)
+            if pts:
+                x, y = [p[0] for p in pts], [p[1] for p in pts]
+                ax.plot(x, y, style, marker="o", ms=5, color=col, mfc=face)
+        pts = _cell_points(paid, factor, controller=ctrl, estimator=est)
+        if pts:
+            x, y, lo, hi, _ = zip(*pts)
+            axp.plot(x, y, marker="o", ms=4, color=col)
+            axp.fill_between(x, lo, hi, color=col, alpha=0.2)
+    styles = [Line2D([], [], color="k", ls="-", marker="o", label="acting on filtered"),
+              Line2D([], [], color="k", ls="--", marker="o", mfc="white",
+                     label="acting on truth")]
+    ax.legend(handles=handles + styles, fontsize=7, handlelength=4)
+    axp.legend(handles=handles, fontsize=7, handlelength=4)
+    xlabel = FACTORS[factor][2]
+    ax.set_xlabel(xlabel)
+    axp.set_xlabel(xlabel)
+    ax.set_ylabel(TITLES.get(metric, metric))
+    axp.set_ylabel(f"price (filtered - truth), {TITLES.get(metric, metric)}")
+    axp.axhline(0.0, color="k", lw=0.6)
+    tasks = sorted({str(r.get("task", "?")) for r in mine})
+    seeds = sorted({r["n"] for r in mine})
+    n = str(seeds[0]) if len(seeds) == 1 else f"{seeds[0]}-{seeds[-1]}"
+    fig.suptitle(f"{', '.join(tasks)}: {factor.replace('_', ' ')} sweep, {n} paired seeds "
+                 "per point; mean, price with 95 % bootstrap CI", fontsize=10)
+    fig.tight_layout()
+    return fig
+
+
 def plot_curves(summary, price, factor: str, metric: str, path: Path) -> Path:
     plt = _plt()
-    fig, (ax, axp) = plt.subplots(1, 2, figsize=(10, 3.8))
-    colors = plt.rcParams["axes.prop_cycle"].by_key()["color"]
-    keys = list(dict.fromkeys((r["controller"], r["estimator"]) for r in summary
-                              if r["factor"] == factor))
-    for k, (ctrl, est) in enumerate(keys):
-        col = colors[k % len(colors)]
-        for obs, style in (("filtered", "-"), ("truth", "--")):
-            pts = sorted((r["level"], r[metric], r[f"{metric}_lo"], r[f"{metric}_hi"])
-                         for r in summary if r["factor"] == factor and r["controller"] == ctrl
-                         and r["estimator"] == est and r["observation"] == obs)
-            if pts:
-                x, y, lo, hi = zip(*pts)
-                ax.plot(x, y, style, marker="o", ms=3, color=col, label=f"{ctrl}/{est} {obs}")
-        pts = sorted((r["level"], r[metric], r[f"{metric}_lo"], r[f"{metric}_hi"])
-                     for r in price if r["factor"] == factor and r["controller"] == ctrl
-                     and r["estimator"] == est)
-        if pts:
-            x, y, lo, hi = zip(*pts)
-            axp.plot(x, y, marker="o", ms=3, color=col, label=f"{ctrl}/{est}")
-            axp.fill_between(x, lo, hi, color=col, alpha=0.2)
-    ax.set_xlabel(f"{factor} ({FACTORS[factor][2]})")
-    axp.set_xlabel(ax.get_xlabel())
-    ax.set_ylabel(TITLES.get(metric, metric))
-    axp.set_ylabel(f"price: filtered - truth, {TITLES.get(metric, metric)}")
-    axp.axhline(0.0, color="k", lw=0.6)
-    ax.legend(fontsize=7)
-    axp.legend(fontsize=7)
-    fig.tight_layout()
+    fig = curves_figure(summary, price, factor, metric)
     atomic_savefig(fig, path, dpi=110)
     plt.close(fig)
     return path

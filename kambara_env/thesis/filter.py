@@ -165,7 +165,20 @@ def rmse_table(runs: list[FilterRun]) -> str:
     return "\n".join(rows)
 
 
-def plot_run(run: FilterRun, path: Path) -> None:
+_ANGLES = (PHI, THETA, PSI)
+
+
+def _state_axis(i: int) -> tuple[float, str]:
+    """(factor from model units, unit) of state ``i`` in the figures: angles and their
+    rates in degrees (one angle unit per figure), positions in m, velocities in m/s."""
+    angle = i in _ANGLES or i - 1 in _ANGLES
+    rate = i % 2 == 1
+    if angle:
+        return math.degrees(1.0), "deg/s" if rate else "deg"
+    return 1.0, "m/s" if rate else "m"
+
+
+def filter_figure(run: FilterRun):
     """Figures 21-23 style: ground-frame position and attitude, then every state."""
     import matplotlib
 
@@ -174,22 +187,30 @@ def plot_run(run: FilterRun, path: Path) -> None:
 
     gt, ge = _to_ground(run.truth), _to_ground(run.estimate)
     fig, axes = plt.subplots(6, 3, figsize=(14, 17))
-    panels = [(X, "x [m]"), (Y, "y [m]"), (Z, "z [m]"),
-              (PHI, "roll [deg]"), (THETA, "pitch [deg]"), (PSI, "yaw [deg]")]
-    for ax, (idx, label) in zip(axes[:2].ravel(), panels, strict=True):
-        scale = math.degrees(1.0) if idx in (PHI, THETA, PSI) else 1.0
+    panels = [(X, "x"), (Y, "y"), (Z, "z"), (PHI, "roll"), (THETA, "pitch"), (PSI, "yaw")]
+    for ax, (idx, name) in zip(axes[:2].ravel(), panels, strict=True):
+        scale, unit = _state_axis(idx)
         ax.plot(run.t, scale * gt[:, idx], "b", label="simulation")
         ax.plot(run.t, scale * ge[:, idx], "r--", label="filter")
-        ax.set_ylabel(f"{label} (ground frame)", fontsize=8)
+        ax.set_ylabel(f"{name}, ground frame [{unit}]", fontsize=8)
     axes[0, 0].legend(fontsize=7)
     for ax, i in zip(axes[2:].ravel(), range(12), strict=True):
-        ax.plot(run.t, run.truth[:, i], "b", label="simulation")
-        ax.plot(run.t, run.estimate[:, i], "r--", label="filter")
-        ax.set_ylabel(f"{STATE_NAMES[i]} (RMSE {run.rmse[i]:.3g})", fontsize=8)
-    for ax in axes[-1]:
-        ax.set_xlabel("time [s]")
-    fig.suptitle(f"Thesis Kalman filter experiment: {run.name}")
+        scale, unit = _state_axis(i)
+        ax.plot(run.t, scale * run.truth[:, i], "b", label="simulation")
+        ax.plot(run.t, scale * run.estimate[:, i], "r--", label="filter")
+        ax.set_ylabel(f"{STATE_NAMES[i]} [{unit}] (RMSE {scale * run.rmse[i]:.3g})",
+                      fontsize=8)
+    for ax in axes.ravel():
+        ax.set_xlabel("time [s]", fontsize=8)
+    fig.suptitle(f"Thesis Kalman filter experiment: {run.name} (angles in degrees)")
     fig.tight_layout(rect=(0, 0, 1, 0.98))
+    return fig
+
+
+def plot_run(run: FilterRun, path: Path) -> None:
+    import matplotlib.pyplot as plt
+
+    fig = filter_figure(run)
     atomic_savefig(fig, path, dpi=80)
     plt.close(fig)
 

@@ -144,80 +144,116 @@ def glide_turn_summary(turn: Trajectories) -> tuple[str, dict[str, float]]:
     return text, out
 
 
-def plot_simulation(run: Trajectories, path: Path) -> None:
+SKETCH_K = "sketch, body frame {K}"
+SKETCH_0 = "sketch, turned into ground frame {0}"
+GROUND = "ground-frame model (RK4)"
+FRAMES_NOTE = (
+    "sketch, body frame {K}: the script's linear model, its velocities in the vehicle's "
+    "body frame {K}.   sketch, turned into ground frame {0}: those velocities rotated into "
+    "the earth-fixed frame {0}\nwith the current angles and integrated into positions (the "
+    "script's procedure).   ground-frame model (RK4): the nonlinear model integrated in "
+    "{0}. Angles in degrees; depth z points down.")
+
+
+def _pyplot():
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig = plt.figure(figsize=(14, 11))
+    return plt
+
+
+def _time_axis(ax, ylabel: str) -> None:
+    ax.set_xlabel("time [s]", fontsize=8)
+    ax.set_ylabel(ylabel, fontsize=8)
+
+
+def simulation_figure(run: Trajectories):
+    """Figures 19-20 lookalike: position in 3-D, thrust, attitude, velocities and
+    displacements of the sketch (both frames) and of the ground-frame model."""
+    plt = _pyplot()
+    fig = plt.figure(figsize=(14, 12))
     ax3d = fig.add_subplot(4, 3, 1, projection="3d")
-    ax3d.plot(run.sketch[:, X], run.sketch[:, Y], run.sketch[:, Z], "r", label="sketch {0}")
-    ax3d.plot(run.ground[:, X], run.ground[:, Y], run.ground[:, Z], "b", label="ground RK4")
+    ax3d.plot(run.sketch[:, X], run.sketch[:, Y], run.sketch[:, Z], "r", label=SKETCH_0)
+    ax3d.plot(run.ground[:, X], run.ground[:, Y], run.ground[:, Z], "b", label=GROUND)
     ax3d.set_xlabel("x [m]")
     ax3d.set_ylabel("y [m]")
-    ax3d.set_zlabel("z [m] (down)")
+    ax3d.set_zlabel("depth z [m]")
     ax3d.invert_zaxis()
-    ax3d.set_title("Kambara's position (Fig. 19)")
-    ax3d.legend(fontsize=7)
+    ax3d.set_title("Kambara's position (Fig. 19)", fontsize=9)
+    ax3d.legend(fontsize=6)
     ax = fig.add_subplot(4, 3, 2)
     ax.plot(run.t, run.thrust[:, 0], "g", label="T1")
     ax.plot(run.t, run.thrust[:, 1], "r", label="T2")
     ax.plot(run.t, run.thrust[:, 2], "k", label="T3..T5")
-    ax.set_title("thrust [N]")
+    _time_axis(ax, "thrust [N]")
     ax.legend(fontsize=7)
     for slot, (idx, name) in zip((3, 6, 9), ((PSI, "yaw"), (THETA, "pitch"), (PHI, "roll")),
                                  strict=True):
         ax = fig.add_subplot(4, 3, slot)
-        ax.plot(run.t, np.degrees(run.body[:, idx]), "g", label="sketch")
-        ax.plot(run.t, np.degrees(run.ground[:, idx]), "b--", label="ground RK4")
-        ax.set_ylabel(f"{name} [deg]", fontsize=8)
+        ax.plot(run.t, np.degrees(run.body[:, idx]), "g", label="sketch (both frames)")
+        ax.plot(run.t, np.degrees(run.ground[:, idx]), "b--", label=GROUND)
+        _time_axis(ax, f"{name} [deg]")
+        if slot == 3:
+            ax.legend(fontsize=6)
     panels = [("x", DX, X), ("y", DY, Y), ("z", DZ, Z)]
     for row, (name, vel, pos) in enumerate(panels, start=1):
         for col, (idx, kind) in enumerate(((vel, "velocity [m/s]"), (pos, "displacement [m]"))):
             ax = fig.add_subplot(4, 3, 3 * row + col + 1)
-            ax.plot(run.t, run.body[:, idx], "g", label="sketch {K}")
-            ax.plot(run.t, run.sketch[:, idx], "r", label="sketch {0}")
-            ax.plot(run.t, run.ground[:, idx], "b--", label="ground RK4")
-            ax.set_ylabel(f"{name} {kind}", fontsize=8)
-            if row == 1 and col == 0:
-                ax.legend(fontsize=6)
-            if row == 3:
-                ax.set_xlabel("time [s]")
+            ax.plot(run.t, run.body[:, idx], "g", label=SKETCH_K)
+            ax.plot(run.t, run.sketch[:, idx], "r", label=SKETCH_0)
+            ax.plot(run.t, run.ground[:, idx], "b--", label=GROUND)
+            _time_axis(ax, f"{name} {kind}")
+    key = fig.add_subplot(4, 3, 12)
+    key.axis("off")
+    key.legend(*ax.get_legend_handles_labels(), loc="center", fontsize=9)
     fig.suptitle("Thesis input profile: linear body-frame sketch vs ground-frame model (Fig. 20)")
-    fig.tight_layout()
+    fig.text(0.01, 0.005, FRAMES_NOTE, fontsize=7, va="bottom")
+    fig.tight_layout(rect=(0, 0.04, 1, 0.98))
+    return fig
+
+
+def plot_simulation(run: Trajectories, path: Path) -> None:
+    fig = simulation_figure(run)
     atomic_savefig(fig, path, dpi=90)
-    plt.close(fig)
+    _pyplot().close(fig)
 
 
-def plot_glide_turn(turn: Trajectories, path: Path) -> None:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, axes = plt.subplots(1, 3, figsize=(14, 4))
-    axes[0].plot(turn.sketch[:, X], turn.sketch[:, Y], "r", label="body-frame sketch")
-    axes[0].plot(turn.ground[:, X], turn.ground[:, Y], "b", label="ground-frame RK4")
+def glide_turn_figure(turn: Trajectories):
+    """The glide turn: top view, heading and course, ground speed."""
+    plt = _pyplot()
+    fig, axes = plt.subplots(1, 3, figsize=(14, 4.4))
+    axes[0].plot(turn.sketch[:, X], turn.sketch[:, Y], "r", label=SKETCH_0)
+    axes[0].plot(turn.ground[:, X], turn.ground[:, Y], "b", label=GROUND)
     axes[0].set_xlabel("x [m]")
     axes[0].set_ylabel("y [m]")
     axes[0].axis("equal")
-    axes[0].legend()
+    axes[0].legend(fontsize=8)
     axes[0].set_title("top view")
-    axes[1].plot(turn.t, np.degrees(turn.sketch[:, PSI]), "k", label="heading (both)")
+    axes[1].plot(turn.t, np.degrees(turn.sketch[:, PSI]), "k", label="heading (both models)")
     axes[1].plot(turn.t, course_deg(turn.sketch), "r", label="course, sketch")
-    axes[1].plot(turn.t, course_deg(turn.ground), "b--", label="course, ground")
+    axes[1].plot(turn.t, course_deg(turn.ground), "b--", label="course, ground-frame model")
     axes[1].set_xlabel("time [s]")
-    axes[1].set_ylabel("[deg]")
-    axes[1].legend()
+    axes[1].set_ylabel("heading and course [deg]")
+    axes[1].legend(fontsize=8)
     axes[1].set_title("pure yaw couple at 25-27 s")
     speed = np.hypot(turn.ground[:, DX], turn.ground[:, DY])
     axes[2].plot(turn.t, speed, "b")
     axes[2].set_xlabel("time [s]")
     axes[2].set_ylabel("ground speed [m/s]")
-    fig.tight_layout()
+    axes[2].set_title("ground-frame model")
+    fig.text(0.01, 0.005, "course: the direction of the horizontal velocity in the ground "
+             "frame {0}. The sketch turns its velocity with the body; the ground-frame model "
+             "keeps its course while friction slows it.", fontsize=8, va="bottom")
+    fig.tight_layout(rect=(0, 0.05, 1, 1))
+    return fig
+
+
+def plot_glide_turn(turn: Trajectories, path: Path) -> None:
+    fig = glide_turn_figure(turn)
     atomic_savefig(fig, path, dpi=90)
-    plt.close(fig)
+    _pyplot().close(fig)
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -28,7 +28,12 @@ def _parser() -> argparse.ArgumentParser:
         "main comparison job."))
     sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND",
                          help="one of train, evaluate, sweep, compare")
+    _train_and_evaluate_parsers(sub, envs)
+    _sweep_and_compare_parsers(sub, envs, METRICS)
+    return p
 
+
+def _train_and_evaluate_parsers(sub, envs: list[str]) -> None:
     t = sub.add_parser("train", help="train an SB3 agent from a YAML config",
                        description="Train PPO/SAC/TD3 from an rl-zoo3 style YAML; writes "
                        "runs/<env>__<algo>__<observation>__<seed>__<time>/. Ctrl-C saves a "
@@ -61,6 +66,9 @@ def _parser() -> argparse.ArgumentParser:
     e.add_argument("--workers", type=int, default=2, help=_WORKERS_HELP)
     e.add_argument("--no-plots", action="store_true", help="CSV and Markdown only")
 
+
+
+def _sweep_and_compare_parsers(sub, envs: list[str], metrics) -> None:
     s = sub.add_parser("sweep", help="robustness study: performance vs degradation level",
                        description="Noise, dropouts, spikes, hard iron, thruster failure, "
                        "estimator mismatch on a grid; curves on filtered and truth and the "
@@ -76,8 +84,8 @@ def _parser() -> argparse.ArgumentParser:
     s.add_argument("--seeds", type=int, default=5,
                    help="paired seeds per level (default: %(default)s)")
     s.add_argument("--env", default="Kambara-DepthHeading-v0", help=f"one of {envs}")
-    s.add_argument("--metric", default="return", choices=METRICS, metavar="METRIC",
-                   help=f"metric of the curves, one of: {', '.join(METRICS)} "
+    s.add_argument("--metric", default="return", choices=metrics, metavar="METRIC",
+                   help=f"metric of the curves, one of: {', '.join(metrics)} "
                    "(default: %(default)s)")
     s.add_argument("--controller-config", default=None, help="YAML with pid/lqr gains")
     s.add_argument("--out", default="results/sweep", help=_OUT_HELP)
@@ -99,7 +107,6 @@ def _parser() -> argparse.ArgumentParser:
                    help="PPO steps per source (default: 600000, --quick 120000)")
     c.add_argument("--workers", type=int, default=2, help=_WORKERS_HELP)
     c.add_argument("--config", default=None, help="PPO config (configs/train/ppo_compare.yaml)")
-    return p
 
 
 def _positive(parser, name: str, value: int) -> None:

@@ -200,8 +200,9 @@ def train(config: str | Path | dict, observation: str = "filtered", env_id: str 
     """Train one model; returns its run directory. ``config`` is a YAML path or an
     already-resolved block (:func:`agents.config.load_train_config`).
 
-    Ctrl-C at any point after the run directory exists ends the run cleanly: ``run.json``
-    says ``interrupted``, and the model is saved if it had been built."""
+    Ctrl-C once the run directory exists (it is created with its ``run.json``, Ctrl-C
+    held meanwhile) ends the run cleanly: ``run.json`` says ``interrupted``, and the
+    model is saved if it had been built."""
     require_rl("kambara train")
     set_threads()
     check_observation(observation)
@@ -213,18 +214,18 @@ def train(config: str | Path | dict, observation: str = "filtered", env_id: str 
     algo = cfg["algo"]
     stamp = time.strftime("%Y%m%d-%H%M%S")
     name = run_name or f"{cfg['env_id']}__{algo}__{observation}__{cfg['seed']}__{stamp}"
-    run = new_run_dir(runs_root, name)
-    resolved: dict[str, Any] = {**cfg, "observation": observation}
-    atomic_write_text(run / "config.yaml", yaml.safe_dump(resolved, sort_keys=True))
-    atomic_write_text(run / "command.txt", shlex.join(command or sys.argv) + "\n")
     meta = {"status": "running", "env_id": cfg["env_id"], "algo": algo,
             "observation": observation, "seed": cfg["seed"], "asymmetric": cfg["asymmetric"],
             "n_timesteps": cfg["n_timesteps"], "started": stamp}
-    atomic_write_text(run / "run.json", json.dumps(meta, indent=2))
-
     t0 = time.time()
-    model, envs, status = None, (None, None), "failed"
+    run, model, envs, status = None, None, (None, None), "failed"
     try:
+        with _sigint_deferred():          # a Ctrl-C here surfaces once run.json exists
+            run = new_run_dir(runs_root, name)
+            atomic_write_text(run / "run.json", json.dumps(meta, indent=2))
+        resolved: dict[str, Any] = {**cfg, "observation": observation}
+        atomic_write_text(run / "config.yaml", yaml.safe_dump(resolved, sort_keys=True))
+        atomic_write_text(run / "command.txt", shlex.join(command or sys.argv) + "\n")
         envs = _make_envs(cfg, observation, evaluate)
         model = _make_model(cfg, envs[0], run, tensorboard)
         cbs = _callbacks(run, cfg, envs[1], progress) + list(callbacks)
@@ -237,5 +238,6 @@ def train(config: str | Path | dict, observation: str = "filtered", env_id: str 
                  if model is not None else "during start-up; no model to save")
         print(f"\ninterrupted {where}", file=sys.stderr)
     finally:
-        _finish(run, meta, status, model, envs, t0)
+        if run is not None:
+            _finish(run, meta, status, model, envs, t0)
     return run

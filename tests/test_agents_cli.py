@@ -169,18 +169,26 @@ def _train_config(tmp_path):
     return path
 
 
-def test_ctrl_c_during_train_start_up_marks_the_run_interrupted(tmp_path, monkeypatch, capsys):
+@pytest.mark.parametrize("where", ["make_vec_env", "new_run_dir"])
+def test_ctrl_c_during_train_start_up_marks_the_run_interrupted(tmp_path, monkeypatch, capsys,
+                                                                where):
     import json
     import os
     import signal
 
-    def make_vec_env(*args, **kwargs):            # a real SIGINT while the envs are built
-        os.kill(os.getpid(), signal.SIGINT)
-        for _ in range(10**6):                    # the handler runs between bytecodes
-            pass
-        raise AssertionError("SIGINT was not delivered")
+    import agents.train
 
-    monkeypatch.setattr("agents.train.make_vec_env", make_vec_env)
+    original = getattr(agents.train, where)
+
+    def interrupted(*args, **kwargs):             # a real SIGINT at this point of start-up
+        os.kill(os.getpid(), signal.SIGINT)
+        for _ in range(10**5):                    # the handler runs between bytecodes
+            pass
+        if where == "make_vec_env":
+            raise AssertionError("SIGINT was not delivered")
+        return original(*args, **kwargs)          # Ctrl-C is held while the run is created
+
+    monkeypatch.setattr(f"agents.train.{where}", interrupted)
     try:
         code = main(["train", "--config", str(_train_config(tmp_path)), "--runs-dir",
                      str(tmp_path / "runs"), "--no-progress"])

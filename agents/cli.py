@@ -11,7 +11,10 @@ from pathlib import Path
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 OBSERVATIONS = ("truth", "sensors", "filtered", "filtered_uncertainty")
-ESTIMATORS = ("kf", "ekf", "ukf")
+ESTIMATORS = ("kf", "ekf", "ukf", "complementary")
+ESTIMATOR_HELP = (f"estimators inside the env (default: kf): {' '.join(ESTIMATORS)}, or an "
+                  "import path package.module:Class of an estimator implementing "
+                  "kambara_env.fusion.protocol (its folder on sys.path)")
 _OUT_HELP = ("results folder (default: %(default)s); built as <out>.partial-<pid> and renamed "
              "when complete; if <out> exists, <out>-2, <out>-3, ... (never overwritten)")
 _WORKERS_HELP = "worker processes (default: %(default)s; 1 runs in this process)"
@@ -54,8 +57,7 @@ def _train_and_evaluate_parsers(sub, envs: list[str]) -> None:
                    help="pid lqr lqg random zero, or ALGO:RUN_DIR (ppo/sac/td3)")
     e.add_argument("--observation", nargs="+", default=["truth", "filtered"],
                    choices=OBSERVATIONS, help="observation sources (default: truth filtered)")
-    e.add_argument("--estimator", nargs="+", default=["kf"], choices=ESTIMATORS,
-                   help="estimators inside the env (default: kf)")
+    e.add_argument("--estimator", nargs="+", default=["kf"], help=ESTIMATOR_HELP)
     e.add_argument("--seeds", type=int, default=20,
                    help="number of paired seeds (default: %(default)s)")
     e.add_argument("--seed-base", type=int, default=0, help="first episode seed")
@@ -79,8 +81,7 @@ def _sweep_and_compare_parsers(sub, envs: list[str], metrics) -> None:
                    help="grid for a single factor (default: the factor's own)")
     s.add_argument("--controller", nargs="+", default=["pid", "lqg"],
                    help="controllers, as for evaluate (default: pid lqg)")
-    s.add_argument("--estimator", nargs="+", default=["kf"], choices=ESTIMATORS,
-                   help="estimators inside the env (default: kf)")
+    s.add_argument("--estimator", nargs="+", default=["kf"], help=ESTIMATOR_HELP)
     s.add_argument("--seeds", type=int, default=5,
                    help="paired seeds per level (default: %(default)s)")
     s.add_argument("--env", default="Kambara-DepthHeading-v0", help=f"one of {envs}")

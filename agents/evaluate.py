@@ -31,11 +31,12 @@ import numpy as np
 from agents.config import check_env_id, check_observation
 from agents.workers import one_thread, process_pool
 from estimators import wrap_to_pi
+from kambara_env.fusion.hosted import check_spec as check_estimator
 
 METRICS = ("return", "pos_rmse_m", "heading_rmse_deg", "time_in_tol", "thrust_energy",
            "failed", "est_pos_rmse_m", "est_depth_rmse_m", "est_heading_rmse_deg", "nees",
            "nis")
-ESTIMATORS = ("kf", "ekf", "ukf")
+ESTIMATORS = ("kf", "ekf", "ukf", "complementary")
 _X, _Y, _Z, _PSI = 0, 2, 4, 10
 
 
@@ -61,8 +62,10 @@ class Job:
         check_spec(self.controller)
         check_observation(self.observation)
         check_env_id(self.env_id)
-        if self.estimator not in ESTIMATORS:
-            raise ValueError(f"--estimator {self.estimator!r}; expected one of {list(ESTIMATORS)}")
+        try:
+            check_estimator(self.estimator)
+        except (ValueError, RuntimeError) as exc:
+            raise ValueError(f"--estimator {self.estimator!r}: {exc}") from None
 
 
 def run_episode(env, ctrl, seed: int, trace: bool = False, samples: bool = False):

@@ -13,6 +13,7 @@ from typing import Any
 
 from kambara_env._config import load_yaml_mapping
 from kambara_env.envs.tasks import TASKS
+from kambara_env.fusion import hosted
 from kambara_env.fusion.estimation import ESTIMATORS, EstimatorSettings
 from kambara_env.vehicle.params import VehicleParams
 
@@ -37,6 +38,8 @@ DEFAULTS: dict[str, Any] = {
 RANDOMIZE_KEYS = ("noise_scale", "mass_scale", "inertia_scale", "initial_position_m",
                   "initial_heading_deg")
 MISMATCH_KEYS = ("mass_scale", "inertia_scale", "noise_scale")
+DEFAULT_INITIAL_STD = EstimatorSettings.initial_std
+"""The env's initial estimate error std when ``estimator_config`` has no ``initial_std``."""
 
 
 def resolve_settings(kwargs: dict[str, Any], config: str | None) -> dict[str, Any]:
@@ -81,7 +84,7 @@ def _positive(value, key, source, integer=False):
 def validate(s: dict[str, Any], source: str) -> None:
     _choice(s, "task", TASKS, source)
     _choice(s, "observation", OBSERVATIONS, source)
-    _choice(s, "estimator", ESTIMATORS, source)
+    _check_estimator(s["estimator"], source)
     _positive(s["control_period"], "control_period", source)
     _positive(s["substeps"], "substeps", source, integer=True)
     _positive(s["max_depth"], "max_depth", source)
@@ -110,22 +113,39 @@ def validate(s: dict[str, Any], source: str) -> None:
     if not isinstance(s["estimator_config"], dict):
         raise ValueError(f"{source}: 'estimator_config' = {s['estimator_config']!r}; expected "
                          "a mapping of EstimatorSettings fields")
-    try:
-        estimator_settings(s)
-    except TypeError as exc:
-        raise ValueError(f"{source}: 'estimator_config': {exc}") from None
+    if s["estimator"] in ESTIMATORS:
+        try:
+            estimator_settings(s)
+        except TypeError as exc:
+            raise ValueError(f"{source}: 'estimator_config': {exc}") from None
+    elif "initial_std" in s["estimator_config"]:
+        std = s["estimator_config"]["initial_std"]
+        ok = (isinstance(std, (list, tuple)) and len(std) == len(DEFAULT_INITIAL_STD)
+              and all(isinstance(v, (int, float)) and v > 0 for v in std))
+        if not ok:
+            raise ValueError(f"{source}: 'estimator_config.initial_std' = {std!r}; expected "
+                             f"{len(DEFAULT_INITIAL_STD)} positive standard deviations")
     if not isinstance(s["thruster_failures"], list):
         raise ValueError(f"{source}: 'thruster_failures' = {s['thruster_failures']!r}; expected "
                          "a list of {thruster, mode, value}")
 
 
+def _check_estimator(spec, source: str) -> None:
+    """A built-in name, an import path that resolves, or a class/factory."""
+    if isinstance(spec, str) and ":" not in spec and spec not in hosted.BUILTINS:
+        raise ValueError(f"{source}: 'estimator' = {spec!r}; expected one of "
+                         f"{list(hosted.BUILTINS)} or an import path 'package.module:Class'")
+    try:
+        hosted.check_spec(spec)
+    except (ValueError, hosted.EstimatorError) as exc:
+        raise ValueError(f"{source}: 'estimator': {exc}") from None
+
+
 def estimator_settings(s: dict[str, Any]) -> EstimatorSettings:
-    cfg = dict(s["estimator_config"])
-    if "initial_std" in cfg:
-        cfg["initial_std"] = tuple(cfg["initial_std"])
-    if "noise_scale" in s["estimator_mismatch"]:
-        cfg["noise_scale"] = s["estimator_mismatch"]["noise_scale"]
-    return EstimatorSettings(**cfg)
+    """The built-in Kalman filters' settings (``estimator_config`` plus the mismatch
+    noise scale)."""
+    return hosted.estimator_settings(s["estimator_config"],
+                                     s["estimator_mismatch"].get("noise_scale"))
 
 
 def load_vehicle(spec) -> VehicleParams:

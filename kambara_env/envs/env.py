@@ -13,7 +13,7 @@ from gymnasium import spaces
 from kambara_env.envs import config as env_config
 from kambara_env.envs.observation import estimate_info_kernel, task_bounds, task_observation
 from kambara_env.envs.tasks import make_task, wrap_angle
-from kambara_env.fusion.estimation import StateEstimator
+from kambara_env.fusion.hosted import build_estimator, fuse_step
 from kambara_env.sensors._kernels import K_DROPOUTS as _K_DROPOUTS
 from kambara_env.sensors._kernels import K_INVALID as _K_INVALID
 from kambara_env.sensors._kernels import K_SPIKES as _K_SPIKES
@@ -80,12 +80,15 @@ class KambaraEnv(gym.Env):
 
     ## Arguments
     ``task``, ``observation`` (truth | sensors | filtered | filtered_uncertainty),
-    ``estimator`` (kf | ekf | ukf), ``sensors`` (config name, YAML path or mapping),
+    ``estimator`` (kf | ekf | ukf | complementary, an import path
+    ``"package.module:Class"`` or a class/factory: :mod:`kambara_env.fusion.protocol`),
+    ``sensors`` (config name, YAML path or mapping),
     ``vehicle`` ("thesis", YAML path or mapping), ``control_period`` [s], ``substeps``
     (RK4 steps per control period), ``randomize`` (per-episode ranges: noise_scale,
     mass_scale, inertia_scale; initial_position_m, initial_heading_deg),
     ``estimator_mismatch`` (what the filter believes: mass_scale, inertia_scale,
-    noise_scale), ``estimator_config`` (:class:`EstimatorSettings` fields),
+    noise_scale), ``estimator_config`` (:class:`EstimatorSettings` fields for kf/ekf/ukf; passed
+    unchanged to any other estimator),
     ``thruster_failures`` (list of {thruster, mode, value}), ``max_depth``,
     ``attitude_limit_deg``, ``config`` (a YAML under ``configs/env/`` with these keys),
     ``render_mode``.
@@ -121,8 +124,8 @@ class KambaraEnv(gym.Env):
         mm = s["estimator_mismatch"]
         believed = dataclasses.replace(self.params, mass_scale=mm.get("mass_scale", 1.0),
                                        inertia_scale=mm.get("inertia_scale", 1.0))
-        self.estimator = StateEstimator(s["estimator"], self.suite, believed,
-                                        env_config.estimator_settings(s))
+        self.estimator = build_estimator(s["estimator"], self.suite, believed,
+                                         s["estimator_config"], mm.get("noise_scale"))
         self._suite_noise_scale = self.suite.noise_scale
         self.plant_thrusters = Thrusters(self.params)
         self.filter_thrusters = Thrusters(self.params)
@@ -187,7 +190,7 @@ class KambaraEnv(gym.Env):
         self.filter_thrusters.reset()
         self.suite.reset(0.0, noise_scale=self._suite_noise_scale * scales["noise_scale"])
         std = (np.asarray(self.settings["estimator_config"].get(
-            "initial_std", self.estimator.settings.initial_std), dtype=np.float64)
+            "initial_std", env_config.DEFAULT_INITIAL_STD), dtype=np.float64)
             if "initial_std" not in options else _std_option(options["initial_std"]))
         if "initial_estimate" in options:
             x0 = _state_option(options["initial_estimate"], "initial_estimate")
@@ -260,18 +263,13 @@ class KambaraEnv(gym.Env):
         if not est.fuse_compiled(t_filter, self.dt, thrust, n, suite.out_sensor, suite.out_t,
                                  suite.out_value, suite.out_valid,
                                  self._held if hold else None):
-            for r in range(n):
-                if not valid[r]:
-                    continue
-                if times[r] > t_filter + 1e-12:
-                    est.predict(thrust, times[r] - t_filter)
-                    t_filter = times[r]
-                i = int(idx[r])
-                dim = suite.sensors[i].dim
-                est.update(i, values[r, :dim], thrust)
-                if hold:
-                    self._held[self._sensor_slices[i]] = values[r, :dim]
-            est.predict(thrust, self.t + self.dt - t_filter)
+            names = self.__dict__.get("_sensor_names")
+            if names is None:
+                names = self._sensor_names = ([s.name for s in suite.sensors],
+                                              [s.dim for s in suite.sensors])
+            fuse_step(est, self.n_steps + 1, t_filter, self.dt, thrust, n, idx, times, values,
+                      valid, *names, self._held if hold else None,
+                      self._sensor_slices if hold else None)
         counters["gated_updates"] += est.n_gated - gated_before
         counters["divergence_resets"] += est.n_resets - resets_before
         self._nis = est.step_nis()

@@ -41,6 +41,7 @@ from estimators import ExtendedKalmanFilter, KalmanFilter, UnscentedKalmanFilter
 from estimators.extended import wrap_angles, wrap_to_pi
 from estimators.unscented import circular_mean
 from kambara_env.fusion.linear_kf import LinearKFModel, measurement_matrix, skew
+from kambara_env.fusion.protocol import UpdateResult
 from kambara_env.sensors._kernels import P_R
 from kambara_env.vehicle.dynamics import (
     ANGLES,
@@ -91,7 +92,10 @@ def _no_default_measurement(x, u):
 
 
 class StateEstimator:
-    """Fuses :class:`~kambara_env.sensors.SensorSuite` samples into a state estimate.
+    """Fuses :class:`~kambara_env.sensors.SensorSuite` samples into a state estimate;
+    implements the estimator protocol (:mod:`kambara_env.fusion.protocol`: ``reset``,
+    ``predict``, ``update`` by sensor name, ``x``, ``P``), with :meth:`fuse_compiled`
+    as the ``kf``'s fast path for a whole control step.
 
     Parameters
     ----------
@@ -122,6 +126,8 @@ class StateEstimator:
         scale2 = self.settings.noise_scale ** 2
         self._R = [np.ascontiguousarray(s.R * scale2) for s in suite.sensors]
         self._types = [s.TYPE for s in suite.sensors]
+        self._index = {s.name: i for i, s in enumerate(suite.sensors)}
+        self._thrust = np.zeros(N_THRUST)
         self._work = np.empty((5, N_STATE))
         self._kf_H = [measurement_matrix(self._model.a, t, s.dim) for t, s in
                       zip(self._types, suite.sensors, strict=True)]
@@ -262,7 +268,11 @@ class StateEstimator:
         return self.filter.n_resets
 
     def predict(self, thrust: np.ndarray, h: float) -> None:
-        """Advance the estimate by ``h`` seconds with the thrust the filter believes."""
+        """Advance the estimate by ``h`` seconds with the thrust the filter believes
+        (protocol: ``h = 0`` only sets the thrust the following updates model)."""
+        self._thrust = thrust
+        if h == 0.0:
+            return
         f = self.filter
         if self.kind == "kf":
             F, gamma, Q = self._augmented_interval(h)
@@ -278,7 +288,20 @@ class StateEstimator:
         f.predict(thrust)
         f.x[PSI] = wrap_to_pi(f.x[PSI])
 
-    def update(self, index: int, z: np.ndarray, thrust: np.ndarray) -> bool:
+    def update(self, sensor: str, z: np.ndarray, t: float) -> UpdateResult:
+        """Protocol update: fuse sample ``z`` of the sensor named ``sensor`` (delivered at
+        ``t``, where the last :meth:`predict` brought the estimate) with the thrust of
+        that predict. ``innovation``/``S`` are the filter's (for ``kf`` in the
+        attitude-compensated frame of :meth:`_kf_update`)."""
+        index = self._index.get(sensor)
+        if index is None:
+            raise ValueError(f"update: sensor {sensor!r} unknown; the suite has "
+                             f"{list(self._index)}")
+        ok = self.update_index(index, z, self._thrust)
+        f = self.filter
+        return UpdateResult(ok, np.array(f.y), np.array(f.S), float(f.nis))
+
+    def update_index(self, index: int, z: np.ndarray, thrust: np.ndarray) -> bool:
         """Fuse one sample ``z`` of sensor ``index``; False if it was gated."""
         R = self._R[index]
         sensor = self.suite.sensors[index]

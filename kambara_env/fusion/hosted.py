@@ -104,6 +104,8 @@ def build_estimator(spec, suite, params, config: dict, noise_scale: float | None
     try:
         impl = factory(describe_sensors(suite, 1.0 if noise_scale is None else noise_scale),
                        params, dict(config))
+    except (ValueError, TypeError) as exc:  # bad config: a ValueError, as every kwarg's
+        raise ValueError(f"estimator {label!r} could not be built: {exc}") from exc
     except Exception as exc:
         raise EstimatorError(f"estimator {label!r} could not be built: "
                              f"{type(exc).__name__}: {exc}") from exc

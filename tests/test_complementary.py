@@ -1,0 +1,128 @@
+"""The ``complementary`` built-in against closed forms: the alpha-beta filter's
+steady-state error variance (Kalata) against the discrete Lyapunov equation and against a
+Monte Carlo run of the filter itself, the first-order step response exp(-t/tau), and the
+filter in the env on the thesis suite."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from scipy.linalg import solve_discrete_lyapunov
+
+from kambara_env.envs.env import KambaraEnv
+from kambara_env.fusion.complementary import (
+    ComplementaryFilter,
+    alpha_beta,
+    alpha_beta_variance,
+)
+from kambara_env.fusion.protocol import SensorDescription
+from kambara_env.vehicle.params import VehicleParams
+
+Z, PSI = 4, 10
+WIDE = np.array([[-1e9, 1e9]] * 6)
+
+
+def _desc(name, typ, rate, h, R, angles=()):
+    dim = len(R)
+
+    def jac(x, u):
+        eps = 1e-7
+        return np.stack([(h(x + eps * e, u) - h(x - eps * e, u)) / (2 * eps)
+                         for e in np.eye(12)], axis=1)
+
+    return SensorDescription(name, typ, dim, tuple(f"o{i}" for i in range(dim)), rate, 0.0,
+                             h, jac, np.diag(R), tuple(angles), np.zeros(dim), None,
+                             WIDE[:dim])
+
+
+@pytest.mark.parametrize("alpha", [0.05, 0.2, 0.6])
+def test_alpha_beta_variance_solves_the_lyapunov_equation(alpha):
+    T, r = 0.01, 4e-6
+    beta = alpha**2 / (2 - alpha)
+    K = np.array([[alpha], [beta / T]])
+    A = (np.eye(2) - K @ np.array([[1.0, 0.0]])) @ np.array([[1.0, T], [0.0, 1.0]])
+    P = solve_discrete_lyapunov(A, r * K @ K.T)  # e+ = A e+ - K v
+    value, rate_T2 = alpha_beta_variance(alpha, beta, r)
+    assert P[0, 0] == pytest.approx(value, rel=1e-9)
+    assert P[1, 1] * T**2 == pytest.approx(rate_T2, rel=1e-9)
+    # beta = 0: the first-order complementary filter, r alpha / (2 - alpha)
+    assert alpha_beta_variance(alpha, 0.0, r)[0] == pytest.approx(r * alpha / (2 - alpha))
+
+
+def test_depth_channel_variance_matches_the_closed_form():
+    """White depth noise into the alpha-beta depth channel: the filter's P after
+    convergence and the empirical error variance both equal Kalata's closed form."""
+    rate, sigma, tau = 200.0, 0.002, 0.02
+    depth = _desc("depth", "depth", rate, lambda x, u: np.array([x[Z]]), [sigma**2])
+    f = ComplementaryFilter([depth], VehicleParams.thesis(),
+                            {"depth_tau_s": tau, "q_linear": 1e-14, "q_angular": 1e-14,
+                             "gate_probability": None})
+    x0 = np.zeros(12)
+    x0[Z] = 1.0
+    f.reset(x0, np.eye(12) * 1e-2)
+    rng = np.random.default_rng(0)
+    errors = []
+    for k in range(30000):
+        f.predict(np.zeros(5), 1.0 / rate)
+        f.update("depth", np.array([1.0 + sigma * rng.standard_normal()]), (k + 1) / rate)
+        errors.append(f.x[Z] - 1.0)
+    alpha, beta = alpha_beta(1.0 / rate, tau)
+    value, _ = alpha_beta_variance(alpha, beta, sigma**2)
+    assert f.P[Z, Z] == pytest.approx(value, rel=1e-3)
+    assert np.var(errors[2000:]) == pytest.approx(value, rel=0.1)
+
+
+def test_first_order_step_response_time_constant():
+    """With a gyro (rates measured, zero here) the heading channel is a first-order
+    complementary filter: a heading step decays as exp(-t / tau)."""
+    tau, rate = 0.5, 20.0
+    gyro = _desc("mp", "motionpak", 100.0,
+                 lambda x, u: np.array([x[7], x[9], x[11], 0.0, 0.0, -9.81]), [1e-12] * 6)
+    compass = _desc("compass", "tcm2", rate, lambda x, u: x[[6, 8, PSI]].copy(),
+                    [1e-6] * 3, angles=(0, 1, 2))
+    f = ComplementaryFilter([gyro, compass], VehicleParams.thesis(),
+                            {"attitude_tau_s": tau, "gate_probability": None})
+    x0 = np.zeros(12)
+    x0[Z] = 1.0
+    f.reset(x0, np.eye(12))
+    step = 0.5
+    n = int(round(tau * rate))  # compass samples in one time constant
+    t = 0.0
+    for _ in range(n):
+        for _ in range(5):  # gyro at 100 Hz between the 20 Hz compass samples
+            f.predict(np.zeros(5), 0.01)
+            t += 0.01
+            f.update("mp", np.array([0.0, 0.0, 0.0, 0.0, 0.0, -9.81]), t)
+        f.update("compass", np.array([0.0, 0.0, step]), t)
+    assert step - f.x[PSI] == pytest.approx(step * math.exp(-1.0), rel=1e-9)
+
+
+def test_in_the_env_on_the_thesis_suite():
+    from agents.registry import make_controller
+
+    env = KambaraEnv(task="DepthHeading", estimator="complementary", sensors="thesis")
+    ctrl = make_controller("pid", env, None)
+    obs, info = env.reset(seed=2)
+    ctrl.reset(2)
+    err, nees = [], []
+    for _ in range(300):
+        obs, _, term, trunc, info = env.step(ctrl.act(obs, info))
+        e = info["estimation_error"]
+        err.append(e)
+        nees.append(e @ np.linalg.solve(env.estimator.P, e) / 12)
+        assert not term
+    err = np.array(err)
+    rms = np.sqrt(np.mean(err**2, axis=0))
+    assert rms[Z] < 0.01 and rms[PSI] < math.radians(1.0)  # depth and heading observed
+    assert 0.05 < np.mean(nees) < 3.0  # P is an honest order of magnitude
+    std = info["estimate_std"]
+    assert np.all(np.abs(err[-1]) < 4 * std)
+
+
+def test_bad_config_names_the_key():
+    with pytest.raises(ValueError, match=r"'complementary'.*\['depth_tau'\] unknown"):
+        KambaraEnv(estimator="complementary", estimator_config={"depth_tau": 1.0})
+    with pytest.raises(ValueError, match=r"'tilt_tau_s' = -1.0; expected a positive number"):
+        KambaraEnv(estimator="complementary", estimator_config={"tilt_tau_s": -1.0})

@@ -159,6 +159,19 @@ def test_estimators_that_fail_mid_episode(spec, message):
             env.step(np.zeros(5))
 
 
+def test_sweep_jobs_run_a_user_estimator():
+    from agents.evaluate import run_job
+    from agents.sweep import sweep_jobs
+
+    jobs = sweep_jobs(["noise_scale"], ["zero"], ["my_filter:MyFilter"], [0],
+                      "Kambara-DepthHeading-v0", levels=[2.0])
+    job = next(j for j in jobs if j.observation == "filtered")
+    row = run_job(job)["rows"][0]
+    assert row["estimator"] == "my_filter:MyFilter" and row["level"] == 2.0
+    assert row["steps"] == 600 and np.isfinite(row["nees"]) and np.isfinite(row["nis"])
+    assert row["est_depth_rmse_m"] < 0.05  # depth is fused
+
+
 def _cli(*args, cwd):
     env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(USER_DIR), str(ROOT)]),
            "OPENBLAS_NUM_THREADS": "1"}

@@ -22,8 +22,9 @@ Two paths:
   :meth:`KambaraEnv.reset` in Python and copy its new state into the rows. Used for the
   ``kf`` estimator on a common sensor time grid with the ``truth``, ``filtered`` or
   ``filtered_uncertainty`` observation and no rendering.
-* Python loop (otherwise: ``ekf``/``ukf``, off-grid sensor rates, the ``sensors``
-  observation, ``render_mode``): ``env.step`` per vehicle.
+* Python loop (otherwise: ``ekf``/``ukf``, ``complementary`` or a user's estimator,
+  off-grid sensor rates, the ``sensors`` observation, ``render_mode``): ``env.step``
+  per vehicle.
 
 Speed, honestly: the issue's goal is 1,000,000 env-steps/s at N = 1024. The compiled
 path does not reach it and cannot by batching alone: the work per vehicle-step is the

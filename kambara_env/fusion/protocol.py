@@ -51,11 +51,13 @@ Calls, in the env's order for every control step [t, t + dt)
     ``y = z - h(x, u)`` (angle components wrapped), ``S = H P H' + R``,
     ``nis = y' S^-1 y``, accept if ``nis`` is below a chi-square gate.
 
-After every call the env reads ``x`` and ``P`` through a checking host
-(:class:`~kambara_env.fusion.hosted.HostedEstimator`): a non-finite ``x``/``P`` or a ``P``
-that is not symmetric positive semi-definite, a wrong shape, or an exception raised by
-the estimator stops the episode with an :class:`~kambara_env.fusion.hosted.EstimatorError`
-naming the estimator, the call, the env step and what was wrong.
+A checking host (:class:`~kambara_env.fusion.hosted.HostedEstimator`) runs every
+estimator other than ``kf``/``ekf``/``ukf``: it checks ``x`` after every call and ``x``,
+``P`` after ``reset`` and at the end of every env step. A non-finite ``x``/``P``, a ``P``
+that is not symmetric positive semi-definite, a wrong shape, an ``update`` that returns
+no :class:`UpdateResult`, or an exception raised by the estimator stops the episode with
+an :class:`~kambara_env.fusion.hosted.EstimatorError` naming the estimator, the env step,
+the call and what was wrong.
 """
 
 from __future__ import annotations

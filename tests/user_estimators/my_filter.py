@@ -50,11 +50,11 @@ class MyFilter:
         y = z - d.h(self.x, self.u)
         for j in d.angle_components:
             y[j] = (y[j] + np.pi) % (2 * np.pi) - np.pi
+        if d.type not in FUSED:
+            return UpdateResult(False, y, d.R, float("nan"))
         H = d.jacobian(self.x, self.u)
         S = H @ self.P @ H.T + d.R
         nis = float(y @ np.linalg.solve(S, y))
-        if d.type not in FUSED:
-            return UpdateResult(False, y, S, nis)
         K = self.P @ H.T @ np.linalg.inv(S)
         self.x = self.x + K @ y
         A = np.eye(12) - K @ H

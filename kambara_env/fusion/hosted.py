@@ -138,9 +138,9 @@ class HostedEstimator:
     """Runs a protocol estimator for the env: forwards the calls, checks every result
     (shapes, finiteness, symmetric PSD covariance), turns an exception raised inside the
     estimator into an :class:`EstimatorError` naming it, and keeps the counters the env
-    reports (gated samples, NIS sums). ``impl`` is the user's object, ``kind`` its label."""
-
-    divergence_resets = 0
+    reports: ``n_gated`` counts the samples the estimator did not accept, ``nis_sum`` /
+    ``nis_dof`` the NIS of the accepted ones, ``n_resets`` stays 0 (a hosted estimator's
+    own recoveries are its business). ``impl`` is the user's object, ``kind`` its label."""
 
     def __init__(self, impl, label: str, sensor_names: list[str]):
         self.impl, self.kind = impl, label
@@ -178,19 +178,19 @@ class HostedEstimator:
     # ---- the protocol, checked -------------------------------------------------------
     def reset(self, x0, P0) -> None:
         self.step = 0
-        self._call("reset", None, self.impl.reset, np.array(x0, dtype=np.float64),
+        self._call("reset", self.impl.reset, np.array(x0, dtype=np.float64),
                    np.array(P0, dtype=np.float64))
         _check_members(self.impl, self.kind)
         self._read("reset", full=True)
 
     def predict(self, thrust, dt: float) -> None:
-        self._call("predict", None, self.impl.predict, np.array(thrust, dtype=np.float64),
+        self._call("predict", self.impl.predict, np.array(thrust, dtype=np.float64),
                    float(dt))
         self._read("predict")
 
     def update(self, sensor: str, z, t: float) -> UpdateResult:
         what = f"update({sensor!r}, t = {t:.3f} s)"
-        res = self._call(what, sensor, self.impl.update, sensor,
+        res = self._call(what, self.impl.update, sensor,
                          np.array(z, dtype=np.float64), float(t))
         if not isinstance(res, UpdateResult):
             raise self._error(what, f"returned {type(res).__name__}, expected an "
@@ -205,7 +205,7 @@ class HostedEstimator:
             self.n_gated += 1
         return res
 
-    def _call(self, what: str, sensor, fn, *args):
+    def _call(self, what: str, fn, *args):
         try:
             return fn(*args)
         except EstimatorError:

@@ -288,11 +288,16 @@ class StateEstimator:
         f.predict(thrust)
         f.x[PSI] = wrap_to_pi(f.x[PSI])
 
-    def update(self, sensor: str, z: np.ndarray, t: float) -> UpdateResult:
+    def update(self, sensor, z: np.ndarray, t):
         """Protocol update: fuse sample ``z`` of the sensor named ``sensor`` (delivered at
         ``t``, where the last :meth:`predict` brought the estimate) with the thrust of
-        that predict. ``innovation``/``S`` are the filter's (for ``kf`` in the
-        attitude-compensated frame of :meth:`_kf_update`)."""
+        that predict; returns an :class:`UpdateResult` whose ``innovation``/``S`` are the
+        filter's (for ``kf`` in the attitude-compensated frame of :meth:`_kf_update`).
+
+        The index form ``update(index, z, thrust) -> bool`` (an int sensor index and the
+        thrust) is :meth:`update_index`, kept for callers of the pre-protocol API."""
+        if not isinstance(sensor, str):
+            return self.update_index(int(sensor), z, t)
         index = self._index.get(sensor)
         if index is None:
             raise ValueError(f"update: sensor {sensor!r} unknown; the suite has "

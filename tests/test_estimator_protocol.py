@@ -106,6 +106,21 @@ def test_the_env_hands_every_valid_sample_at_its_own_time():
                 assert c[3] == pytest.approx(start + t, abs=1e-9)
 
 
+def test_sensors_observation_holds_the_last_valid_sample_with_a_user_estimator():
+    env = KambaraEnv(estimator="my_filter:MyFilter", observation="sensors")
+    env.reset(seed=4)
+    obs, *_ = env.step(np.zeros(5))
+    idx, _, values, valid = env.last_samples()
+    start = 0
+    for i, sensor in enumerate(env.suite.sensors):
+        rows = np.flatnonzero(valid & (idx == i))
+        expect = values[rows[-1], :sensor.dim] if rows.size else np.zeros(sensor.dim)
+        lo, hi = sensor.output_range[:, 0], sensor.output_range[:, 1]
+        np.testing.assert_allclose(obs[start:start + sensor.dim],
+                                   np.clip(expect, lo, hi).astype(np.float32))
+        start += sensor.dim
+
+
 def test_builtins_implement_the_protocol():
     env = KambaraEnv(estimator="ekf")
     assert isinstance(env.estimator, StateEstimator)

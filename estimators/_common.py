@@ -200,8 +200,8 @@ class FilterBookkeeping:
             raise FilterDivergedError(f"{name}.{step}: {reason}")
         # the estimate before the failing step; entries that were already
         # non-finite (state poisoned from outside) fall back to x0
-        good = np.where(np.isfinite(self._x_good), self._x_good, self._x_initial)
-        np.copyto(self.x, good)
-        np.copyto(self.P, self.P0_reset)
+        from .kernels import kf_reset
+
+        kf_reset(self.x, self.P, self._x_good, self._x_initial, self.P0_reset)
         self.n_resets += 1
         self.resets.append(ResetEvent(self.n_steps, step, reason))

@@ -27,7 +27,10 @@ Shapes: ``n`` states, ``m`` inputs, ``l`` measurements in this update,
     threshold (``np.inf`` disables gating): when ``nis = y' S^-1 y > gate``
     nothing in ``x``/``P`` changes and ``status = STATUS_GATED``.
 
-``kf_health(x, P, work) -> status``
+``kf_reset(x, P, x_good, x_initial, P0_reset)``
+    Divergence recovery in place (the one used by every filter's reset mode).
+
+``kf_health(x, P, work) -> status`` (``covariance_health(x, P, A)``: scratch ``A (n,n)``)
     ``STATUS_OK``, or the first problem found: non-finite state, non-finite
     covariance, covariance not positive semi-definite (a Cholesky
     factorisation of ``P + 1e-9 max(diag P) I`` fails).
@@ -85,6 +88,8 @@ __all__ = [
     "kf_predict",
     "kf_update",
     "kf_health",
+    "covariance_health",
+    "kf_reset",
     "kf_predict_block2",
     "kf_update_unchecked",
     "kf_diag_ok",
@@ -122,6 +127,23 @@ def _cholesky_lower(A, k):
 @numba.njit(cache=True, fastmath=_FM, error_model="numpy")
 def kf_health(x, P, work):
     """Return a status code for the state ``x`` and covariance ``P``."""
+    return covariance_health(x, P, work[2])
+
+
+@numba.njit(cache=True, fastmath=_FM, error_model="numpy")
+def kf_reset(x, P, x_good, x_initial, P0_reset):
+    """Divergence recovery in place: ``x`` <- the last good estimate (its non-finite
+    entries from ``x_initial``), ``P`` <- ``P0_reset``."""
+    n = x.shape[0]
+    for i in range(n):
+        x[i] = x_good[i] if math.isfinite(x_good[i]) else x_initial[i]
+        for j in range(n):
+            P[i, j] = P0_reset[i, j]
+
+
+@numba.njit(cache=True, fastmath=_FM, error_model="numpy")
+def covariance_health(x, P, A):
+    """:func:`kf_health` with the ``(n, n)`` scratch ``A`` for the Cholesky test."""
     n = x.shape[0]
     for i in range(n):
         if not math.isfinite(x[i]):
@@ -133,7 +155,6 @@ def kf_health(x, P, work):
                 return STATUS_P_NONFINITE
         if abs(P[i, i]) > dmax:
             dmax = abs(P[i, i])
-    A = work[2]
     jitter = 1e-9 * dmax + 1e-300
     for i in range(n):
         for j in range(i + 1):

@@ -1,6 +1,7 @@
 """Packed buffers: many small arrays as views into one float64 and one int64 array, so a
-compiled kernel takes two arguments instead of dozens (the sensor suite, the compiled
-fusion and the vector env's stacked rows all use this layout)."""
+compiled kernel takes two arguments instead of dozens (the sensor suite and the vector
+env's stacked rows use this layout; the fusion passes named records instead,
+:mod:`kambara_env.fusion.records`)."""
 
 from __future__ import annotations
 

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from kambara_env.envs.env import KambaraEnv
-from kambara_env.fusion.compiled import time_grid
+from kambara_env.fusion.compiled import FLAG_JOSEPH, time_grid
 
 FAULTY_ACCEL = {"include": "thesis", "sensors": {"accelerometer": {
     "dropout_prob": 0.2, "spike_prob": 0.1, "spike_magnitude": 3.0}}}
@@ -180,10 +180,10 @@ def test_regrown_buffers_keep_the_tables():
     env.reset(seed=9)
     env.step(np.zeros(5, np.float32))
     fusion = env.estimator._fusion[1]
-    cap = fusion._cap
-    fusion._alloc(env.estimator, 4 * cap)
-    assert fusion._cap == 4 * cap
-    assert fusion._I[4] == 1 and fusion._I[5] == 1  # joseph, symmetrize
+    cap = fusion.cap
+    fusion.grow(4 * cap)
+    assert fusion.cap == 4 * cap
+    assert fusion.state.flags[0, FLAG_JOSEPH] == 1  # the filter's Joseph form is kept
     ref = KambaraEnv(sensors="positioning")
     ref.estimator.use_compiled = False
     ref.reset(seed=9)

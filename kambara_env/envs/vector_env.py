@@ -54,10 +54,10 @@ from gymnasium.vector.utils import batch_space
 from kambara_env.envs import vector_kernels as VK
 from kambara_env.envs.env import KambaraEnv
 from kambara_env.fusion.compiled import (
-    C_LAST_NIS,
-    C_NIS_SUM,
     ERR_U_NONFINITE,
     ERR_Z_NONFINITE,
+    NIS_LAST,
+    NIS_SUM,
     O_DOF,
     O_EVENTS,
     O_GATED,
@@ -65,9 +65,8 @@ from kambara_env.fusion.compiled import (
     O_STEPS,
     O_UPDATES,
     CompiledFusion,
+    new_state,
 )
-from kambara_env.fusion.compiled import F_FIELDS as _FU_F
-from kambara_env.fusion.compiled import I_FIELDS as _FU_I
 from kambara_env.fusion.estimation import StateEstimator  # noqa: F401  (type of env.estimator)
 from kambara_env.sensors import _kernels as SK
 
@@ -166,14 +165,14 @@ class KambaraVectorEnv(VectorEnv):
         self.OK = z((N, out_len), np.bool_)
         self.NOUT = z(N, np.int64)
         self.NCLIP = z(N, np.int64)
-        self.FX, self.FP = z((N, n_st)), z((N, n_st, n_st))
         fus = []
         for env in envs:
             f = CompiledFusion.build(env.estimator, dt)
             env.estimator._fusion = (dt, f)
             fus.append(f)
-        self.FF = np.stack([f._F for f in fus])
-        self.FI = np.stack([f._I for f in fus])
+        self.FF = CompiledFusion.shared_tables(fus)  # one table set, one state row each
+        self.FI = new_state(N, n_st, max(f.cap for f in fus))
+        self.FX, self.FP = self.FI.x, self.FI.P
         self.CODE = z(N, np.int64)
         self.T = z(N)
         self.TASK = np.full(N, _TASK_KIND[e0.task.name], np.int64)
@@ -194,13 +193,7 @@ class KambaraVectorEnv(VectorEnv):
                                                    "invalid_compass", "sensor_samples")}
         self.NIS = np.full(N, np.nan)
         self.NISDOF = z(N, np.int64)
-        # views of the stacked fusion buffers: out rows, consts
-        f0 = fus[0]
-        offs = f0._I[8:]
-        o_out = int(offs[len(_FU_F) + _FU_I.index("out")])
-        o_c = int(offs[_FU_F.index("consts")])
-        self._fu_out = self.FI[:, o_out:o_out + 8]
-        self._fu_consts = self.FF[:, o_c:o_c + 5]
+        self._fu_out, self._fu_consts = self.FI.out, self.FI.nis
         so = e0.suite._I[2:]
         o_cnt = int(so[len(SK.F_FIELDS) + SK.I_FIELDS.index("counters")])
         o_pos = int(so[len(SK.F_FIELDS) + SK.I_FIELDS.index("pos")])
@@ -227,8 +220,7 @@ class KambaraVectorEnv(VectorEnv):
         su._pos[:] = (self._len_n, self._len_u)
         su.out_sensor, su.out_t = self.OS[i], self.OT[i]
         su.out_value, su.out_valid = self.OV[i], self.OK[i]
-        fusion.use_buffers(self.FF[i], self.FI[i])
-        fusion._x_initial = None
+        fusion.use_state(self.FI, i)
 
     def _load(self, i: int) -> None:
         """After ``envs[i].reset()``: copy its new state into the rows."""
@@ -238,10 +230,7 @@ class KambaraVectorEnv(VectorEnv):
         self.C[i] = env._c
         self.NOISE[i] = env.suite.noise_scale
         f = env.estimator.filter
-        self.FX[i], self.FP[i] = f.x, f.P
-        f.x, f.P = self.FX[i], self.FP[i]
-        fusion = env.estimator._fusion[1]
-        fusion._bind(f)
+        env.estimator._fusion[1].bind(f)  # f.x, f.P become rows of FX, FP
         self.T[i] = env.t
         task = env.task
         kind = self.TASK[i]
@@ -376,7 +365,7 @@ class KambaraVectorEnv(VectorEnv):
         if self._compass:
             c["invalid_compass"][active] = cnt[active][:, self._compass, SK.K_INVALID].sum(1)
         dof = out[:, O_DOF]
-        self.NIS = np.where(active & (dof > 0), self._fu_consts[:, C_NIS_SUM], np.nan)
+        self.NIS = np.where(active & (dof > 0), self._fu_consts[:, NIS_SUM], np.nan)
         self.NISDOF = np.where(active, dof, 0)
         self._filter_bookkeeping(active)
         rewards = np.where(active, self.REW, 0.0)
@@ -411,7 +400,7 @@ class KambaraVectorEnv(VectorEnv):
             est, f = self.envs[i].estimator, self.envs[i].estimator.filter
             from estimators import kernels as _k
             from estimators._common import ResetEvent
-            for count, step, status in fusion._views["events"][:out[i, O_EVENTS]].tolist():
+            for count, step, status in self.FI.events[i, :out[i, O_EVENTS]].tolist():
                 f.resets.append(ResetEvent(f.n_steps + count, "update" if step else "predict",
                                            _k.STATUS_TEXT[status]))
             f.n_resets += int(out[i, O_RESETS])
@@ -422,7 +411,7 @@ class KambaraVectorEnv(VectorEnv):
             est, f = env.estimator, env.estimator.filter
             o = out[i]
             if steps[i]:
-                f.nis = float(self._fu_consts[i, C_LAST_NIS])
+                f.nis = float(self._fu_consts[i, NIS_LAST])
                 f.n_steps += int(steps[i])
             if o[O_GATED]:
                 f.n_gated += int(o[O_GATED])

@@ -112,8 +112,8 @@ def vector_step_kernel(active, actions, t, dt, h, state, consts, th_p, th_f, tgt
             code[i] = V_SUITE_OVERFLOW
             continue
         n_out[i] = n
-        fc = fuse_kernel(t[i], dt, th_f[i], n, out_sensor[i], out_t[i], out_value[i],
-                         out_valid[i], fx[i], fP[i], empty, fF[i], fI[i])
+        fc = fuse_kernel(fF, fI, i, t[i], dt, th_f[i], n, out_sensor[i], out_t[i],
+                         out_value[i], out_valid[i], empty)
         if fc != 0:
             code[i] = V_FUSE
             n_out[i] = fc

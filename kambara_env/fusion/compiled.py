@@ -4,10 +4,10 @@
 every valid sample of the step at its own time: predict to it, update with the
 attitude-compensated measurement of its sensor type, and finally predict to the end of
 the control step (:meth:`StateEstimator.predict`, :meth:`StateEstimator._kf_update`).
-:func:`fuse_kernel` does exactly that, in one call, through the compiled
-:func:`estimators.kernels.kf_predict` and :func:`~estimators.kernels.kf_update`,
-with the same gating, NIS bookkeeping and divergence resets as
-:class:`estimators.KalmanFilter`.
+:func:`fuse_kernel` does exactly that, in one call, with block predicts and updates
+through the Cholesky factor of S (:mod:`kambara_env.fusion.update_kernels`): the same
+estimate and covariance to rounding, and the same gating, NIS bookkeeping and
+divergence resets as :class:`estimators.KalmanFilter`.
 
 Intervals: the sensor clocks are periodic, so every interval between two fusion times
 is a multiple of one time step ``delta``, the largest step of which every sensor period,
@@ -19,32 +19,17 @@ matrices the Python path uses. A suite with no such grid (incommensurate rates) 
 the Python path; so does a step whose intervals fall off the grid (checked before
 anything changes).
 
-Fast pass: where the tabulated F split the states into blocks of at most two (the
-linear model couples only each position/angle with its rate; the bias states are
-diagonal; :func:`estimators.kernels.block2_layout`, detected once when the tables are
-built, header ``I[6]``), the step first runs with
-:func:`~estimators.kernels.kf_predict_block2` (O(n^2), the same operations as
-``kf_predict``'s sparse branch, so bit for bit the same ``P``) and
-:func:`~estimators.kernels.kf_update_unchecked`, checking only that every diagonal of
-``P`` stays >= 0 after each call, and one full :func:`~estimators.kernels.kf_health`
-(finiteness and Cholesky) at the end of the step. Any sign of trouble (a non-OK
-status, a negative or NaN diagonal, a failed final check) restores ``x``/``P`` from the
-start of the step and re-runs it with the checked ``kf_predict``/``kf_update`` calls,
-so resets, their step numbers and the error codes are those of the checked path. The
-one case the fast pass cannot see: a covariance that loses positive semi-definiteness
-inside a step with every diagonal >= 0 and regains it by the end of the step (a
-rounding pathology; the start-of-step ``P`` has passed the full check).
+The kernel (:mod:`kambara_env.fusion.kernels`, update in
+:mod:`kambara_env.fusion.update_kernels`) takes two records
+(:mod:`kambara_env.fusion.records`): :class:`FusionTables`, read only and shareable
+between vehicles, and :class:`FusionState`, one row per vehicle. A
+:class:`CompiledFusion` owns a table set and a row of a state (its own one-row state,
+or a vector env's, :meth:`CompiledFusion.use_state`); while it is bound to a filter the
+filter's ``x`` and ``P`` are views of that row.
 
-Packing: the constant tables, the per-sensor parameters and the scratch live in one
-float64 and one int64 buffer (views into them), so the kernel call dispatches 13
-arguments. Int header: I[0] states, I[1] sensors, I[2] tables (K + 1), I[3] room for
-reset events, I[4] Joseph form, I[5] symmetrize, I[6] fast pass (block F), I[8:] the
-offsets of ``F_FIELDS + I_FIELDS``.
-
-Caching: the kernel (:mod:`kambara_env.fusion.kernels`) is ``cache=True``, and numba
-keys its cache on that file only; after a change to :mod:`estimators.kernels` delete
-``kambara_env/__pycache__/fusion_kernels.*.nb*``
-(or touch this file) so the kernel is rebuilt with the new filter kernels.
+Caching: the kernels are ``cache=True``; numba keys each cache on its own file, so
+after a change to :mod:`estimators.kernels` delete ``kambara_env/fusion/__pycache__/*.nb*``
+(or touch the fusion kernel files) so the kernels are rebuilt.
 """
 
 from __future__ import annotations
@@ -56,25 +41,24 @@ import numpy as np
 
 from estimators import kernels as _k
 from estimators._common import ResetEvent, gate_threshold
-from kambara_env import _packing as packing
 from kambara_env.fusion.kernels import (  # noqa: F401  (re-exported)
     _K_TOL,
+    GRID_RTOL,
+    MAX_TABLE,
+    fuse_kernel,
+)
+from kambara_env.fusion.records import (  # noqa: F401  (re-exported)
     C_DELTA,
     C_G,
     C_INV_MASS,
-    C_LAST_NIS,
-    C_NIS_SUM,
     ERR_OFF_GRID,
     ERR_U_NONFINITE,
     ERR_Z_NONFINITE,
-    F_FIELDS,
-    GRID_RTOL,
-    I_FIELDS,
+    FLAG_JOSEPH,
     MAX_DIM,
-    MAX_TABLE,
-    N_CONSTS,
-    N_HEAD,
     N_OUT,
+    NIS_LAST,
+    NIS_SUM,
     O_DOF,
     O_EVENTS,
     O_GATED,
@@ -82,7 +66,8 @@ from kambara_env.fusion.kernels import (  # noqa: F401  (re-exported)
     O_ROW,
     O_STEPS,
     O_UPDATES,
-    fuse_kernel,
+    FusionState,
+    FusionTables,
 )
 from kambara_env.sensors import _kernels as SK
 from kambara_env.vehicle.dynamics import DDX_ROWS, N_STATE, N_THRUST
@@ -90,19 +75,68 @@ from kambara_env.vehicle.dynamics import DDX_ROWS, N_STATE, N_THRUST
 _EMPTY = np.zeros(0)
 
 
-def field_shapes(n: int, n_sensors: int, k1: int, cap: int) -> dict[str, tuple[int, ...]]:
-    """Shapes of the packed fields (``n`` states, ``k1`` tables, ``cap`` reset events)."""
-    s, d = n_sensors, MAX_DIM
-    return {"ftab": (k1, n, n), "qtab": (k1, n, n), "gb0": (k1, n, N_THRUST),
-            "gd": (k1, n, 3), "hbase": (s, d, n), "rbase": (s, d, d), "fbias": (s, d),
-            "mount": (s, 3), "aang": (3, N_STATE), "bang": (3, N_THRUST),
-            "gates": (d + 1,), "consts": (N_CONSTS,), "xinit": (n,), "p0r": (n, n),
-            "xgood": (n,), "work": (3, n, n), "bmat": (n, N_THRUST), "zb": (d,),
-            "hb": (d * n,), "rb": (d * d,), "db": (d * N_THRUST,), "yb": (d,),
-            "sb": (d * d,), "kb": (n * d,), "rot4": (4, 3, 3), "xsave": (n,),
-            "psave": (n, n),
-            "typ": (s,), "dims": (s,), "nb": (s,), "bch": (s, d), "bcol": (s, d),
-            "hoff": (s,), "out": (N_OUT,), "events": (cap, 3), "blk": (n, 2)}
+def new_state(N: int, n: int, cap: int) -> FusionState:
+    """A zeroed :class:`FusionState` for ``N`` vehicles of ``n`` states with room for
+    ``cap`` reset events per step."""
+    d, z = MAX_DIM, np.zeros
+    i8 = np.int64
+    return FusionState(
+        x=z((N, n)), P=z((N, n, n)), xinit=z((N, n)), p0r=z((N, n, n)), gates=z((N, d + 1)),
+        flags=z((N, 2), i8), out=z((N, N_OUT), i8), events=z((N, cap, 3), i8),
+        nis=z((N, 2)), xgood=z((N, n)), xsave=z((N, n)), psave=z((N, n, n)),
+        rot=z((N, 4, 3, 3)), rot_at=np.full((N, 3), np.nan), z=z((N, d)), y=z((N, d)),
+        H=z((N, d, n)), R=z((N, d, d)), D=z((N, d, N_THRUST)), HP=z((N, d, n)),
+        G=z((N, d, n)), Kt=z((N, d, n)), S=z((N, d, d)), L=z((N, d, d)),
+        hnz=z((N, d, n), i8), hcnt=z((N, d), i8), cols=z((N, n + 1), i8), W=z((N, n, n)))
+
+
+def _blocks(ftab) -> np.ndarray:
+    """The diagonal blocks (a, b) of the tabulated F (b = -1: a block of one), or an
+    empty (0, 2) array when F has no such structure (the dense predict)."""
+    blk = _k.block2_layout(list(ftab))
+    if blk is None:
+        return np.zeros((0, 2), np.int64)
+    return np.array([(a, b) for i, (a, b) in enumerate(blk.tolist()) if a == i], np.int64)
+
+
+def build_tables(est, delta: float, k: int) -> FusionTables:
+    """The :class:`FusionTables` of ``est`` (kf) on the grid ``j delta``, ``j = 0..k``:
+    F, Gamma, Q of the augmented state from the estimator's own
+    :meth:`~kambara_env.fusion.estimation.StateEstimator._augmented_interval`, so they are
+    the very matrices the Python path uses."""
+    suite, model, n = est.suite, est._model, est.n
+    ns, d = len(suite.sensors), MAX_DIM
+    z, i8 = np.zeros, np.int64
+    b_nd = model.b.copy()
+    b_nd[list(DDX_ROWS)] = 0.0
+    ftab, qtab, gb0, gd = z((k + 1, n, n)), z((k + 1, n, n)), z((k + 1, n, N_THRUST)), \
+        z((k + 1, n, 3))
+    for j in range(k + 1):
+        Fa, Ga, Qa = est._augmented_interval(round(j * delta, 12))
+        ftab[j], qtab[j], gb0[j], gd[j] = Fa, Qa, Ga @ b_nd, Ga[:, list(DDX_ROWS)]
+    hbase, rbase, fbias, mount = z((ns, d, n)), z((ns, d, d)), z((ns, d)), z((ns, 3))
+    typ, dims, nb, hoff = z(ns, i8), z(ns, i8), z(ns, i8), z(ns, i8)
+    bch, bcol = z((ns, d), i8), z((ns, d), i8)
+    offset = 0
+    for i, sensor in enumerate(suite.sensors):
+        m = sensor.dim
+        typ[i], dims[i], hoff[i] = sensor.CODE, m, offset
+        offset += m
+        H = np.zeros((m, n))
+        H[:, :N_STATE] = est._kf_H[i]
+        cols, chans = est.bias_states[i], est._bias_channels[i]
+        H[chans, cols] = 1.0
+        hbase[i, :m], rbase[i, :m, :m] = H, est._R[i]
+        fbias[i, :m], mount[i] = sensor.filter_bias, sensor.sp[SK.P_R:SK.P_R + 3]
+        nb[i] = len(chans)
+        bch[i, :len(chans)], bcol[i, :len(chans)] = chans, cols
+    rows = [r + 1 for r in (6, 8, 10)]
+    consts = np.array([model.inv_mass, model.gravity[2], delta])
+    return FusionTables(ftab=ftab, qtab=qtab, gb0=gb0, gd=gd, blocks=_blocks(ftab),
+                        hbase=hbase, rbase=rbase, fbias=fbias, mount=mount,
+                        aang=np.ascontiguousarray(model.a[rows]),
+                        bang=np.ascontiguousarray(model.b[rows]), typ=typ, dims=dims, nb=nb,
+                        bch=bch, bcol=bcol, hoff=hoff, consts=consts)
 
 
 def time_grid(periods, control_period: float, latencies=()) -> tuple[float, int] | None:
@@ -140,54 +174,17 @@ def time_grid(periods, control_period: float, latencies=()) -> tuple[float, int]
 
 
 class CompiledFusion:
-    """The packed tables of one :class:`~kambara_env.fusion.estimation.StateEstimator` (``kf``)
-    for one control period; :meth:`fuse` runs one step. Build with :meth:`build`."""
+    """The tables of one :class:`~kambara_env.fusion.estimation.StateEstimator` (``kf``) for
+    one control period and the state row it fuses into; :meth:`fuse` runs one step.
+    Build with :meth:`build`."""
 
     def __init__(self, est, dt: float, delta: float, k: int):
-        suite, model = est.suite, est._model
-        n, ns = est.n, len(suite.sensors)
         self.dt, self.delta, self.K = float(dt), float(delta), int(k)
-        self.n = n
-        self._cap = 0
-        self._n_sensors = ns
-        self._alloc(est, max(64, 2 * len(suite.out_t) + 2))
-        v = self._views
-        b_nd = model.b.copy()
-        b_nd[list(DDX_ROWS)] = 0.0
-        for j in range(k + 1):
-            Fa, Ga, Qa = est._augmented_interval(round(j * self.delta, 12))
-            v["ftab"][j], v["qtab"][j] = Fa, Qa
-            v["gb0"][j] = Ga @ b_nd
-            v["gd"][j] = Ga[:, list(DDX_ROWS)]
-        hoff = 0
-        for i, sensor in enumerate(suite.sensors):
-            d = sensor.dim
-            v["typ"][i], v["dims"][i] = sensor.CODE, d
-            H = np.zeros((d, n))
-            H[:, :N_STATE] = est._kf_H[i]
-            cols, chans = est.bias_states[i], est._bias_channels[i]
-            H[chans, cols] = 1.0
-            v["hbase"][i, :d] = H
-            v["rbase"][i, :d, :d] = est._R[i]
-            v["fbias"][i, :d] = sensor.filter_bias
-            v["mount"][i] = sensor.sp[SK.P_R:SK.P_R + 3]
-            v["nb"][i] = len(chans)
-            v["bch"][i, :len(chans)] = chans
-            v["bcol"][i, :len(chans)] = cols
-            v["hoff"][i] = hoff
-            hoff += d
-        blk = _k.block2_layout(list(v["ftab"]))
-        self._I[6] = 0 if blk is None else 1
-        if blk is not None:
-            v["blk"][:] = blk
-        rows = [r + 1 for r in (6, 8, 10)]
-        v["aang"][:] = model.a[rows]
-        v["bang"][:] = model.b[rows]
-        v["consts"][C_INV_MASS] = model.inv_mass
-        v["consts"][C_G] = model.gravity[2]
-        v["consts"][C_DELTA] = self.delta
+        self.n = est.n
+        self.tables = build_tables(est, self.delta, self.K)
+        self.state, self.row = new_state(1, self.n, max(64, 2 * len(est.suite.out_t) + 2)), 0
+        self._bound = None  # the filter whose x, P are views of the row
         self._gate_p = object()  # the gate probability the thresholds were made for
-        self._x_initial = None  # the filter whose x0 / P0_reset are loaded
 
     @classmethod
     def build(cls, est, dt: float) -> CompiledFusion | None:
@@ -201,35 +198,52 @@ class CompiledFusion:
             return None
         return cls(est, dt, *grid)
 
-    def _alloc(self, est, cap: int) -> None:
-        """(Re)allocate the packed buffers with room for ``cap`` reset events per step."""
-        shapes = field_shapes(self.n, self._n_sensors, self.K + 1, cap)
-        f_off, i_off, f_len, i_len = packing.layout(shapes, F_FIELDS, I_FIELDS, N_HEAD)
-        F, I = np.zeros(f_len), np.zeros(i_len, np.int64)
-        I[0], I[1], I[2], I[3] = self.n, self._n_sensors, self.K + 1, cap
-        I[8:N_HEAD] = np.concatenate([f_off, i_off])
-        views = packing.views(F, I, shapes, F_FIELDS, I_FIELDS, I[8:N_HEAD])
-        if self._cap:  # keep the constant part (and the filter flags of the header)
-            I[4:8] = self._I[4:8]
-            for name, view in self._views.items():
-                if name != "events":
-                    view_new = views[name]
-                    view_new[...] = view
-        self._F, self._I, self._views, self._cap = F, I, views, cap
+    @staticmethod
+    def shared_tables(fusions) -> FusionTables:
+        """The one table set of several vehicles' fusions (a ValueError names the first
+        table that differs: then the vehicles cannot share one)."""
+        first = fusions[0].tables
+        for i, f in enumerate(fusions[1:], start=1):
+            for name in FusionTables._fields:
+                if not np.array_equal(getattr(first, name), getattr(f.tables, name)):
+                    raise ValueError(f"fusion table '{name}' of vehicle {i} differs from "
+                                     "vehicle 0's; expected one filter model for all")
+        return first
 
-    def _bind(self, f) -> None:
-        """Load what belongs to the filter object (a reset makes a new one)."""
-        v = self._views
-        v["xinit"][:] = f._x_initial
-        v["p0r"][:] = f.P0_reset
-        self._I[4] = 1 if f.joseph else 0
-        self._I[5] = 1 if f.symmetrize else 0
-        if f.gate_probability != self._gate_p:
-            for dof in range(1, MAX_DIM + 1):
-                v["gates"][dof] = (np.inf if f.gate_probability is None
-                                   else gate_threshold(dof, f.gate_probability))
-            self._gate_p = f.gate_probability
-        self._x_initial = f._x_initial
+    @property
+    def cap(self) -> int:
+        """Room for reset events per step."""
+        return self.state.events.shape[1]
+
+    def use_state(self, state: FusionState, row: int) -> None:
+        """Fuse into row ``row`` of ``state`` (a vector env's state of N vehicles); the
+        filter is bound to it on the next step."""
+        self.state, self.row, self._bound = state, row, None
+
+    def grow(self, cap: int) -> None:
+        """A one-row state with room for ``cap`` reset events, keeping the row's contents."""
+        old, v = self.state, self.row
+        new = new_state(1, self.n, cap)
+        for name in FusionState._fields:
+            if name != "events":
+                getattr(new, name)[0] = getattr(old, name)[v]
+        self.state, self.row = new, 0
+        if self._bound is not None:
+            self._bound.x, self._bound.P = new.x[0], new.P[0]
+
+    def bind(self, f) -> None:
+        """Load what belongs to the filter object (a reset makes a new one) into the row,
+        and make its ``x`` and ``P`` views of the row."""
+        st, v = self.state, self.row
+        st.x[v], st.P[v] = f.x, f.P
+        f.x, f.P = st.x[v], st.P[v]
+        st.xinit[v], st.p0r[v] = f._x_initial, f.P0_reset
+        st.flags[v, FLAG_JOSEPH] = 1 if f.joseph else 0
+        for dof in range(1, MAX_DIM + 1):
+            st.gates[v, dof] = (np.inf if f.gate_probability is None
+                                else gate_threshold(dof, f.gate_probability))
+        self._gate_p = f.gate_probability
+        self._bound = f
 
     def fuse(self, est, t: float, thrust: np.ndarray, n: int, sensor_idx, times, values,
              valid, held=None) -> bool:
@@ -237,25 +251,25 @@ class CompiledFusion:
         step falls off the grid. ``held`` (optional) receives every valid sample at the
         sensor's offset in the concatenated outputs (zero-order hold)."""
         f = est.filter
-        if f._x_initial is not self._x_initial or f.gate_probability != self._gate_p:
-            self._bind(f)
-        if 2 * n + 2 > self._cap:
-            self._alloc(est, 2 * n + 2)
-        code = fuse_kernel(t, self.dt, thrust, n, sensor_idx, times, values, valid, f.x, f.P,
-                           _EMPTY if held is None else held, self._F, self._I)
+        if f is not self._bound or f.gate_probability != self._gate_p:
+            self.bind(f)
+        if 2 * n + 2 > self.cap:
+            self.grow(2 * n + 2)
+        st, v = self.state, self.row
+        code = fuse_kernel(self.tables, st, v, t, self.dt, thrust, n, sensor_idx, times,
+                           values, valid, _EMPTY if held is None else held)
         if code == ERR_OFF_GRID:
             return False
-        gated, resets, steps, n_events, updates, dof, row, _ = self._views["out"].tolist()
+        gated, resets, steps, n_events, updates, dof, row, _ = st.out[v].tolist()
         if code == ERR_U_NONFINITE:
             raise ValueError(f"u has non-finite entries: {thrust!r}")
         if code == ERR_Z_NONFINITE:
             raise ValueError(f"z has non-finite entries: sample {row} of sensor "
                              f"{int(sensor_idx[row])}: {values[row]!r}")
-        consts = self._views["consts"]
         if steps:
-            f.nis = float(consts[C_LAST_NIS])
+            f.nis = float(st.nis[v, NIS_LAST])
         if n_events:
-            for count, step, status in self._views["events"][:n_events].tolist():
+            for count, step, status in st.events[v, :n_events].tolist():
                 f.resets.append(ResetEvent(f.n_steps + count, "update" if step else "predict",
                                            _k.STATUS_TEXT[status]))
             f.n_resets += resets
@@ -263,26 +277,12 @@ class CompiledFusion:
         if gated:
             f.n_gated += gated
         if updates:
-            est.nis_sum += float(consts[C_NIS_SUM])
+            est.nis_sum += float(st.nis[v, NIS_SUM])
             est.nis_dof += dof
             est.n_updates += updates
         return True
 
     def __getstate__(self):
         state = self.__dict__.copy()
-        state["_views"] = None  # rebuilt from the buffers on unpickling
+        state["_bound"] = None  # a copied filter has its own x, P: bind it again
         return state
-
-    def __setstate__(self, state):
-        self.__dict__.update(state)
-        self.use_buffers(self._F, self._I)
-
-    def use_buffers(self, F: np.ndarray, I: np.ndarray) -> None:
-        """Keep the packed tables and state in ``F``/``I`` (same layout and contents):
-        the vector env points each vehicle's fusion at a row of its stacked buffers."""
-        shapes = field_shapes(self.n, self._n_sensors, self.K + 1, self._cap)
-        self._views = packing.views(F, I, shapes, F_FIELDS, I_FIELDS, I[8:N_HEAD])
-        self._F, self._I = F, I
-        self._x_initial = None  # re-bind on the next step (the filter was copied too)
-
-

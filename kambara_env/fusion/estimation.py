@@ -38,7 +38,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from estimators import ExtendedKalmanFilter, KalmanFilter, UnscentedKalmanFilter
-from estimators.extended import wrap_angles, wrap_to_pi
+from estimators.angles import wrap_angle
+from estimators.extended import wrap_angles
 from estimators.unscented import circular_mean
 from kambara_env.fusion.linear_kf import LinearKFModel, measurement_matrix, skew
 from kambara_env.fusion.protocol import UpdateResult
@@ -286,7 +287,7 @@ class StateEstimator:
             self._bias_decay = np.diag(F)[N_STATE:]
             f.Q = Q
         f.predict(thrust)
-        f.x[PSI] = wrap_to_pi(f.x[PSI])
+        f.x[PSI] = wrap_angle(f.x[PSI])
 
     def update(self, sensor, z: np.ndarray, t):
         """Protocol update: fuse sample ``z`` of the sensor named ``sensor`` (delivered at
@@ -320,7 +321,7 @@ class StateEstimator:
                 R=R, **({"residual": self._residuals[index]} if self.kind == "ekf"
                         else {"residual_z": self._residuals[index],
                               "mean_z": self._means[index]}))
-            self.filter.x[PSI] = wrap_to_pi(self.filter.x[PSI])
+            self.filter.x[PSI] = wrap_angle(self.filter.x[PSI])
         nis = self.filter.nis
         if math.isfinite(nis) and ok:
             self.nis_sum += nis
@@ -347,7 +348,7 @@ class StateEstimator:
         zk = np.array(z, dtype=np.float64) - sensor.filter_bias
         if typ in ("tcm2", "dgs3"):
             for j, idx in enumerate(ANGLES):
-                zk[j] = x[idx] + wrap_to_pi(zk[j] - x[idx])
+                zk[j] = x[idx] + wrap_angle(zk[j] - x[idx])
             return self.filter.update(zk, thrust, H=H, R=R)
         rot, *partials = rotation_and_partials(x[6], x[8], x[10])
         r = sensor.sp[P_R:P_R + 3]  # mount point in body axes

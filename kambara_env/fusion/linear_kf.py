@@ -6,6 +6,7 @@ See :mod:`kambara_env.fusion.estimation` for how they are used.
 
 from __future__ import annotations
 
+import numba
 import numpy as np
 import scipy.linalg
 
@@ -64,12 +65,17 @@ class LinearKFModel:
 
     def rotate_input(self, rot: np.ndarray) -> np.ndarray:
         """B(x_hat) (continuous): thrust along the estimated body axes."""
-        rows = list(DDX_ROWS)
-        self.b_c[rows, 0] = self.b_c[rows, 1] = rot[:, 0] * self.inv_mass
-        for j in (2, 3, 4):
-            self.b_c[rows, j] = -rot[:, 2] * self.inv_mass
+        for q, row in enumerate(DDX_ROWS):
+            for j in range(self.b_c.shape[1]):
+                self.b_c[row, j] = body_thrust_gain(rot[q, 0], rot[q, 2], j, self.inv_mass)
         return self.b_c
 
+
+@numba.njit(cache=True)
+def body_thrust_gain(r_q0, r_q2, j, inv_mass):
+    """Ground-frame acceleration along axis q per newton of thruster ``j``: T1, T2 push
+    along body x (``r_q0`` = R[q, 0]), T3..T5 along body -z (``r_q2`` = R[q, 2])."""
+    return r_q0 * inv_mass if j < 2 else -r_q2 * inv_mass
 
 
 def measurement_matrix(a: np.ndarray, typ: str, dim: int) -> np.ndarray:

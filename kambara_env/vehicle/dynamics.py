@@ -140,21 +140,49 @@ def check_thrust(thrust) -> np.ndarray:
     return _as_vector(thrust, N_THRUST, "thrust")
 
 
+@numba.njit(cache=True, inline="always")
+def _rotation_entries(sf, cf, st, ct, sp, cp):
+    """The nine entries of R = Rz(psi) Ry(theta) Rx(phi), row by row, from the sines and
+    cosines of phi, theta, psi."""
+    return (ct * cp, st * sf * cp - cf * sp, sf * sp + st * cf * cp,
+            ct * sp, cf * cp + st * sf * sp, st * cf * sp - sf * cp,
+            -st, ct * sf, ct * cf)
+
+
 @numba.njit(cache=True)
 def rotation_kernel(phi, theta, psi, rot):
     """Body-to-ground R = Rz(psi) Ry(theta) Rx(phi) into ``rot`` (3, 3)."""
-    sphi, cphi = math.sin(phi), math.cos(phi)
-    sth, cth = math.sin(theta), math.cos(theta)
-    spsi, cpsi = math.sin(psi), math.cos(psi)
-    rot[0, 0] = cth * cpsi
-    rot[0, 1] = sth * sphi * cpsi - cphi * spsi
-    rot[0, 2] = sphi * spsi + sth * cphi * cpsi
-    rot[1, 0] = cth * spsi
-    rot[1, 1] = cphi * cpsi + sth * sphi * spsi
-    rot[1, 2] = sth * cphi * spsi - sphi * cpsi
-    rot[2, 0] = -sth
-    rot[2, 1] = cth * sphi
-    rot[2, 2] = cth * cphi
+    e = _rotation_entries(math.sin(phi), math.cos(phi), math.sin(theta), math.cos(theta),
+                          math.sin(psi), math.cos(psi))
+    for k in range(9):
+        rot[k // 3, k % 3] = e[k]
+
+
+@numba.njit(cache=True)
+def rotation_partials_kernel(phi, theta, psi, out, v):
+    """R and its partials into ``out[v]`` (``out`` of shape (N, 4, 3, 3)): ``out[v, 0]`` =
+    R = Rz Ry Rx, ``out[v, 1:4]`` = dR/dphi = Rz Ry dRx, dR/dtheta = Rz dRy Rx and
+    dR/dpsi = dRz Ry Rx. The row index ``v`` lets a compiled caller keep one buffer for
+    many vehicles without making array views."""
+    sf, cf = math.sin(phi), math.cos(phi)
+    st, ct = math.sin(theta), math.cos(theta)
+    sp, cp = math.sin(psi), math.cos(psi)
+    e = _rotation_entries(sf, cf, st, ct, sp, cp)
+    d_phi = (0.0, st * cf * cp + sf * sp, -st * sf * cp + cf * sp,
+             0.0, -sf * cp + st * cf * sp, -st * sf * sp - cf * cp,
+             0.0, ct * cf, -ct * sf)
+    d_theta = (-st * cp, ct * sf * cp, ct * cf * cp,
+               -st * sp, ct * sf * sp, ct * cf * sp,
+               -ct, -st * sf, -st * cf)
+    d_psi = (-ct * sp, -st * sf * sp - cf * cp, sf * cp - st * cf * sp,
+             ct * cp, -cf * sp + st * sf * cp, sf * sp + st * cf * cp,
+             0.0, 0.0, 0.0)
+    for k in range(9):
+        p, q = k // 3, k % 3
+        out[v, 0, p, q] = e[k]
+        out[v, 1, p, q] = d_phi[k]
+        out[v, 2, p, q] = d_theta[k]
+        out[v, 3, p, q] = d_psi[k]
 
 
 def rotation_matrix(phi: float, theta: float, psi: float) -> np.ndarray:

@@ -33,6 +33,7 @@ from kambara_env.vehicle.dynamics import (
     Z,
     check_state,
     check_thrust,
+    rotation_partials_kernel,
 )
 from kambara_env.vehicle.params import VehicleParams
 
@@ -106,17 +107,11 @@ def discretize(a, b, c, d, dt: float):
 
 
 def rotation_and_partials(phi: float, theta: float, psi: float):
-    """R = Rz Ry Rx and its partial derivatives dR/dphi, dR/dtheta, dR/dpsi."""
-    sf, cf = math.sin(phi), math.cos(phi)
-    st, ct = math.sin(theta), math.cos(theta)
-    sp, cp = math.sin(psi), math.cos(psi)
-    rx = np.array([[1, 0, 0], [0, cf, -sf], [0, sf, cf]])
-    ry = np.array([[ct, 0, st], [0, 1, 0], [-st, 0, ct]])
-    rz = np.array([[cp, -sp, 0], [sp, cp, 0], [0, 0, 1]])
-    drx = np.array([[0, 0, 0], [0, -sf, -cf], [0, cf, -sf]])
-    dry = np.array([[-st, 0, ct], [0, 0, 0], [-ct, 0, -st]])
-    drz = np.array([[-sp, -cp, 0], [cp, -sp, 0], [0, 0, 0]])
-    return rz @ ry @ rx, rz @ ry @ drx, rz @ dry @ rx, drz @ ry @ rx
+    """R = Rz Ry Rx and its partial derivatives dR/dphi, dR/dtheta, dR/dpsi
+    (:func:`~kambara_env.vehicle.dynamics.rotation_partials_kernel`)."""
+    out = np.empty((1, 4, 3, 3))
+    rotation_partials_kernel(float(phi), float(theta), float(psi), out, 0)
+    return out[0, 0], out[0, 1], out[0, 2], out[0, 3]
 
 
 def linearize(params: VehicleParams, state0, thrust0):

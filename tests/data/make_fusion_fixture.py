@@ -70,7 +70,8 @@ def record(sensors, seed: int) -> dict[str, np.ndarray]:
             break
     ns = np.array(rows["n"])
     cat = {k: np.concatenate(rows[k]) for k in ("idx", "times", "values", "valid")}
-    return {"x0": est.filter._x_initial, "P0": p0, "dt": np.float64(env.dt), "t": np.array(rows["t"]),
+    return {"x0": est.filter._x_initial, "P0": p0, "dt": np.float64(env.dt),
+            "t": np.array(rows["t"]),
             "thrust": np.array(rows["thrust"]), "n": ns, **cat, "x": np.array(rows["x"]),
             "pdiag": np.array(rows["pdiag"]), "pfull": np.array(full),
             "counts": np.array(rows["counts"], np.int64), "nis_sum": np.array(rows["nis_sum"])}

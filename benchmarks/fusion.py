@@ -27,8 +27,9 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from benchmarks._timing import per_call_seconds  # noqa: E402
 from kambara_env.envs.env import KambaraEnv  # noqa: E402
-from kambara_env.fusion.compiled import FLAG_JOSEPH, time_grid  # noqa: E402, F401
+from kambara_env.fusion.compiled import FLAG_JOSEPH  # noqa: E402
 from kambara_env.fusion.kernels import fuse_kernel  # noqa: E402
+from kambara_env.vehicle.dynamics import rotation_matrix  # noqa: E402
 
 WARM_STEPS = 60
 
@@ -59,8 +60,8 @@ def capture():
 def _kernel_loop(tab, st, x0, P0, t, dt, thrust, n, idx, times, values, valid, held, reps):
     code = 0
     for _ in range(reps):
-        st.x[0, :] = x0
-        st.P[0, :, :] = P0
+        st[0].x[:] = x0
+        st[0].P[:, :] = P0
         code |= fuse_kernel(tab, st, 0, t, dt, thrust, n, idx, times, values, valid, held)
     return code
 
@@ -68,18 +69,16 @@ def _kernel_loop(tab, st, x0, P0, t, dt, thrust, n, idx, times, values, valid, h
 def numpy_step(est, fusion, x, P, args):
     """The same step with dense numpy products (Joseph form); returns (x, P)."""
     t, dt, thrust, n, idx, times, values, valid = args
-    tab = fusion.tables
+    tab = fusion.tables[0]
     eye = np.eye(len(x))
 
     def predict(x, P, h):
         k = int(round(h / fusion.delta))
-        F, Q = tab.ftab[k], tab.qtab[k]
-        rot = np.empty((1, 4, 3, 3))
-        from kambara_env.vehicle.dynamics import rotation_partials_kernel
-        rotation_partials_kernel(x[6], x[8], x[10], rot, 0)
-        acc = np.array([rot[0, 0, q, 0] * (thrust[0] + thrust[1])
-                        - rot[0, 0, q, 2] * thrust[2:].sum() for q in range(3)])
-        x = F @ x + tab.gb0[k] @ thrust + tab.gd[k] @ (acc * tab.consts[0])
+        F, Q = tab["ftab"][k], tab["qtab"][k]
+        rot = rotation_matrix(x[6], x[8], x[10])
+        acc = np.array([rot[q, 0] * (thrust[0] + thrust[1]) - rot[q, 2] * thrust[2:].sum()
+                        for q in range(3)])
+        x = F @ x + tab["gb0"][k] @ thrust + tab["gd"][k] @ (acc * tab["consts"][0])
         return x, F @ P @ F.T + Q
 
     for r in range(n):
@@ -89,9 +88,9 @@ def numpy_step(est, fusion, x, P, args):
             x, P = predict(x, P, times[r] - t)
             t = times[r]
         i = int(idx[r])
-        m = int(tab.dims[i])
-        H, R = tab.hbase[i, :m], tab.rbase[i, :m, :m]
-        y = values[r, :m] - tab.fbias[i, :m] - H @ x
+        m = int(tab["dims"][i])
+        H, R = tab["hbase"][i, :m], tab["rbase"][i, :m, :m]
+        y = values[r, :m] - tab["fbias"][i, :m] - H @ x
         PHt = P @ H.T
         S = H @ PHt + R
         K = np.linalg.solve(S, PHt.T).T
@@ -116,11 +115,11 @@ def main():
     reps = 2000
     res = {}
     for joseph in (1, 0):
-        st.flags[0, FLAG_JOSEPH] = joseph
+        st["flags"][0, FLAG_JOSEPH] = joseph
         per = per_call_seconds(lambda: _kernel_loop(tab, st, x0, P0, t, dt, thrust, n, idx,
                                                     times, values, valid, held, reps), 1)
         res[joseph] = per / reps * 1e6
-    st.flags[0, FLAG_JOSEPH] = 1
+    st["flags"][0, FLAG_JOSEPH] = 1
     f = est.filter
 
     def python_call():

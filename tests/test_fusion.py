@@ -183,7 +183,7 @@ def test_regrown_buffers_keep_the_tables():
     cap = fusion.cap
     fusion.grow(4 * cap)
     assert fusion.cap == 4 * cap
-    assert fusion.state.flags[0, FLAG_JOSEPH] == 1  # the filter's Joseph form is kept
+    assert fusion.state["flags"][0, FLAG_JOSEPH] == 1  # the filter's Joseph form is kept
     ref = KambaraEnv(sensors="positioning")
     ref.estimator.use_compiled = False
     ref.reset(seed=9)

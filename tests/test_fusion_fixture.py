@@ -15,8 +15,8 @@ import pytest
 from estimators import kernels as _k
 from kambara_env.envs.env import KambaraEnv
 from kambara_env.fusion.compiled import FLAG_JOSEPH, new_state
+from kambara_env.fusion.kalman_kernels import kalman_update
 from kambara_env.fusion.kernels import predict
-from kambara_env.fusion.update_kernels import kalman_update
 from kambara_env.sensors._kernels import MAX_DIM
 
 DATA = np.load(Path(__file__).parent / "data" / "fusion_episodes.npz")
@@ -104,8 +104,8 @@ def _load_update(P, H, R, D, x, z):
     n, l = len(x), len(z)
     st = new_state(2, n, 4)
     v = 1  # row 0 must stay untouched
-    st.x[v], st.P[v] = x, P
-    st.z[v, :l], st.H[v, :l], st.R[v, :l, :l], st.D[v, :l] = z, H, R, D
+    st["x"][v], st["P"][v] = x, P
+    st["z"][v, :l], st["H"][v, :l], st["R"][v, :l, :l], st["D"][v, :l] = z, H, R, D
     return st, v
 
 
@@ -115,17 +115,17 @@ def test_cholesky_column_update_equals_the_textbook_update(seed, joseph):
     rng = np.random.default_rng(seed)
     P, H, R, D, x, z, u = _sparse_problem(rng)
     st, v = _load_update(P, H, R, D, x, z)
-    nis, status = kalman_update(st, v, len(z), u, np.inf, joseph)
+    nis, status = kalman_update(st[v], len(z), u, np.inf, joseph)
     # textbook: K = P H' S^-1, x + K y, (I - K H) P (numpy, by hand)
     S = H @ P @ H.T + R
     K = P @ H.T @ np.linalg.inv(S)
     y = z - H @ x - D @ u
     assert status == _k.STATUS_OK
     assert nis == pytest.approx(y @ np.linalg.solve(S, y), rel=1e-12)
-    np.testing.assert_allclose(st.x[v], x + K @ y, rtol=1e-12, atol=1e-12)
-    np.testing.assert_allclose(st.P[v], (np.eye(len(x)) - K @ H) @ P, rtol=1e-11, atol=1e-12)
-    assert np.array_equal(st.P[v], st.P[v].T)  # exactly symmetric
-    assert not st.x[0].any() and not st.P[0].any()
+    np.testing.assert_allclose(st["x"][v], x + K @ y, rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(st["P"][v], (np.eye(len(x)) - K @ H) @ P, rtol=1e-11, atol=1e-12)
+    assert np.array_equal(st["P"][v], st["P"][v].T)  # exactly symmetric
+    assert not st["x"][0].any() and not st["P"][0].any()
 
 
 def test_update_gate_and_untouched_columns():
@@ -138,11 +138,11 @@ def test_update_gate_and_untouched_columns():
     y = z - H @ x - D @ u
     nis = y @ np.linalg.solve(S, y)
     st, v = _load_update(P, H, R, D, x, z)
-    assert kalman_update(st, v, len(z), u, nis * (1 - 1e-9), True)[1] == _k.STATUS_GATED
-    assert np.array_equal(st.x[v], x) and np.array_equal(st.P[v], P)
-    assert kalman_update(st, v, len(z), u, nis * (1 + 1e-9), True)[1] == _k.STATUS_OK
-    assert np.array_equal(st.P[v, 12:, 12:], np.eye(4)) and not st.P[v, :12, 12:].any()
-    assert np.array_equal(st.x[v, 12:], x[12:])
+    assert kalman_update(st[v], len(z), u, nis * (1 - 1e-9), True)[1] == _k.STATUS_GATED
+    assert np.array_equal(st["x"][v], x) and np.array_equal(st["P"][v], P)
+    assert kalman_update(st[v], len(z), u, nis * (1 + 1e-9), True)[1] == _k.STATUS_OK
+    assert np.array_equal(st["P"][v, 12:, 12:], np.eye(4)) and not st["P"][v, :12, 12:].any()
+    assert np.array_equal(st["x"][v, 12:], x[12:])
 
 
 def test_block_predict_equals_the_dense_product():
@@ -154,16 +154,16 @@ def test_block_predict_equals_the_dense_product():
         from kambara_env.fusion.compiled import CompiledFusion
         fusion = CompiledFusion.build(est, env.dt)
     tab, n = fusion.tables, est.n
-    assert tab.blocks.shape[0] > 0  # the block predict is the one under test
+    assert tab["nblocks"][0] > 0  # the block predict is the one under test
     rng = np.random.default_rng(0)
     A = rng.standard_normal((n, n))
     P = A @ A.T
     x = rng.standard_normal(n) * 0.3
     u = rng.uniform(-10, 10, 5)
     st = new_state(1, n, 4)
-    st.x[0], st.P[0] = x, P
+    st["x"][0], st["P"][0] = x, P
     k = 7
-    assert predict(tab, st, 0, k, u, True)
+    assert predict(tab[0], st[0], k, u, True)
     F, gamma, Q = est._augmented_interval(k * fusion.delta)
     c = [np.cos(x[i]) for i in (6, 8, 10)]
     s = [np.sin(x[i]) for i in (6, 8, 10)]
@@ -178,6 +178,6 @@ def test_block_predict_equals_the_dense_product():
         B[row, 2:] = -R[q, 2] / est.params.mass
     x_ref = F @ x + gamma @ B @ u
     x_ref[10] = (x_ref[10] + np.pi) % (2 * np.pi) - np.pi
-    np.testing.assert_allclose(st.x[0], x_ref, rtol=1e-12, atol=1e-13)
-    np.testing.assert_allclose(st.P[0], F @ P @ F.T + Q, rtol=1e-12, atol=1e-13)
-    assert st.flags[0, FLAG_JOSEPH] == 0 and MAX_DIM == st.z.shape[1]
+    np.testing.assert_allclose(st["x"][0], x_ref, rtol=1e-12, atol=1e-13)
+    np.testing.assert_allclose(st["P"][0], F @ P @ F.T + Q, rtol=1e-12, atol=1e-13)
+    assert st["flags"][0, FLAG_JOSEPH] == 0 and MAX_DIM == st["z"].shape[1]

@@ -172,7 +172,7 @@ class KambaraVectorEnv(VectorEnv):
             fus.append(f)
         self.FF = CompiledFusion.shared_tables(fus)  # one table set, one state row each
         self.FI = new_state(N, n_st, max(f.cap for f in fus))
-        self.FX, self.FP = self.FI.x, self.FI.P
+        self.FX, self.FP = self.FI["x"], self.FI["P"]
         self.CODE = z(N, np.int64)
         self.T = z(N)
         self.TASK = np.full(N, _TASK_KIND[e0.task.name], np.int64)
@@ -193,7 +193,7 @@ class KambaraVectorEnv(VectorEnv):
                                                    "invalid_compass", "sensor_samples")}
         self.NIS = np.full(N, np.nan)
         self.NISDOF = z(N, np.int64)
-        self._fu_out, self._fu_consts = self.FI.out, self.FI.nis
+        self._fu_out, self._fu_consts = self.FI["out"], self.FI["nis"]
         so = e0.suite._I[2:]
         o_cnt = int(so[len(SK.F_FIELDS) + SK.I_FIELDS.index("counters")])
         o_pos = int(so[len(SK.F_FIELDS) + SK.I_FIELDS.index("pos")])
@@ -400,7 +400,7 @@ class KambaraVectorEnv(VectorEnv):
             est, f = self.envs[i].estimator, self.envs[i].estimator.filter
             from estimators import kernels as _k
             from estimators._common import ResetEvent
-            for count, step, status in self.FI.events[i, :out[i, O_EVENTS]].tolist():
+            for count, step, status in self.FI["events"][i, :out[i, O_EVENTS]].tolist():
                 f.resets.append(ResetEvent(f.n_steps + count, "update" if step else "predict",
                                            _k.STATUS_TEXT[status]))
             f.n_resets += int(out[i, O_RESETS])

@@ -21,8 +21,8 @@ anything changes).
 
 The kernel (:mod:`kambara_env.fusion.kernels`, update in
 :mod:`kambara_env.fusion.update_kernels`) takes two records
-(:mod:`kambara_env.fusion.records`): :class:`FusionTables`, read only and shareable
-between vehicles, and :class:`FusionState`, one row per vehicle. A
+(:mod:`kambara_env.fusion.records`): the tables, read only and shareable between
+vehicles, and the states, one record per vehicle. A
 :class:`CompiledFusion` owns a table set and a row of a state (its own one-row state,
 or a vector env's, :meth:`CompiledFusion.use_state`); while it is bound to a filter the
 filter's ``x`` and ``P`` are views of that row.
@@ -66,8 +66,8 @@ from kambara_env.fusion.records import (  # noqa: F401  (re-exported)
     O_ROW,
     O_STEPS,
     O_UPDATES,
-    FusionState,
-    FusionTables,
+    state_dtype,
+    tables_dtype,
 )
 from kambara_env.sensors import _kernels as SK
 from kambara_env.vehicle.dynamics import DDX_ROWS, N_STATE, N_THRUST
@@ -75,19 +75,12 @@ from kambara_env.vehicle.dynamics import DDX_ROWS, N_STATE, N_THRUST
 _EMPTY = np.zeros(0)
 
 
-def new_state(N: int, n: int, cap: int) -> FusionState:
-    """A zeroed :class:`FusionState` for ``N`` vehicles of ``n`` states with room for
-    ``cap`` reset events per step."""
-    d, z = MAX_DIM, np.zeros
-    i8 = np.int64
-    return FusionState(
-        x=z((N, n)), P=z((N, n, n)), xinit=z((N, n)), p0r=z((N, n, n)), gates=z((N, d + 1)),
-        flags=z((N, 2), i8), out=z((N, N_OUT), i8), events=z((N, cap, 3), i8),
-        nis=z((N, 2)), xgood=z((N, n)), xsave=z((N, n)), psave=z((N, n, n)),
-        rot=z((N, 4, 3, 3)), rot_at=np.full((N, 3), np.nan), z=z((N, d)), y=z((N, d)),
-        H=z((N, d, n)), R=z((N, d, d)), D=z((N, d, N_THRUST)), HP=z((N, d, n)),
-        G=z((N, d, n)), Kt=z((N, d, n)), S=z((N, d, d)), L=z((N, d, d)),
-        hnz=z((N, d, n), i8), hcnt=z((N, d), i8), cols=z((N, n + 1), i8), W=z((N, n, n)))
+def new_state(N: int, n: int, cap: int) -> np.ndarray:
+    """Zeroed states (:func:`~kambara_env.fusion.records.state_dtype`) for ``N`` vehicles of
+    ``n`` states with room for ``cap`` reset events per step."""
+    st = np.zeros(N, state_dtype(n, cap))
+    st["rot_at"] = np.nan  # no rotation computed yet
+    return st
 
 
 def _blocks(ftab) -> np.ndarray:
@@ -96,11 +89,13 @@ def _blocks(ftab) -> np.ndarray:
     blk = _k.block2_layout(list(ftab))
     if blk is None:
         return np.zeros((0, 2), np.int64)
-    return np.array([(a, b) for i, (a, b) in enumerate(blk.tolist()) if a == i], np.int64)
+    return np.array([(a, b) for i, (a, b) in enumerate(blk.tolist()) if a == i],
+                    np.int64).reshape(-1, 2)
 
 
-def build_tables(est, delta: float, k: int) -> FusionTables:
-    """The :class:`FusionTables` of ``est`` (kf) on the grid ``j delta``, ``j = 0..k``:
+def build_tables(est, delta: float, k: int) -> np.ndarray:
+    """The tables (one record of :func:`~kambara_env.fusion.records.tables_dtype`) of
+    ``est`` (kf) on the grid ``j delta``, ``j = 0..k``:
     F, Gamma, Q of the augmented state from the estimator's own
     :meth:`~kambara_env.fusion.estimation.StateEstimator._augmented_interval`, so they are
     the very matrices the Python path uses."""
@@ -132,11 +127,16 @@ def build_tables(est, delta: float, k: int) -> FusionTables:
         bch[i, :len(chans)], bcol[i, :len(chans)] = chans, cols
     rows = [r + 1 for r in (6, 8, 10)]
     consts = np.array([model.inv_mass, model.gravity[2], delta])
-    return FusionTables(ftab=ftab, qtab=qtab, gb0=gb0, gd=gd, blocks=_blocks(ftab),
-                        hbase=hbase, rbase=rbase, fbias=fbias, mount=mount,
-                        aang=np.ascontiguousarray(model.a[rows]),
-                        bang=np.ascontiguousarray(model.b[rows]), typ=typ, dims=dims, nb=nb,
-                        bch=bch, bcol=bcol, hoff=hoff, consts=consts)
+    blocks = _blocks(ftab)
+    tab = np.zeros(1, tables_dtype(n, ns, k + 1))
+    fields = dict(ftab=ftab, qtab=qtab, gb0=gb0, gd=gd, nblocks=len(blocks), hbase=hbase,
+                  rbase=rbase, fbias=fbias, mount=mount, aang=model.a[rows],
+                  bang=model.b[rows], typ=typ, dims=dims, nb=nb, bch=bch, bcol=bcol,
+                  hoff=hoff, consts=consts)
+    for name, value in fields.items():
+        tab[name][0] = value
+    tab["blocks"][0, :len(blocks)] = blocks
+    return tab
 
 
 def time_grid(periods, control_period: float, latencies=()) -> tuple[float, int] | None:
@@ -199,13 +199,13 @@ class CompiledFusion:
         return cls(est, dt, *grid)
 
     @staticmethod
-    def shared_tables(fusions) -> FusionTables:
+    def shared_tables(fusions) -> np.ndarray:
         """The one table set of several vehicles' fusions (a ValueError names the first
         table that differs: then the vehicles cannot share one)."""
         first = fusions[0].tables
         for i, f in enumerate(fusions[1:], start=1):
-            for name in FusionTables._fields:
-                if not np.array_equal(getattr(first, name), getattr(f.tables, name)):
+            for name in first.dtype.names:
+                if not np.array_equal(first[name], f.tables[name]):
                     raise ValueError(f"fusion table '{name}' of vehicle {i} differs from "
                                      "vehicle 0's; expected one filter model for all")
         return first
@@ -213,9 +213,9 @@ class CompiledFusion:
     @property
     def cap(self) -> int:
         """Room for reset events per step."""
-        return self.state.events.shape[1]
+        return self.state["events"].shape[1]
 
-    def use_state(self, state: FusionState, row: int) -> None:
+    def use_state(self, state: np.ndarray, row: int) -> None:
         """Fuse into row ``row`` of ``state`` (a vector env's state of N vehicles); the
         filter is bound to it on the next step."""
         self.state, self.row, self._bound = state, row, None
@@ -224,23 +224,23 @@ class CompiledFusion:
         """A one-row state with room for ``cap`` reset events, keeping the row's contents."""
         old, v = self.state, self.row
         new = new_state(1, self.n, cap)
-        for name in FusionState._fields:
+        for name in old.dtype.names:
             if name != "events":
-                getattr(new, name)[0] = getattr(old, name)[v]
+                new[name][0] = old[name][v]
         self.state, self.row = new, 0
         if self._bound is not None:
-            self._bound.x, self._bound.P = new.x[0], new.P[0]
+            self._bound.x, self._bound.P = new["x"][0], new["P"][0]
 
     def bind(self, f) -> None:
         """Load what belongs to the filter object (a reset makes a new one) into the row,
         and make its ``x`` and ``P`` views of the row."""
         st, v = self.state, self.row
-        st.x[v], st.P[v] = f.x, f.P
-        f.x, f.P = st.x[v], st.P[v]
-        st.xinit[v], st.p0r[v] = f._x_initial, f.P0_reset
-        st.flags[v, FLAG_JOSEPH] = 1 if f.joseph else 0
+        st["x"][v], st["P"][v] = f.x, f.P
+        f.x, f.P = st["x"][v], st["P"][v]
+        st["xinit"][v], st["p0r"][v] = f._x_initial, f.P0_reset
+        st["flags"][v, FLAG_JOSEPH] = 1 if f.joseph else 0
         for dof in range(1, MAX_DIM + 1):
-            st.gates[v, dof] = (np.inf if f.gate_probability is None
+            st["gates"][v, dof] = (np.inf if f.gate_probability is None
                                 else gate_threshold(dof, f.gate_probability))
         self._gate_p = f.gate_probability
         self._bound = f
@@ -260,16 +260,17 @@ class CompiledFusion:
                            values, valid, _EMPTY if held is None else held)
         if code == ERR_OFF_GRID:
             return False
-        gated, resets, steps, n_events, updates, dof, row, _ = st.out[v].tolist()
+        rec = st[v]
+        gated, resets, steps, n_events, updates, dof, row, _ = rec["out"].tolist()
         if code == ERR_U_NONFINITE:
             raise ValueError(f"u has non-finite entries: {thrust!r}")
         if code == ERR_Z_NONFINITE:
             raise ValueError(f"z has non-finite entries: sample {row} of sensor "
                              f"{int(sensor_idx[row])}: {values[row]!r}")
         if steps:
-            f.nis = float(st.nis[v, NIS_LAST])
+            f.nis = float(rec["nis"][NIS_LAST])
         if n_events:
-            for count, step, status in st.events[v, :n_events].tolist():
+            for count, step, status in rec["events"][:n_events].tolist():
                 f.resets.append(ResetEvent(f.n_steps + count, "update" if step else "predict",
                                            _k.STATUS_TEXT[status]))
             f.n_resets += resets
@@ -277,7 +278,7 @@ class CompiledFusion:
         if gated:
             f.n_gated += gated
         if updates:
-            est.nis_sum += float(st.nis[v, NIS_SUM])
+            est.nis_sum += float(rec["nis"][NIS_SUM])
             est.nis_dof += dof
             est.n_updates += updates
         return True

@@ -18,19 +18,17 @@ import numba
 from estimators import kernels as _k
 from estimators.angles import wrap_angle
 from kambara_env.fusion.linear_kf import body_thrust_gain
-from kambara_env.fusion.records import (  # noqa: F401  (re-exported)
+from kambara_env.fusion.records import (
     C_DELTA,
     C_INV_MASS,
     ERR_OFF_GRID,
     ERR_U_NONFINITE,
     ERR_Z_NONFINITE,
-    MAX_DIM,
+    FASTMATH,  # noqa: F401  (re-exported)
     N_OUT,
     NIS_SUM,
     O_ROW,
     TROUBLE,
-    FusionState,
-    FusionTables,
     checked_status,
     record_reset,
     refresh_rotation,
@@ -46,7 +44,7 @@ _K_TOL = 1e-6
 """Tolerance, in grid steps, for an interval of a step to count as on the grid."""
 
 
-@numba.njit(cache=True, inline="always")
+@numba.njit(cache=True, inline="always", fastmath=FASTMATH, error_model="numpy")
 def _grid_index(h, delta, kmax):
     """k with h = k delta (within _K_TOL), or -1."""
     q = h / delta
@@ -56,8 +54,8 @@ def _grid_index(h, delta, kmax):
     return k
 
 
-@numba.njit(cache=True)
-def _state_predict(tab, st, v, k, thrust):
+@numba.njit(cache=True, fastmath=FASTMATH, error_model="numpy")
+def _state_predict(tab, st, k, thrust):
     """x <- F x + Gamma (b_nd + B_rot(R(x_hat))) u; False if the thrust is not finite."""
     consts = tab.consts
     ftab = tab.ftab
@@ -66,42 +64,42 @@ def _state_predict(tab, st, v, k, thrust):
     x = st.x
     rot = st.rot
     W = st.W
-    n = x.shape[1]
+    n = x.shape[0]
     for j in range(N_THRUST):
         if not math.isfinite(thrust[j]):
             return False
-    refresh_rotation(st, v)
+    refresh_rotation(st)
     inv_m = consts[C_INV_MASS]
     acc0 = acc1 = acc2 = 0.0  # B_rot u: the thrust's ground-frame acceleration
     for j in range(N_THRUST):
         u = thrust[j]
-        acc0 += body_thrust_gain(rot[v, 0, 0, 0], rot[v, 0, 0, 2], j, inv_m) * u
-        acc1 += body_thrust_gain(rot[v, 0, 1, 0], rot[v, 0, 1, 2], j, inv_m) * u
-        acc2 += body_thrust_gain(rot[v, 0, 2, 0], rot[v, 0, 2, 2], j, inv_m) * u
-    for i in range(n):  # x_new in the scratch row W[v, 0]
+        acc0 += body_thrust_gain(rot[0, 0, 0], rot[0, 0, 2], j, inv_m) * u
+        acc1 += body_thrust_gain(rot[0, 1, 0], rot[0, 1, 2], j, inv_m) * u
+        acc2 += body_thrust_gain(rot[0, 2, 0], rot[0, 2, 2], j, inv_m) * u
+    for i in range(n):  # x_new in the scratch row W[0]
         s = 0.0
         for c in range(n):
             f = ftab[k, i, c]
             if f != 0.0:
-                s += f * x[v, c]
+                s += f * x[c]
         for j in range(N_THRUST):
             s += gb0[k, i, j] * thrust[j]
         s += gd[k, i, 0] * acc0 + gd[k, i, 1] * acc1 + gd[k, i, 2] * acc2
-        W[v, 0, i] = s
+        W[0, i] = s
     for i in range(n):
-        x[v, i] = W[v, 0, i]
+        x[i] = W[0, i]
     return True
 
 
-@numba.njit(cache=True)
-def _covariance_predict_blocks(tab, st, v, k):
+@numba.njit(cache=True, fastmath=FASTMATH, error_model="numpy")
+def _covariance_predict_blocks(tab, st, k):
     """P <- F P F' + Q for F made of 1x1 / 2x2 diagonal blocks: each block of P maps to
     itself, F_I P_IJ F_J' + Q_IJ, so P is updated in place, upper blocks mirrored."""
     blocks = tab.blocks
     ftab = tab.ftab
     qtab = tab.qtab
     P = st.P
-    nb = blocks.shape[0]
+    nb = tab.nblocks
     for bi in range(nb):
         a, b = blocks[bi, 0], blocks[bi, 1]
         faa = ftab[k, a, a]
@@ -114,81 +112,80 @@ def _covariance_predict_blocks(tab, st, v, k):
             fcd = ftab[k, c, d] if d >= 0 else 0.0
             fdc = ftab[k, d, c] if d >= 0 else 0.0
             fdd = ftab[k, d, d] if d >= 0 else 0.0
-            pac = P[v, a, c]
-            pad = P[v, a, d] if d >= 0 else 0.0
-            pbc = P[v, b, c] if b >= 0 else 0.0
-            pbd = P[v, b, d] if b >= 0 and d >= 0 else 0.0
+            pac = P[a, c]
+            pad = P[a, d] if d >= 0 else 0.0
+            pbc = P[b, c] if b >= 0 else 0.0
+            pbd = P[b, d] if b >= 0 and d >= 0 else 0.0
             # T = F_I P_IJ, then T F_J'
             tac, tad = faa * pac + fab * pbc, faa * pad + fab * pbd
             tbc, tbd = fba * pac + fbb * pbc, fba * pad + fbb * pbd
             nac = tac * fcc + tad * fcd + qtab[k, a, c]
-            P[v, a, c] = nac
-            P[v, c, a] = nac
+            P[a, c] = nac
+            P[c, a] = nac
             if d >= 0:
                 nad = tac * fdc + tad * fdd + qtab[k, a, d]
-                P[v, a, d] = nad
-                P[v, d, a] = nad
+                P[a, d] = nad
+                P[d, a] = nad
             if b >= 0:
                 nbc = tbc * fcc + tbd * fcd + qtab[k, b, c]
-                P[v, b, c] = nbc
-                P[v, c, b] = nbc
+                P[b, c] = nbc
+                P[c, b] = nbc
             if b >= 0 and d >= 0:
                 nbd = tbc * fdc + tbd * fdd + qtab[k, b, d]
-                P[v, b, d] = nbd
-                P[v, d, b] = nbd
+                P[b, d] = nbd
+                P[d, b] = nbd
 
 
-@numba.njit(cache=True)
-def _covariance_predict_dense(tab, st, v, k):
+@numba.njit(cache=True, fastmath=FASTMATH, error_model="numpy")
+def _covariance_predict_dense(tab, st, k):
     """P <- F P F' + Q for any F (W = F P, then the upper triangle of W F', mirrored)."""
     ftab = tab.ftab
     qtab = tab.qtab
     x = st.x
     P = st.P
     W = st.W
-    n = x.shape[1]
+    n = x.shape[0]
     for i in range(n):
         for j in range(n):
             s = 0.0
             for c in range(n):
-                s += ftab[k, i, c] * P[v, c, j]
-            W[v, i, j] = s
+                s += ftab[k, i, c] * P[c, j]
+            W[i, j] = s
     for i in range(n):
         for j in range(i, n):
             s = qtab[k, i, j]
             for c in range(n):
-                s += W[v, i, c] * ftab[k, j, c]
-            P[v, i, j] = s
-            P[v, j, i] = s
+                s += W[i, c] * ftab[k, j, c]
+            P[i, j] = s
+            P[j, i] = s
 
 
-@numba.njit(cache=True)
-def predict(tab, st, v, k, thrust, checked):
+@numba.njit(cache=True, fastmath=FASTMATH, error_model="numpy")
+def predict(tab, st, k, thrust, checked):
     """StateEstimator.predict (kf) over ``k`` grid steps. Returns False if the thrust is
     not finite, or, unchecked, where the checked predict could differ (a negative or
     NaN diagonal); checked, a covariance failing :func:`checked_status` is reset."""
-    blocks = tab.blocks
     x = st.x
     xgood = st.xgood
-    n = x.shape[1]
+    n = x.shape[0]
     for i in range(n):
-        xgood[v, i] = x[v, i]
-    if not _state_predict(tab, st, v, k, thrust):
+        xgood[i] = x[i]
+    if not _state_predict(tab, st, k, thrust):
         return False
-    if blocks.shape[0] > 0:
-        _covariance_predict_blocks(tab, st, v, k)
+    if tab.nblocks > 0:
+        _covariance_predict_blocks(tab, st, k)
     else:
-        _covariance_predict_dense(tab, st, v, k)
-    status = checked_status(st, v, checked)
+        _covariance_predict_dense(tab, st, k)
+    status = checked_status(st, checked)
     if status == TROUBLE:
         return False
     if status != _k.STATUS_OK:
-        record_reset(st, v, 0, status)
-    x[v, 10] = wrap_angle(x[v, 10])
+        record_reset(st, 0, status)
+    x[10] = wrap_angle(x[10])
     return True
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, fastmath=FASTMATH, error_model="numpy")
 def _on_grid(tab, t, dt, n_samples, times, valid):
     """True if every interval of the step is a multiple of the grid step."""
     consts = tab.consts
@@ -203,8 +200,8 @@ def _on_grid(tab, t, dt, n_samples, times, valid):
     return _grid_index(t + dt - tf, delta, kmax) >= 0
 
 
-@numba.njit(cache=True)
-def _run(tab, st, v, t, dt, thrust, n_samples, sensor_idx, times, values, valid, held,
+@numba.njit(cache=True, fastmath=FASTMATH, error_model="numpy")
+def _run(tab, st, t, dt, thrust, n_samples, sensor_idx, times, values, valid, held,
          checked):
     """One pass over the step's samples; 0, an ``ERR_*`` code, or ``TROUBLE``."""
     consts = tab.consts
@@ -214,8 +211,8 @@ def _run(tab, st, v, t, dt, thrust, n_samples, sensor_idx, times, values, valid,
     out = st.out
     nis = st.nis
     for j in range(N_OUT):
-        out[v, j] = 0
-    nis[v, NIS_SUM] = 0.0
+        out[j] = 0
+    nis[NIS_SUM] = 0.0
     delta, kmax = consts[C_DELTA], ftab.shape[0] - 1
     tf = t
     for r in range(n_samples):
@@ -223,15 +220,15 @@ def _run(tab, st, v, t, dt, thrust, n_samples, sensor_idx, times, values, valid,
             continue
         if times[r] > tf + 1e-12:
             k = _grid_index(times[r] - tf, delta, kmax)
-            if not predict(tab, st, v, k, thrust, checked):
+            if not predict(tab, st, k, thrust, checked):
                 return ERR_U_NONFINITE if checked else TROUBLE
             tf = times[r]
         i = sensor_idx[r]
-        status = update(tab, st, v, i, values, r, thrust, checked)
+        status = update(tab, st, i, values, r, thrust, checked)
         if status == TROUBLE:
             return TROUBLE
         if status == _k.STATUS_Z_NONFINITE:
-            out[v, O_ROW] = r
+            out[O_ROW] = r
             return ERR_Z_NONFINITE
         if status == _k.STATUS_U_NONFINITE:
             return ERR_U_NONFINITE
@@ -239,20 +236,22 @@ def _run(tab, st, v, t, dt, thrust, n_samples, sensor_idx, times, values, valid,
             for j in range(dims[i]):
                 held[hoff[i] + j] = values[r, j]
     k = _grid_index(t + dt - tf, delta, kmax)
-    if not predict(tab, st, v, k, thrust, checked):
+    if not predict(tab, st, k, thrust, checked):
         return ERR_U_NONFINITE if checked else TROUBLE
-    if not checked and checked_status(st, v, True) != _k.STATUS_OK:
+    if not checked and checked_status(st, True) != _k.STATUS_OK:
         return TROUBLE
     return 0
 
 
-@numba.njit(cache=True)
-def fuse_kernel(tab, st, v, t, dt, thrust, n_samples, sensor_idx, times, values, valid, held):
+@numba.njit(cache=True, fastmath=FASTMATH, error_model="numpy")
+def fuse_kernel(tables, states, v, t, dt, thrust, n_samples, sensor_idx, times, values, valid,
+                held):
     """Fuse vehicle ``v``'s step [t, t + dt): every valid sample of the rows
     ``[:n_samples]`` (sorted by time) at its own time, then a predict to ``t + dt``.
-    Returns 0 or an ``ERR_*`` code; the counters are in ``st.out[v]``, ``st.nis[v]``
-    and ``st.events[v]``. ``held`` (length 0: none) receives the valid samples at each
-    sensor's offset.
+    ``tables`` is a one-element :data:`~kambara_env.fusion.records` tables array, ``states``
+    the vehicles' state array. Returns 0 or an ``ERR_*`` code; the counters are in
+    ``states[v].out``, ``.nis`` and ``.events``. ``held`` (length 0: none) receives the
+    valid samples at each sensor's offset.
 
     The step first runs without the per-call covariance check (only every diagonal >= 0,
     and one full check at the end); at any sign of trouble it is undone and re-run with
@@ -261,24 +260,22 @@ def fuse_kernel(tab, st, v, t, dt, thrust, n_samples, sensor_idx, times, values,
     positive semi-definiteness inside a step with every diagonal >= 0 and regains it by
     the end of the step.
     """
-    x = st.x
-    xsave = st.xsave
-    psave = st.psave
-    P = st.P
+    tab, st = tables[0], states[v]
+    x, P, xsave, psave = st.x, st.P, st.xsave, st.psave
     if not _on_grid(tab, t, dt, n_samples, times, valid):
         return ERR_OFF_GRID
-    n = x.shape[1]
+    n = x.shape[0]
     for i in range(n):
-        xsave[v, i] = x[v, i]
+        xsave[i] = x[i]
         for j in range(n):
-            psave[v, i, j] = P[v, i, j]
-    code = _run(tab, st, v, t, dt, thrust, n_samples, sensor_idx, times, values, valid, held,
+            psave[i, j] = P[i, j]
+    code = _run(tab, st, t, dt, thrust, n_samples, sensor_idx, times, values, valid, held,
                 False)
     if code != TROUBLE:
         return code
     for i in range(n):
-        x[v, i] = xsave[v, i]
+        x[i] = xsave[i]
         for j in range(n):
-            P[v, i, j] = psave[v, i, j]
-    return _run(tab, st, v, t, dt, thrust, n_samples, sensor_idx, times, values, valid, held,
+            P[i, j] = psave[i, j]
+    return _run(tab, st, t, dt, thrust, n_samples, sensor_idx, times, values, valid, held,
                 True)

@@ -2,32 +2,31 @@
 :mod:`kambara_env.fusion.update_kernels`), their column indices, and the small kernels
 both use.
 
-Two records, both numba-compatible namedtuples of arrays:
+Two records, numpy structured dtypes with named array fields (so a record is passed to
+a compiled function as one pointer, and its fields are read without reference counting):
 
-* :class:`FusionTables`: what is fixed for a sensor suite and control period (the
-  tabulated transitions, the sensors' constant H, R and mount points). Read only, so
-  one set serves every vehicle of a vector env.
-* :class:`FusionState`: what belongs to one filter, every array with a leading vehicle
-  axis ``N``: the estimate and covariance, the per-filter settings (initial estimate,
-  reset covariance, gates, Joseph flag), the step's counters and reset events, and the
-  scratch the kernels write. Vehicle ``v`` is ``state.<field>[v]``.
-
-The kernels index those arrays directly (``state.P[v, i, j]``) rather than taking views
-or building tuples of arrays: in numba each view or tuple of arrays costs reference
-counting on every call.
+* the tables (:func:`tables_dtype`, an array of one record): what is fixed for a sensor
+  suite and control period (the tabulated transitions, the sensors' constant H, R and
+  mount points). Read only, so one set serves every vehicle of a vector env.
+* the state (:func:`state_dtype`, one record per vehicle): what belongs to one filter:
+  the estimate and covariance, the per-filter settings (initial estimate, reset
+  covariance, gates, Joseph flag), the step's counters and reset events, and the scratch
+  the kernels write. From Python, ``states["P"][v]`` is vehicle ``v``'s covariance.
 """
 
 from __future__ import annotations
 
-from collections import namedtuple
-
 import numba
+import numpy as np
 
 from estimators import kernels as _k
 from kambara_env.sensors import _kernels as SK
-from kambara_env.vehicle.dynamics import rotation_partials_kernel
+from kambara_env.vehicle.dynamics import N_STATE, N_THRUST, rotation_partials_kernel
 
 MAX_DIM = SK.MAX_DIM
+FASTMATH = {"reassoc", "contract"}
+"""LLVM may reassociate sums and fuse multiply-adds (vectorised loops); NaN and inf keep
+their IEEE semantics, which the health checks rely on."""
 TROUBLE = 100
 """Unchecked pass: something may differ from the checked path (re-run the step)."""
 
@@ -50,46 +49,57 @@ FLAG_JOSEPH = 0
 # FusionTables.consts entries
 C_INV_MASS, C_G, C_DELTA = range(3)
 
-FusionTables = namedtuple("FusionTables", [
-    "ftab", "qtab", "gb0", "gd",  # (K+1, n, n) x2, (K+1, n, 5), (K+1, n, 3): per interval k
-    "blocks",  # (nb, 2) the 1x1 / 2x2 diagonal blocks of every F (-1: size one); nb=0: dense
-    "hbase", "rbase", "fbias", "mount",  # (ns, d, n), (ns, d, d), (ns, d), (ns, 3)
-    "aang", "bang",  # (3, 12), (3, 5): the linear model's angular-acceleration rows
-    "typ", "dims", "nb", "bch", "bcol", "hoff",  # (ns,) x3, (ns, d) x2, (ns,): int64
-    "consts",  # (3,): inverse mass, gravity, grid step
-])
-"""The read-only tables of one suite and control period (module docstring)."""
-
-FusionState = namedtuple("FusionState", [
-    "x", "P",  # (N, n), (N, n, n): the filter's estimate and covariance
-    "xinit", "p0r", "gates", "flags",  # (N, n), (N, n, n), (N, d+1), (N, 2) int: per filter
-    "out", "events", "nis",  # (N, N_OUT) int, (N, cap, 3) int, (N, 2): this step's results
-    "xgood", "xsave", "psave",  # last good x (resets), x and P at the step's start
-    "rot", "rot_at",  # (N, 4, 3, 3) R and partials at the angles rot_at (N, 3)
-    "z", "y", "H", "R", "D", "HP", "G", "Kt", "S", "L",  # one update's (d,), (d, n), (d, d)
-    "hnz", "hcnt", "cols",  # (N, d, n), (N, d), (N, n+1) int: nonzeros of H, of G's columns
-    "W",  # (N, n, n): dense predict and Cholesky test scratch
-])
-"""The per-filter state and scratch, leading axis one row per vehicle (module docstring)."""
+def tables_dtype(n: int, n_sensors: int, k1: int) -> np.dtype:
+    """The record of the read-only tables: ``n`` states, ``k1`` = K + 1 intervals."""
+    s, d, f8, i8 = n_sensors, MAX_DIM, np.float64, np.int64
+    return np.dtype([
+        ("ftab", f8, (k1, n, n)), ("qtab", f8, (k1, n, n)),  # F, Q of the interval k delta
+        ("gb0", f8, (k1, n, N_THRUST)), ("gd", f8, (k1, n, 3)),  # Gamma b_nd, Gamma[:, DDX]
+        ("nblocks", i8), ("blocks", i8, (n, 2)),  # F's 1x1 / 2x2 blocks (-1: size one)
+        ("hbase", f8, (s, d, n)), ("rbase", f8, (s, d, d)),  # each sensor's constant H, R
+        ("fbias", f8, (s, d)), ("mount", f8, (s, 3)),  # believed bias, mount point r
+        ("aang", f8, (3, N_STATE)), ("bang", f8, (3, N_THRUST)),  # model's angular accel.
+        ("typ", i8, (s,)), ("dims", i8, (s,)), ("hoff", i8, (s,)),  # type, outputs, offset
+        ("nb", i8, (s,)), ("bch", i8, (s, d)), ("bcol", i8, (s, d)),  # bias channel -> state
+        ("consts", f8, (3,)),  # C_INV_MASS, C_G, C_DELTA
+    ], align=True)
 
 
-@numba.njit(cache=True)
-def refresh_rotation(st, v):
-    """R(x_hat) and its partials in ``st.rot[v]``, recomputed only when the estimated
+def state_dtype(n: int, cap: int) -> np.dtype:
+    """The record of one filter's state and scratch (``cap`` reset events per step)."""
+    d, f8, i8 = MAX_DIM, np.float64, np.int64
+    return np.dtype([
+        ("x", f8, (n,)), ("P", f8, (n, n)),  # the filter's estimate and covariance
+        ("xinit", f8, (n,)), ("p0r", f8, (n, n)),  # the filter's x0 and P0_reset
+        ("gates", f8, (d + 1,)), ("flags", i8, (2,)),  # NIS gate per dof; FLAG_JOSEPH
+        ("out", i8, (N_OUT,)), ("events", i8, (cap, 3)), ("nis", f8, (2,)),  # step results
+        ("xgood", f8, (n,)), ("xsave", f8, (n,)), ("psave", f8, (n, n)),  # resets, re-runs
+        ("rot", f8, (4, 3, 3)), ("rot_at", f8, (3,)),  # R, dR/d(angles) at angles rot_at
+        ("z", f8, (d,)), ("y", f8, (d,)), ("H", f8, (d, n)), ("R", f8, (d, d)),  # an update
+        ("D", f8, (d, N_THRUST)), ("HP", f8, (d, n)), ("G", f8, (d, n)), ("Kt", f8, (d, n)),
+        ("S", f8, (d, d)), ("L", f8, (d, d)),
+        ("hnz", i8, (d, n)), ("hcnt", i8, (d,)), ("cols", i8, (n + 1,)),  # nonzeros of H, G
+        ("W", f8, (n, n)),  # dense predict, Cholesky test and small scratch
+    ], align=True)
+
+
+@numba.njit(cache=True, fastmath=FASTMATH, error_model="numpy")
+def refresh_rotation(st):
+    """R(x_hat) and its partials in ``st.rot``, recomputed only when the estimated
     angles differ from those it was computed at (an update or predict moved them)."""
     x = st.x
     rot_at = st.rot_at
     rot = st.rot
-    phi, theta, psi = x[v, 6], x[v, 8], x[v, 10]
+    phi, theta, psi = x[6], x[8], x[10]
     at = rot_at
-    if phi == at[v, 0] and theta == at[v, 1] and psi == at[v, 2]:
+    if phi == at[0] and theta == at[1] and psi == at[2]:
         return
-    rotation_partials_kernel(phi, theta, psi, rot, v)
-    at[v, 0], at[v, 1], at[v, 2] = phi, theta, psi
+    rotation_partials_kernel(phi, theta, psi, rot)
+    at[0], at[1], at[2] = phi, theta, psi
 
 
-@numba.njit(cache=True)
-def record_reset(st, v, step, status):
+@numba.njit(cache=True, fastmath=FASTMATH, error_model="numpy")
+def record_reset(st, step, status):
     """Divergence recovery (:func:`estimators.kernels.kf_reset`), counted and logged."""
     x = st.x
     P = st.P
@@ -98,23 +108,23 @@ def record_reset(st, v, step, status):
     p0r = st.p0r
     out = st.out
     events = st.events
-    _k.kf_reset(x[v], P[v], xgood[v], xinit[v], p0r[v])
-    e = out[v, O_EVENTS]
-    events[v, e, 0], events[v, e, 1], events[v, e, 2] = out[v, O_STEPS], step, status
-    out[v, O_EVENTS] += 1
-    out[v, O_RESETS] += 1
+    _k.kf_reset(x, P, xgood, xinit, p0r)
+    e = out[O_EVENTS]
+    events[e, 0], events[e, 1], events[e, 2] = out[O_STEPS], step, status
+    out[O_EVENTS] += 1
+    out[O_RESETS] += 1
 
 
-@numba.njit(cache=True)
-def checked_status(st, v, checked):
+@numba.njit(cache=True, fastmath=FASTMATH, error_model="numpy")
+def checked_status(st, checked):
     """Checked: :func:`estimators.kernels.covariance_health` of vehicle ``v``. Unchecked:
     ``STATUS_OK`` if every diagonal of P is >= 0, else ``TROUBLE``."""
     x = st.x
     P = st.P
     W = st.W
     if checked:
-        return _k.covariance_health(x[v], P[v], W[v])
-    for i in range(x.shape[1]):
-        if not P[v, i, i] >= 0.0:
+        return _k.covariance_health(x, P, W)
+    for i in range(x.shape[0]):
+        if not P[i, i] >= 0.0:
             return TROUBLE
     return _k.STATUS_OK

@@ -159,11 +159,9 @@ def rotation_kernel(phi, theta, psi, rot):
 
 
 @numba.njit(cache=True)
-def rotation_partials_kernel(phi, theta, psi, out, v):
-    """R and its partials into ``out[v]`` (``out`` of shape (N, 4, 3, 3)): ``out[v, 0]`` =
-    R = Rz Ry Rx, ``out[v, 1:4]`` = dR/dphi = Rz Ry dRx, dR/dtheta = Rz dRy Rx and
-    dR/dpsi = dRz Ry Rx. The row index ``v`` lets a compiled caller keep one buffer for
-    many vehicles without making array views."""
+def rotation_partials_kernel(phi, theta, psi, out):
+    """R and its partials into ``out`` (4, 3, 3): ``out[0]`` = R = Rz Ry Rx, ``out[1:4]``
+    = dR/dphi = Rz Ry dRx, dR/dtheta = Rz dRy Rx and dR/dpsi = dRz Ry Rx."""
     sf, cf = math.sin(phi), math.cos(phi)
     st, ct = math.sin(theta), math.cos(theta)
     sp, cp = math.sin(psi), math.cos(psi)
@@ -179,10 +177,10 @@ def rotation_partials_kernel(phi, theta, psi, out, v):
              0.0, 0.0, 0.0)
     for k in range(9):
         p, q = k // 3, k % 3
-        out[v, 0, p, q] = e[k]
-        out[v, 1, p, q] = d_phi[k]
-        out[v, 2, p, q] = d_theta[k]
-        out[v, 3, p, q] = d_psi[k]
+        out[0, p, q] = e[k]
+        out[1, p, q] = d_phi[k]
+        out[2, p, q] = d_theta[k]
+        out[3, p, q] = d_psi[k]
 
 
 def rotation_matrix(phi: float, theta: float, psi: float) -> np.ndarray:

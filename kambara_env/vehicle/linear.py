@@ -109,9 +109,9 @@ def discretize(a, b, c, d, dt: float):
 def rotation_and_partials(phi: float, theta: float, psi: float):
     """R = Rz Ry Rx and its partial derivatives dR/dphi, dR/dtheta, dR/dpsi
     (:func:`~kambara_env.vehicle.dynamics.rotation_partials_kernel`)."""
-    out = np.empty((1, 4, 3, 3))
-    rotation_partials_kernel(float(phi), float(theta), float(psi), out, 0)
-    return out[0, 0], out[0, 1], out[0, 2], out[0, 3]
+    out = np.empty((4, 3, 3))
+    rotation_partials_kernel(float(phi), float(theta), float(psi), out)
+    return out[0], out[1], out[2], out[3]
 
 
 def linearize(params: VehicleParams, state0, thrust0):

@@ -1,0 +1,207 @@
+"""The compiled Kalman measurement update of the fusion kernels, on one vehicle's state
+record (:mod:`kambara_env.fusion.records`): the z, H, R, D that
+:func:`kambara_env.fusion.update_kernels.compensate` left in it are fused through the
+Cholesky factor of S on the touched columns only.
+
+The update, with S = H P H' + R = L L':
+
+    G = L^-1 H P,  w = L^-1 y,  NIS = w'w,  x <- x + G' w,  P <- P - G' G
+
+(K = P H' S^-1 = G' L^-1, so K y = G' w and K H P = G' G). The Joseph form adds
+E' K' with E = L G - H P, the residual of the gain equation (zero in exact
+arithmetic), which is what makes it first-order insensitive to errors in K:
+(I - K H) P (I - K H)' + K R K' = P - K H P + (K S - P H') K'. Only the columns where
+G is non-zero are touched; the upper triangle is computed and mirrored, so P stays
+exactly symmetric. The gate, the status codes and their order are those of
+:func:`estimators.kernels.kf_update`.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numba
+import numpy as np
+
+from estimators import kernels as _k
+from kambara_env.fusion.records import FASTMATH
+from kambara_env.vehicle.dynamics import N_THRUST
+
+
+@numba.njit(cache=True, fastmath=FASTMATH, error_model="numpy")
+def _innovation(st, l, thrust):
+    """Nonzeros of H's rows, H P (over them), S = H P H' + R (symmetrised) and
+    y = z - H x - D u. S and y sum over every column, as ``kf_update`` does, so that a
+    non-finite entry of P or x reaches them the same way."""
+    x = st.x
+    H = st.H
+    hnz = st.hnz
+    hcnt = st.hcnt
+    HP = st.HP
+    P = st.P
+    R = st.R
+    S = st.S
+    z = st.z
+    D = st.D
+    y = st.y
+    n = x.shape[0]
+    for p in range(l):
+        cnt = 0
+        for c in range(n):
+            if H[p, c] != 0.0:
+                hnz[p, cnt] = c
+                cnt += 1
+        hcnt[p] = cnt
+        for j in range(n):
+            HP[p, j] = 0.0
+        for e in range(cnt):
+            c = hnz[p, e]
+            h = H[p, c]
+            for j in range(n):
+                HP[p, j] += h * P[c, j]
+    for p in range(l):
+        for q in range(p, l):
+            s = 0.0
+            for c in range(n):
+                s += HP[p, c] * H[q, c]
+            s += 0.5 * (R[p, q] + R[q, p])
+            S[p, q] = s
+            S[q, p] = s
+        s = z[p]
+        for c in range(n):
+            s -= H[p, c] * x[c]
+        for j in range(N_THRUST):
+            s -= D[p, j] * thrust[j]
+        y[p] = s
+
+
+@numba.njit(cache=True, fastmath=FASTMATH, error_model="numpy")
+def _cholesky(st, l):
+    """L L' = S into the lower triangle of ``st.L[v]``; False if S is not positive definite."""
+    L = st.L
+    S = st.S
+    for j in range(l):
+        s = S[j, j]
+        for p in range(j):
+            s -= L[j, p] * L[j, p]
+        if not s > 0.0:
+            return False
+        d = math.sqrt(s)
+        L[j, j] = d
+        for i in range(j + 1, l):
+            t = S[i, j]
+            for p in range(j):
+                t -= L[i, p] * L[j, p]
+            L[i, j] = t / d
+    return True
+
+
+@numba.njit(cache=True, fastmath=FASTMATH, error_model="numpy")
+def _whiten(st, l):
+    """y <- w = L^-1 y (returns NIS = w'w) and G = L^-1 H P; the columns where G is not
+    zero into ``st.cols`` (count last)."""
+    x = st.x
+    L = st.L
+    y = st.y
+    HP = st.HP
+    G = st.G
+    cols = st.cols
+    n = x.shape[0]
+    nis = 0.0
+    for p in range(l):
+        s = y[p]
+        for q in range(p):
+            s -= L[p, q] * y[q]
+        s /= L[p, p]
+        y[p] = s
+        nis += s * s
+    m = 0
+    for j in range(n):
+        nz = False
+        for p in range(l):
+            s = HP[p, j]
+            for q in range(p):
+                s -= L[p, q] * G[q, j]
+            s /= L[p, p]
+            G[p, j] = s
+            if s != 0.0:
+                nz = True
+        if nz:
+            cols[m] = j
+            m += 1
+    cols[n] = m
+    return nis
+
+
+@numba.njit(cache=True, fastmath=FASTMATH, error_model="numpy")
+def _joseph_terms(st, l):
+    """E = L G - H P into ``st.HP`` and K' = L^-T G into ``st.Kt`` on the touched columns."""
+    x = st.x
+    L = st.L
+    cols = st.cols
+    HP = st.HP
+    G = st.G
+    Kt = st.Kt
+    n = x.shape[0]
+    for e in range(cols[n]):
+        j = cols[e]
+        for p in range(l):
+            s = -HP[p, j]
+            for q in range(p + 1):
+                s += L[p, q] * G[q, j]
+            HP[p, j] = s
+        for p in range(l - 1, -1, -1):
+            s = G[p, j]
+            for q in range(p + 1, l):
+                s -= L[q, p] * Kt[q, j]
+            Kt[p, j] = s / L[p, p]
+
+
+@numba.njit(cache=True, fastmath=FASTMATH, error_model="numpy")
+def kalman_update(st, l, thrust, gate, joseph):
+    """The update of the module docstring on vehicle ``v``'s z, H, R, D (``l`` rows);
+    returns (nis, status) with :func:`estimators.kernels.kf_update`'s codes (without its
+    final health check)."""
+    x = st.x
+    z = st.z
+    cols = st.cols
+    G = st.G
+    y = st.y
+    P = st.P
+    HP = st.HP
+    Kt = st.Kt
+    n = x.shape[0]
+    for p in range(l):
+        if not math.isfinite(z[p]):
+            return np.nan, _k.STATUS_Z_NONFINITE
+    for j in range(N_THRUST):
+        if not math.isfinite(thrust[j]):
+            return np.nan, _k.STATUS_U_NONFINITE
+    _innovation(st, l, thrust)
+    if not _cholesky(st, l):
+        return np.nan, _k.STATUS_S_NOT_PD
+    nis = _whiten(st, l)
+    if nis > gate:
+        return nis, _k.STATUS_GATED
+    m = cols[n]
+    for e in range(m):
+        j = cols[e]
+        s = 0.0
+        for p in range(l):
+            s += G[p, j] * y[p]
+        x[j] += s
+    if joseph:
+        _joseph_terms(st, l)
+    for a in range(m):
+        i = cols[a]
+        for b in range(a, m):
+            j = cols[b]
+            s = P[i, j]
+            for p in range(l):
+                s -= G[p, i] * G[p, j]
+            if joseph:
+                for p in range(l):
+                    s += HP[p, i] * Kt[p, j]
+            P[i, j] = s
+            P[j, i] = s
+    return nis, _k.STATUS_OK

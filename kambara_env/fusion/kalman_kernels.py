@@ -115,16 +115,21 @@ def _whiten(st, l):
         s /= L[p, p]
         y[p] = s
         nis += s * s
+    for p in range(l):  # G = L^-1 (H P), row by row (contiguous in j)
+        d = 1.0 / L[p, p]
+        for j in range(n):
+            G[p, j] = HP[p, j]
+        for q in range(p):
+            c = L[p, q]
+            for j in range(n):
+                G[p, j] -= c * G[q, j]
+        for j in range(n):
+            G[p, j] *= d
     m = 0
     for j in range(n):
         nz = False
         for p in range(l):
-            s = HP[p, j]
-            for q in range(p):
-                s -= L[p, q] * G[q, j]
-            s /= L[p, p]
-            G[p, j] = s
-            if s != 0.0:
+            if G[p, j] != 0.0:
                 nz = True
         if nz:
             cols[m] = j
@@ -135,26 +140,30 @@ def _whiten(st, l):
 
 @numba.njit(cache=True, fastmath=FASTMATH, error_model="numpy")
 def _joseph_terms(st, l):
-    """E = L G - H P into ``st.HP`` and K' = L^-T G into ``st.Kt`` on the touched columns."""
+    """E = L G - H P into ``st.HP`` and K' = L^-T G into ``st.Kt``."""
     x = st.x
     L = st.L
-    cols = st.cols
     HP = st.HP
     G = st.G
     Kt = st.Kt
     n = x.shape[0]
-    for e in range(cols[n]):
-        j = cols[e]
-        for p in range(l):
-            s = -HP[p, j]
-            for q in range(p + 1):
-                s += L[p, q] * G[q, j]
-            HP[p, j] = s
-        for p in range(l - 1, -1, -1):
-            s = G[p, j]
-            for q in range(p + 1, l):
-                s -= L[q, p] * Kt[q, j]
-            Kt[p, j] = s / L[p, p]
+    for p in range(l):  # E = L G - H P, in place of H P
+        for j in range(n):
+            HP[p, j] = -HP[p, j]
+        for q in range(p + 1):
+            c = L[p, q]
+            for j in range(n):
+                HP[p, j] += c * G[q, j]
+    for p in range(l - 1, -1, -1):  # L' K' = G, backwards
+        d = 1.0 / L[p, p]
+        for j in range(n):
+            Kt[p, j] = G[p, j]
+        for q in range(p + 1, l):
+            c = L[q, p]
+            for j in range(n):
+                Kt[p, j] -= c * Kt[q, j]
+        for j in range(n):
+            Kt[p, j] *= d
 
 
 @numba.njit(cache=True, fastmath=FASTMATH, error_model="numpy")
@@ -192,16 +201,20 @@ def kalman_update(st, l, thrust, gate, joseph):
         x[j] += s
     if joseph:
         _joseph_terms(st, l)
+    # upper triangle of the rows of the touched columns (G[:, i] = 0 leaves row i as it
+    # is), then mirrored
+    for p in range(l):
+        for a in range(m):
+            i = cols[a]
+            g = G[p, i]
+            for j in range(i, n):
+                P[i, j] -= g * G[p, j]
+            if joseph:
+                e = HP[p, i]
+                for j in range(i, n):
+                    P[i, j] += e * Kt[p, j]
     for a in range(m):
         i = cols[a]
-        for b in range(a, m):
-            j = cols[b]
-            s = P[i, j]
-            for p in range(l):
-                s -= G[p, i] * G[p, j]
-            if joseph:
-                for p in range(l):
-                    s += HP[p, i] * Kt[p, j]
-            P[i, j] = s
-            P[j, i] = s
+        for j in range(i + 1, n):
+            P[j, i] = P[i, j]
     return nis, _k.STATUS_OK

@@ -24,7 +24,7 @@ from agents.stats import price_of_estimation, summarize
 from agents.workers import process_pool
 from kambara_env._io import atomic_write_text, partial_dir, publish_dir
 
-DEFAULT_CONFIG = Path(__file__).resolve().parent.parent / "configs/train/ppo_compare.yaml"
+DEFAULT_CONFIG = "ppo_compare"   # configs/train/ppo_compare.yaml, shipped in the wheel
 PROFILES = {  # (PPO timesteps per source, seeds per cell)
     "default": (600_000, 20),
     "quick": (120_000, 8),

@@ -1,6 +1,5 @@
 """SensorSuite: multi-rate clock, interpolation, noise statistics, faults, determinism."""
 
-import filecmp
 import math
 from pathlib import Path
 
@@ -274,13 +273,14 @@ def test_reset_clears_counters_and_restarts_the_clock():
     assert out[0].t == 0.0
 
 
-def test_named_configs_load_and_package_copies_are_identical():
+def test_named_configs_load_from_the_top_level_configs():
+    # one source of truth: the names resolve to the checkout's configs/sensors (the wheel
+    # carries the same files; tests/test_packaging.py checks the installed side)
     for name in ("thesis", "ideal", "motionpak", "positioning"):
         suite = SensorSuite(name)
         assert len(suite) >= 3
         repo = ROOT / "configs" / "sensors" / f"{name}.yaml"
-        pkg = ROOT / "kambara_env" / "configs" / "sensors" / f"{name}.yaml"
-        assert filecmp.cmp(repo, pkg, shallow=False), f"{pkg} differs from {repo}"
+        assert Path(suite.source).resolve() == repo.resolve()
         assert SensorSuite.from_yaml(repo).names == suite.names
     assert SensorSuite("positioning").names == ("depth", "accelerometer", "compass", "dvl",
                                                 "usbl")

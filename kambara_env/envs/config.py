@@ -2,23 +2,23 @@
 
 Every kwarg is JSON-able (strings, numbers, lists, dicts), so an env spec can be
 serialised. A YAML file under ``configs/env/`` holds the same keys; explicit kwargs
-override the file.
+override the file. ``config``, ``vehicle`` and ``sensors`` take a shipped config's name
+(``"depth_heading"``, ``"kambara"``, ``"thesis"``) or a YAML path
+(:func:`kambara_env._config.resolve_config`).
 """
 
 from __future__ import annotations
 
 import math
-from pathlib import Path
 from typing import Any
 
-from kambara_env._config import load_yaml_mapping
+from kambara_env._config import load_yaml_mapping, resolve_config
 from kambara_env.envs.tasks import TASKS
 from kambara_env.fusion import hosted
 from kambara_env.fusion.estimation import ESTIMATORS, EstimatorSettings
 from kambara_env.vehicle.params import VehicleParams
 
 OBSERVATIONS = ("truth", "sensors", "filtered", "filtered_uncertainty")
-_REPO = Path(__file__).resolve().parents[2]
 
 DEFAULTS: dict[str, Any] = {
     "task": "DepthHeading",
@@ -47,9 +47,7 @@ def resolve_settings(kwargs: dict[str, Any], config: str | None) -> dict[str, An
     settings = dict(DEFAULTS)
     source = "KambaraEnv kwargs"
     if config is not None:
-        path = Path(config)
-        if not path.is_file() and (_REPO / path).is_file():
-            path = _REPO / path
+        path = resolve_config("env", config)
         data = load_yaml_mapping(path)
         _check_keys(data, str(path))
         settings.update(data)
@@ -149,7 +147,8 @@ def estimator_settings(s: dict[str, Any]) -> EstimatorSettings:
 
 
 def load_vehicle(spec) -> VehicleParams:
-    """``"thesis"``, a YAML path (absolute or relative to the repo) or a mapping."""
+    """``"thesis"`` (the built-in constants), a config name (``"kambara"``), a YAML path or
+    a mapping."""
     if isinstance(spec, VehicleParams):
         return spec
     if isinstance(spec, dict):
@@ -157,10 +156,7 @@ def load_vehicle(spec) -> VehicleParams:
                                        source="vehicle kwargs")
     if spec == "thesis":
         return VehicleParams.thesis()
-    path = Path(spec)
-    if not path.is_file() and (_REPO / path).is_file():
-        path = _REPO / path
-    return VehicleParams.from_yaml(path)
+    return VehicleParams.from_yaml(resolve_config("vehicle", spec, builtin=("thesis",)))
 
 
 def load_suite(spec, params: VehicleParams):
@@ -169,9 +165,4 @@ def load_suite(spec, params: VehicleParams):
 
     if isinstance(spec, dict):
         return SensorSuite(spec, source="sensors kwargs", params=params)
-    path = Path(str(spec))
-    if path.suffix in (".yaml", ".yml"):
-        if not path.is_file() and (_REPO / path).is_file():
-            path = _REPO / path
-        return SensorSuite.from_yaml(path, params=params)
-    return SensorSuite.from_name(str(spec), params=params)
+    return SensorSuite.from_yaml(resolve_config("sensors", spec), params=params)

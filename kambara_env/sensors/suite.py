@@ -19,10 +19,10 @@ so the same seed and call sequence give bit-identical samples.
 
 Invalid samples (dropout, TCM2 magnetometer out of range) have ``valid=False`` and NaN
 values. Config files: ``SensorSuite.from_yaml(path)`` or ``SensorSuite.from_name(name)``
-(or the constructor with a name such as ``"thesis"``), which resolves
-``configs/sensors/<name>.yaml`` in the repository checkout, falling back to the copies
-shipped in the package at ``kambara_env/configs/sensors/`` (kept identical by a test).
-A config may ``include: <name>`` another and then add or override sensors.
+(or the constructor with a name such as ``"thesis"`` or a YAML path), resolved by
+:func:`kambara_env._config.resolve_config` (``configs/sensors/<name>.yaml``, shipped in the
+wheel as ``kambara_env/configs/sensors/``). A config may ``include: <name or path>``
+another and then add or override sensors.
 """
 
 from __future__ import annotations
@@ -34,6 +34,7 @@ from typing import Any
 
 import numpy as np
 
+from kambara_env import _config
 from kambara_env import _packing as packing
 from kambara_env._config import load_yaml_mapping
 from kambara_env.sensors import _kernels as K
@@ -41,8 +42,6 @@ from kambara_env.sensors.base import Sensor
 from kambara_env.sensors.instruments import SENSOR_TYPES
 from kambara_env.vehicle.params import VehicleParams
 
-_PKG = Path(__file__).resolve().parent.parent
-CONFIG_DIRS = (_PKG.parent / "configs" / "sensors", _PKG / "configs" / "sensors")
 _SUITE_KEYS = ("include", "noise_scale", "sensors")
 
 
@@ -56,14 +55,10 @@ class SensorSample:
     valid: bool
 
 
-def resolve_config(name: str) -> Path:
-    """Path of a named sensor config (``thesis`` -> ``configs/sensors/thesis.yaml``)."""
-    for d in CONFIG_DIRS:
-        p = d / f"{name}.yaml"
-        if p.is_file():
-            return p
-    raise ValueError(f"sensor config '{name}': no {name}.yaml in "
-                     f"{', '.join(str(d) for d in CONFIG_DIRS)}")
+def resolve_config(name: str | Path) -> Path:
+    """Path of a sensor config given by name (``thesis`` -> ``configs/sensors/thesis.yaml``)
+    or by path; the ``sensors`` case of :func:`kambara_env._config.resolve_config`."""
+    return _config.resolve_config("sensors", name)
 
 
 def _load(cfg: Any, source: str, depth: int = 0) -> tuple[float, dict]:
@@ -78,7 +73,7 @@ def _load(cfg: Any, source: str, depth: int = 0) -> tuple[float, dict]:
     if cfg.get("include") is not None:
         if depth > 8:
             raise ValueError(f"{source}: include nesting too deep")
-        path = resolve_config(str(cfg["include"]))
+        path = resolve_config(cfg["include"])
         noise_scale, sensors = _load(load_yaml_mapping(path), str(path), depth + 1)
         sensors = {k: (dict(v), src) for k, (v, src) in sensors.items()}
     if "noise_scale" in cfg:
@@ -108,7 +103,7 @@ class SensorSuite:
     ----------
     config:
         A mapping ``{include?, noise_scale?, sensors: {name: {type: ..., ...}}}`` or the
-        name of a config in ``configs/sensors/`` (e.g. ``"thesis"``).
+        name of a config in ``configs/sensors/`` (e.g. ``"thesis"``) or a YAML path.
     source:
         Name used in error messages (the file name).
     params:
@@ -116,9 +111,9 @@ class SensorSuite:
         dynamics); the data itself uses the derivatives handed to :meth:`step`.
     """
 
-    def __init__(self, config: dict | str, source: str = "<dict>",
+    def __init__(self, config: dict | str | Path, source: str = "<dict>",
                  params: VehicleParams | None = None):
-        if isinstance(config, str):
+        if isinstance(config, (str, Path)):
             path = resolve_config(config)
             config, source = load_yaml_mapping(path), str(path)
         noise_scale, specs = _load(config, source)
@@ -175,6 +170,8 @@ class SensorSuite:
     # ---- construction -------------------------------------------------------------
     @classmethod
     def from_yaml(cls, path: str | Path, params: VehicleParams | None = None) -> SensorSuite:
+        """From a YAML path (or a shipped name; see :func:`resolve_config`)."""
+        path = resolve_config(path)
         return cls(load_yaml_mapping(path), source=str(path), params=params)
 
     @classmethod

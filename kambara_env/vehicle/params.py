@@ -18,7 +18,7 @@ from typing import Any
 
 import numpy as np
 
-from kambara_env._config import load_yaml_mapping, require_positive
+from kambara_env._config import load_yaml_mapping, require_positive, resolve_config
 
 N_THRUSTERS = 5
 
@@ -276,7 +276,9 @@ class VehicleParams:
 
     @classmethod
     def from_yaml(cls, path: str | Path) -> VehicleParams:
-        """Load from a YAML file such as ``configs/vehicle/kambara.yaml``."""
+        """Load from a YAML file such as ``configs/vehicle/kambara.yaml`` (or a shipped
+        vehicle config's name, ``"kambara"``; see :func:`kambara_env._config.resolve_config`)."""
+        path = resolve_config("vehicle", path)
         return cls.from_dict(load_yaml_mapping(path), source=str(path))
 
 

@@ -1,29 +1,39 @@
-"""Training configs (rl-zoo3 style YAML keyed by env id) and their validation.
+"""Training configs (rl-zoo3 hyperparameter files) and their validation.
 
-A file maps env ids to a block::
+A file maps env ids to an rl-zoo3 block, plus one ``kambara`` block with the keys only
+``kambara train`` reads::
 
-    Kambara-DepthHeading-v0:
-      algo: ppo                 # ppo | sac | td3
+    Kambara-DepthHeading-v0:    # what rl-zoo3 reads (python -m rl_zoo3.train --conf-file)
       n_timesteps: 200000
       policy: MlpPolicy
       n_envs: 4
       normalize: true           # or {norm_obs: true, norm_reward: false, clip_obs: 10}
-      policy_kwargs: {net_arch: [64, 64], activation_fn: tanh}
+      policy_kwargs: "dict(net_arch=[64, 64], activation_fn=nn.Tanh)"   # or a mapping
       env_kwargs: {estimator: kf}
       learning_rate: 3.0e-4     # anything else: keyword arguments of the SB3 algorithm
+    kambara:                    # rl-zoo3 reads only the env-id block, so it ignores this
+      algo: ppo                 # ppo | sac | td3 (rl-zoo3 takes --algo)
+      eval_freq: 20000          # also n_eval_episodes, checkpoint_freq, seed, asymmetric
 
-Every error names the file, the env id and the key, with what was expected.
+rl-zoo3 passes every key it does not know to the algorithm's constructor, which is why
+the project's own keys live in the ``kambara`` block; inside the env block they are still
+accepted (such a file is then for ``kambara train`` only). rl-zoo3 evaluates
+``policy_kwargs`` given as a string; here the string is parsed, not evaluated: literals,
+``dict(...)`` and the activations ``nn.Tanh``, ``nn.ReLU``, ``nn.ELU``, ``nn.LeakyReLU``
+and ``nn.GELU``. A file is found by name (``ppo_depth_heading``, from ``configs/train/``)
+or by path. Every error names the file, the env id and the key, with what was expected.
 """
 
 from __future__ import annotations
 
+import ast
 import inspect
 import math
 from pathlib import Path
 from typing import Any
 
 from kambara_env import TASK_IDS
-from kambara_env._config import load_yaml_mapping
+from kambara_env._config import load_yaml_mapping, resolve_config
 
 ALGOS = ("ppo", "sac", "td3")
 OBSERVATIONS = ("truth", "sensors", "filtered", "filtered_uncertainty")
@@ -40,7 +50,16 @@ RUNNER_KEYS = {
     "seed": (0, "int"),
     "asymmetric": (False, "bool"),
 }
+PROJECT_BLOCK = "kambara"
+# the keys rl-zoo3 does not read; they go in the ``kambara`` block
+PROJECT_KEYS = ("algo", "eval_freq", "n_eval_episodes", "checkpoint_freq", "seed", "asymmetric")
+# rl-zoo3 keys that `kambara train` does not implement
+RL_ZOO_ONLY = ("env_wrapper", "vec_env_wrapper", "frame_stack", "callback", "monitor_kwargs",
+               "noise_type", "noise_std")
 ACTIVATIONS = ("tanh", "relu", "elu", "leaky_relu", "gelu")
+_ACTIVATION_CLASSES = {"Tanh": "tanh", "ReLU": "relu", "ELU": "elu", "LeakyReLU": "leaky_relu",
+                       "GELU": "gelu"}
+_TORCH_MODULES = ("nn", "th.nn", "torch.nn")
 NORMALIZE_KEYS = ("norm_obs", "norm_reward", "clip_obs", "clip_reward", "gamma")
 
 
@@ -87,10 +106,14 @@ def _check(value, kind: str, where: str, key: str):
             raise ConfigError(f"{where}: key '{key}' = {value!r}; expected true or false")
         return value
     if kind == "mapping":
+        if isinstance(value, str):
+            value = parse_kwargs_string(value, where, key)
         if not isinstance(value, dict):
             raise ConfigError(f"{where}: key '{key}' = {value!r}; expected a mapping")
         return dict(value)
     if kind == "normalize":
+        if isinstance(value, str):
+            value = parse_kwargs_string(value, where, key)
         if isinstance(value, bool):
             return {"norm_obs": True, "norm_reward": True} if value else False
         if isinstance(value, dict):
@@ -104,23 +127,98 @@ def _check(value, kind: str, where: str, key: str):
     raise AssertionError(kind)
 
 
-def load_train_config(path: str | Path, env_id: str | None = None) -> dict[str, Any]:
-    """Read and validate one env block of a training config; returns the resolved block
-    (defaults filled in) with ``env_id`` and ``config_file`` added."""
-    path = Path(path)
+def _dotted(node: ast.AST) -> str:
+    if isinstance(node, ast.Name):
+        return node.id
+    if isinstance(node, ast.Attribute):
+        return f"{_dotted(node.value)}.{node.attr}"
+    return ""
+
+
+def _kwargs_value(node: ast.AST, text: str, where: str, key: str) -> Any:
+    """One value of an rl-zoo3 kwargs string: a literal, ``dict(...)``, ``{...}``, a list
+    or tuple of those, or an activation class such as ``nn.Tanh`` (returned by name)."""
+    def sub(n):
+        return _kwargs_value(n, text, where, key)
+
+    if isinstance(node, ast.Call) and _dotted(node.func) == "dict" and not node.args \
+            and all(kw.arg is not None for kw in node.keywords):
+        return {kw.arg: sub(kw.value) for kw in node.keywords}
+    if isinstance(node, ast.Dict) and all(isinstance(k, ast.Constant) for k in node.keys):
+        return {k.value: sub(v) for k, v in zip(node.keys, node.values)}
+    if isinstance(node, (ast.List, ast.Tuple)):
+        items = [sub(e) for e in node.elts]
+        return items if isinstance(node, ast.List) else tuple(items)
+    if isinstance(node, ast.Attribute) and node.attr in _ACTIVATION_CLASSES \
+            and _dotted(node.value) in _TORCH_MODULES:
+        return _ACTIVATION_CLASSES[node.attr]
+    try:
+        return ast.literal_eval(node)
+    except ValueError:
+        raise ConfigError(
+            f"{where}: key '{key}' = {text!r}: cannot read {ast.unparse(node)!r}; expected "
+            "literals, dict(...) and activations nn.Tanh, nn.ReLU, nn.ELU, nn.LeakyReLU, "
+            "nn.GELU") from None
+
+
+def parse_kwargs_string(text: str, where: str, key: str) -> dict[str, Any]:
+    """rl-zoo3's string form of a kwargs mapping (``"dict(net_arch=[64, 64],
+    activation_fn=nn.Tanh)"``), parsed without evaluating it; activations by name."""
+    try:
+        tree = ast.parse(text.strip(), mode="eval").body
+    except SyntaxError:
+        tree = None
+    value = None if tree is None else _kwargs_value(tree, text, where, key)
+    if not isinstance(value, dict):
+        raise ConfigError(f"{where}: key '{key}' = {text!r}; expected a mapping or a string "
+                          "such as \"dict(net_arch=[64, 64], activation_fn=nn.Tanh)\"")
+    return value
+
+
+def _env_ids(data: dict) -> list:
+    return [k for k in data if k != PROJECT_BLOCK]
+
+
+def load_train_config(spec: str | Path, env_id: str | None = None) -> dict[str, Any]:
+    """Read and validate one env block of a training config (a name such as
+    ``"ppo_depth_heading"`` or a path); returns the resolved block (defaults filled in,
+    the ``kambara`` block merged in) with ``env_id`` and ``config_file`` added."""
+    try:
+        path = resolve_config("train", spec)
+    except ValueError as exc:
+        raise ConfigError(str(exc)) from None
     data = load_yaml_mapping(path)
     if env_id is None:
-        if len(data) != 1:
-            raise ConfigError(f"{path}: holds {sorted(data)}; choose one with --env")
-        env_id = next(iter(data))
+        if len(_env_ids(data)) != 1:
+            raise ConfigError(f"{path}: holds {sorted(_env_ids(data))}; choose one with --env")
+        env_id = _env_ids(data)[0]
     check_env_id(env_id, str(path))
     if env_id not in data:
-        raise ConfigError(f"{path}: no block for env id {env_id!r}; the file has {sorted(data)}")
+        raise ConfigError(f"{path}: no block for env id {env_id!r}; the file has "
+                          f"{sorted(_env_ids(data))}")
     block = data[env_id]
     where = f"{path} [{env_id}]"
     if not isinstance(block, dict):
         raise ConfigError(f"{where}: expected a mapping of hyperparameters, got {block!r}")
-    return resolve_block(block, where, env_id, str(path))
+    return resolve_block(_merge_project_block(data, block, str(path), where), where, env_id,
+                         str(path))
+
+
+def _merge_project_block(data: dict, block: dict, source: str, where: str) -> dict:
+    """The env block with the file's ``kambara`` block (project-only keys) merged in."""
+    extra = data.get(PROJECT_BLOCK, {})
+    if not isinstance(extra, dict):
+        raise ConfigError(f"{source} [{PROJECT_BLOCK}]: expected a mapping of "
+                          f"{list(PROJECT_KEYS)}, got {extra!r}")
+    bad = sorted(set(extra) - set(PROJECT_KEYS))
+    if bad:
+        raise ConfigError(f"{source} [{PROJECT_BLOCK}]: unknown key(s) {bad}; valid: "
+                          f"{list(PROJECT_KEYS)} (hyperparameters go in the env-id block)")
+    twice = sorted(set(extra) & set(block))
+    if twice:
+        raise ConfigError(f"{where}: key(s) {twice} given both here and in the "
+                          f"'{PROJECT_BLOCK}' block; keep one")
+    return {**block, **extra}
 
 
 def resolve_block(block: dict, where: str, env_id: str, source: str) -> dict[str, Any]:
@@ -149,6 +247,9 @@ def resolve_block(block: dict, where: str, env_id: str, source: str) -> dict[str
         raise ConfigError(f"{where}: key 'asymmetric' is supported for algo ppo only, not "
                           f"{out['algo']!r}")
     hyper = algo_hyperparameters(out)
+    zoo = sorted(set(hyper) & set(RL_ZOO_ONLY))
+    if zoo:
+        raise ConfigError(f"{where}: rl-zoo3 key(s) {zoo} are not supported by kambara train")
     cls = algo_class(out["algo"])
     valid = set(inspect.signature(cls.__init__).parameters) - {"self", "policy", "env"}
     bad = sorted(set(hyper) - valid)

@@ -1,6 +1,7 @@
-# TD3 on depth and heading hold; keys other than the runner keys go to stable_baselines3.TD3.
+# TD3 on depth and heading hold. An rl-zoo3 hyperparameter file (python -m rl_zoo3.train
+# --algo td3 ...; see ppo_depth_heading.yaml): keys of the env-id block other than
+# rl-zoo3's own go to stable_baselines3.TD3; the `kambara` block is for `kambara train`.
 Kambara-DepthHeading-v0:
-  algo: td3
   n_timesteps: 100000
   policy: MlpPolicy
   n_envs: 1
@@ -13,6 +14,8 @@ Kambara-DepthHeading-v0:
   train_freq: 8
   gradient_steps: 8
   policy_kwargs: {net_arch: [128, 128]}
+kambara:
+  algo: td3
   eval_freq: 20000
   n_eval_episodes: 3
   checkpoint_freq: 20000

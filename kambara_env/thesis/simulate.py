@@ -1,6 +1,6 @@
 """The thesis' simulation (section 4.2.2.1, Appendix C), with the ground-frame model beside it.
 
-Two models run the thesis' input profile (THESIS-NOTES.md): T1 = 1, T2 = 3 N for samples
+Two models run the thesis' input profile (docs/thesis.md): T1 = 1, T2 = 3 N for samples
 1..600, then T1 = 4, T2 = 1 N for 601..800; T3 = T4 = T5 = 1 N for samples 1..5;
 t = 0:0.05:65 s.
 

@@ -21,7 +21,7 @@ body -z (up). With R = Rz(psi) Ry(theta) Rx(phi) (section 2.1.2) the equations a
 
 The restoring moments are Table 1's, before its small-angle step; the body-to-ground
 rotation is the correct matrix of section 2.1.2 (the script's has a sign slip in element
-(2,3), THESIS-NOTES.md item 2). The compiled kernels below do the arithmetic; the public
+(2,3), docs/thesis.md slip 2). The compiled kernels below do the arithmetic; the public
 functions validate and call them.
 """
 

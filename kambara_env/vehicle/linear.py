@@ -4,7 +4,7 @@ ground-frame model.
 Measurements (7, thesis order): x'', y'', z'' (body frame), phi, theta, psi, z.
 
 The thesis script (Appendix C) differs from its own equations in two places that
-matter here (THESIS-NOTES.md items 1 and 4): the y-friction rows of A and C use
+matter here (docs/thesis.md slips 1 and 4): the y-friction rows of A and C use
 ``-mu_y`` instead of ``-mu_y/M``, and the pitch inputs of B are commented out.
 ``linear_model(..., script_compat=True)`` reproduces those slips so the thesis' figures
 can be regenerated; the default is the physically consistent model.

@@ -154,7 +154,7 @@ def _kwargs_value(node: ast.AST, text: str, where: str, key: str) -> Any:
         return _ACTIVATION_CLASSES[node.attr]
     try:
         return ast.literal_eval(node)
-    except ValueError:
+    except (ValueError, TypeError, SyntaxError):
         raise ConfigError(
             f"{where}: key '{key}' = {text!r}: cannot read {ast.unparse(node)!r}; expected "
             "literals, dict(...) and activations nn.Tanh, nn.ReLU, nn.ELU, nn.LeakyReLU, "

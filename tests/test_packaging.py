@@ -5,11 +5,11 @@ default it is installed with ``pip install --no-deps --target DIR`` and run by t
 interpreter with ``PYTHONPATH=DIR`` (its dependencies are this venv's); with
 ``KAMBARA_TEST_FRESH_VENV=1`` it goes into a new venv with its ``rl`` extra instead
 (torch==2.13.0 first: on this machine that is a local CPU wheel, and any other torch
-request would pull a multi-GB CUDA build). The fresh venv costs about 2-2.5 min on the
-2-core machine, so it is not the default. Everything runs from a directory outside the
-checkout, and checks that it imports the installed copy (not the checkout, which this
-venv may hold as an editable install), that configs are found by name, and that
-``kambara compare --quick`` runs (with ``--seeds``/``--timesteps`` kept small: the
+request would pull a multi-GB CUDA build). The fresh venv cost 110 s idle and 359 s
+under load on the 2-core machine, so it is not the default. Everything runs from a
+directory outside the checkout, and checks that it imports the installed copy (not the
+checkout, which this venv may hold as an editable install), that configs are found by
+name, and that ``kambara compare --quick`` runs (with ``--seeds``/``--timesteps`` kept small: the
 default profile is unchanged, the test only pays for fewer steps).
 """
 

@@ -73,7 +73,7 @@ def test_station_keeping_positioning_suite(controller):
 
 
 def test_station_keeping_thesis_suite_drifts():
-    # The contrast: with the thesis suite x and y are unobservable (THESIS-NOTES item 5),
+    # The contrast: with the thesis suite x and y are unobservable (docs/thesis.md slip 5),
     # so the same controller holds the *estimate* but not the truth. The horizontal
     # estimation error starts as a P0 draw (0.3 m std per axis) and only drifts from
     # there (nothing measures x or y): after 30 s it is past the task tolerance (0.25 m)

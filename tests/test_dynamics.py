@@ -27,7 +27,7 @@ def test_rotation_matrix_is_rz_ry_rx_and_orthonormal():
     r = dyn.rotation_matrix(phi, theta, psi)
     np.testing.assert_allclose(r, rz @ ry @ rx, atol=1e-15)
     np.testing.assert_allclose(r @ r.T, np.eye(3), atol=1e-15)
-    # Section 2.1.2's element (2,3), which the script gets wrong (THESIS-NOTES item 2).
+    # Section 2.1.2's element (2,3), which the script gets wrong (docs/thesis.md slip 2).
     assert r[1, 2] == pytest.approx(s(theta) * c(phi) * s(psi) - s(phi) * c(psi))
 
 

@@ -28,7 +28,7 @@ import pytest
 REPO = Path(__file__).resolve().parents[1]
 TORCH_PIN = "torch==2.13.0"
 _NOT_SOURCE = (".git", ".venv", "build", "dist", "*.egg-info", "__pycache__", ".pytest_cache",
-               ".ruff_cache", ".hypothesis", "results", "runs", "*.nbi", "*.nbc")
+               ".ruff_cache", ".hypothesis", ".numba_cache", "results", "runs", "*.nbi", "*.nbc")
 
 CHECK = """
 import json, sys

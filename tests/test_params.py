@@ -12,7 +12,7 @@ THESIS_YAML = Path(__file__).resolve().parent.parent / "configs" / "vehicle" / "
 
 
 def test_inertia_matches_the_thesis_script_numbers():
-    # THESIS-NOTES.md: Ixx = 9.9294, Iyy = 10.4955, Izz = 26.1265 kg m^2, re-derived from
+    # docs/thesis.md: Ixx = 9.9294, Iyy = 10.4955, Izz = 26.1265 kg m^2, re-derived from
     # the script; VehicleParams computes them from the geometry.
     ixx, iyy, izz = VehicleParams.thesis().inertia
     assert (round(ixx, 4), round(iyy, 4), round(izz, 4)) == (9.9294, 10.4955, 26.1265)

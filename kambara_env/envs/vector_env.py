@@ -142,7 +142,6 @@ class KambaraVectorEnv(VectorEnv):
         self._need = (nn, nu)
         # sizes step_arrays would allocate (the refill points depend on them)
         self._len_n, self._len_u = max(4096, 16 * nn), max(4096, 16 * nu)
-        ns_sensors = len(e0.suite.sensors)
         n_st = e0.estimator.n
         z = np.zeros
         self.S = z((N, 12))
@@ -172,7 +171,6 @@ class KambaraVectorEnv(VectorEnv):
             fus.append(f)
         self.FF = CompiledFusion.shared_tables(fus)  # one table set, one state row each
         self.FI = new_state(N, n_st, max(f.cap for f in fus))
-        self.FX, self.FP = self.FI["x"], self.FI["P"]
         self.CODE = z(N, np.int64)
         self.T = z(N)
         self.TASK = np.full(N, _TASK_KIND[e0.task.name], np.int64)
@@ -193,6 +191,17 @@ class KambaraVectorEnv(VectorEnv):
                                                    "invalid_compass", "sensor_samples")}
         self.NIS = np.full(N, np.nan)
         self.NISDOF = z(N, np.int64)
+        self._row_views()
+        self._refill = z(N, np.int64)
+        for i, env in enumerate(envs):
+            self._bind(i, env, fus[i])
+
+    def _row_views(self) -> None:
+        """Views of the stacked buffers the step reads: fusion x, P, out and NIS rows, the
+        suites' counters and random-number positions."""
+        N, e0 = self.num_envs, self.envs[0]
+        ns_sensors = len(e0.suite.sensors)
+        self.FX, self.FP = self.FI["x"], self.FI["P"]
         self._fu_out, self._fu_consts = self.FI["out"], self.FI["nis"]
         so = e0.suite._I[2:]
         o_cnt = int(so[len(SK.F_FIELDS) + SK.I_FIELDS.index("counters")])
@@ -201,11 +210,11 @@ class KambaraVectorEnv(VectorEnv):
             N, ns_sensors, SK.N_COUNTERS)
         self._su_pos = self.SI[:, o_pos:o_pos + 2]
         self._compass = [i for i, sen in enumerate(e0.suite.sensors) if sen.TYPE == "tcm2"]
-        self._refill = z(N, np.int64)
-        for i, env in enumerate(envs):
-            self._bind(i, env, fus[i])
 
-    def _bind(self, i: int, env: KambaraEnv, fusion: CompiledFusion) -> None:
+    def _bind(self, i: int, env: KambaraEnv, fusion: CompiledFusion,
+              fresh: bool = True) -> None:
+        """Copy vehicle i's arrays into its rows and make them views of the rows;
+        ``fresh``: the random-number rows are new (refilled on the first step)."""
         for thr, T, G, PAR in ((env.plant_thrusters, self.TP, self.GP, self.PARP),
                                (env.filter_thrusters, self.TF, self.GF, self.PARF)):
             T[i], G[i] = thr.thrust, thr.target
@@ -217,10 +226,25 @@ class KambaraVectorEnv(VectorEnv):
         su = env.suite
         su.use_buffers(self.SF[i], self.SI[i])
         su._normals, su._unif = self.NORM[i], self.UNIF[i]
-        su._pos[:] = (self._len_n, self._len_u)
+        if fresh:
+            su._pos[:] = (self._len_n, self._len_u)
         su.out_sensor, su.out_t = self.OS[i], self.OT[i]
         su.out_value, su.out_valid = self.OV[i], self.OK[i]
         fusion.use_state(self.FI, i)
+
+    def __setstate__(self, state) -> None:
+        # A copy (deepcopy, pickle) copies each row view on its own: point every vehicle's
+        # arrays at the copied stacked rows again (they hold the same values).
+        self.__dict__.update(state)
+        if not self.compiled:
+            return
+        self._row_views()
+        for i, env in enumerate(self.envs):
+            fusion = env.estimator._fusion[1]
+            self._bind(i, env, fusion, fresh=False)
+            fusion.bind(env.estimator.filter)  # its x, P become views of the copied rows
+            self.S[i] = env.state
+            env.state = self.S[i]
 
     def _load(self, i: int) -> None:
         """After ``envs[i].reset()``: copy its new state into the rows."""

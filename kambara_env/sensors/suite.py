@@ -167,6 +167,19 @@ class SensorSuite:
             setattr(self, "_" + name, view)
         self._F, self._I = F, I
 
+    def __getstate__(self):
+        # The named fields are views into _F/_I; a copy (deepcopy, pickle) would copy each
+        # view on its own and the kernel (which reads _F/_I) and Python (which reads the
+        # views: counters, random-number positions, reset) would drift apart.
+        state = self.__dict__.copy()
+        for name in K.F_FIELDS + K.I_FIELDS:
+            state.pop("_" + name, None)
+        return state
+
+    def __setstate__(self, state):
+        self.__dict__.update(state)
+        self.use_buffers(self._F, self._I)
+
     # ---- construction -------------------------------------------------------------
     @classmethod
     def from_yaml(cls, path: str | Path, params: VehicleParams | None = None) -> SensorSuite:

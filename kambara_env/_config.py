@@ -10,9 +10,11 @@ so a checkout and an installed package resolve the same names.
 from __future__ import annotations
 
 import math
+import numbers
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import yaml
 
 CONFIG_KINDS = ("vehicle", "sensors", "env", "train")
@@ -97,3 +99,13 @@ def require_positive(value: Any, key: str, where: str) -> None:
                          "positive real number")
     if not math.isfinite(value) or value <= 0:
         raise ValueError(f"{where}: key '{key}' = {value!r}; expected a positive, finite number")
+
+
+def is_real(value: Any) -> bool:
+    """A real number: int, float or a numpy integer/float scalar (not bool, not complex)."""
+    return isinstance(value, numbers.Real) and not isinstance(value, (bool, np.bool_))
+
+
+def is_integer(value: Any) -> bool:
+    """An int or a numpy integer scalar (not bool)."""
+    return isinstance(value, numbers.Integral) and not isinstance(value, (bool, np.bool_))

@@ -9,13 +9,17 @@ override the file. ``config``, ``vehicle`` and ``sensors`` take a shipped config
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from typing import Any
 
-from kambara_env._config import load_yaml_mapping, resolve_config
+import numpy as np
+
+from kambara_env._config import is_integer, is_real, load_yaml_mapping, resolve_config
 from kambara_env.envs.tasks import TASKS
 from kambara_env.fusion import hosted
 from kambara_env.fusion.estimation import ESTIMATORS, EstimatorSettings
+from kambara_env.vehicle.dynamics import STATE_NAMES
 from kambara_env.vehicle.params import VehicleParams
 
 OBSERVATIONS = ("truth", "sensors", "filtered", "filtered_uncertainty")
@@ -65,67 +69,209 @@ def _check_keys(data: dict, source: str) -> None:
         raise ValueError(f"{source}: unknown key(s) {unknown}; valid keys: {sorted(DEFAULTS)}")
 
 
+# Documented bounds (the env docstring and the README's table list them).
+CONTROL_PERIOD_RANGE_S = (1e-3, 1.0)
+MAX_SUBSTEPS = 1000
+MAX_INTEGRATION_STEP_S = 0.1
+"""control_period / substeps: RK4 is stable on the vehicle's fastest mode (|lambda| ~ 4
+rad/s, ~13 rad/s at inertia_scale 0.1) for steps well below 0.2 s."""
+MAX_ATTITUDE_LIMIT_DEG = 85.0
+"""The Euler-angle kinematics are singular at 90 deg of pitch."""
+SCALE_RANGE = (0.1, 10.0)
+"""mass_scale, inertia_scale (randomize ranges and estimator_mismatch)."""
+MAX_NOISE_SCALE = 100.0
+MAX_INITIAL_POSITION_M = 100.0
+MAX_INITIAL_HEADING_DEG = 180.0
+MAX_PROCESS_NOISE = 1e2
+"""q_linear, q_angular [(m/s^2)^2 s], [(rad/s^2)^2 s]."""
+_GROUPS = ("position", "velocity", "angle", "rate")
+STATE_LIMITS = dict(zip(_GROUPS, (1e3, 10.0, 2 * math.pi, 10.0), strict=True))
+"""|initial_state|, |initial_estimate| per entry: position [m], velocity [m/s], angle
+[rad], rate [rad/s]."""
+STD_LIMITS = dict(zip(_GROUPS, (100.0, 10.0, 1.0, 10.0), strict=True))
+"""initial_std per entry (same groups): an angle sigma past 1 rad makes the unscented
+filter's sigma points wrap, and it resets over and over."""
+
+
+def state_group_limits(limits: dict[str, float]) -> np.ndarray:
+    """The 12 per-state bounds of a group table, in the state order (x, dx, y, dy, ...)."""
+    groups = ("position", "velocity") * 3 + ("angle", "rate") * 3
+    return np.array([limits[g] for g in groups])
+
+
 def _choice(settings, key, options, source):
-    if settings[key] not in options:
+    if not isinstance(settings[key], str) or settings[key] not in options:
         raise ValueError(f"{source}: '{key}' = {settings[key]!r}; expected one of {list(options)}")
 
 
-def _positive(value, key, source, integer=False):
-    ok = isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
-    if integer:
-        ok = ok and float(value).is_integer()
-    if not ok or value <= 0:
-        kind = "a positive integer" if integer else "a positive number"
-        raise ValueError(f"{source}: '{key}' = {value!r}; expected {kind}")
+def _number(value, key, source, lo=None, hi=None, integer=False, lo_open=True):
+    """``value`` a finite real (an integer if ``integer``) in (lo, hi] ([lo, hi] with
+    ``lo_open`` False); ``ValueError`` naming the key, the value and the range."""
+    ok = (is_integer(value) if integer else is_real(value)) and math.isfinite(value)
+    if ok and lo is not None:
+        ok = value > lo if lo_open else value >= lo
+    if ok and hi is not None:
+        ok = value <= hi
+    if not ok:
+        kind = "integer" if integer else "number"
+        if lo == 0 and lo_open:
+            text = f"a positive {kind}" + (f" <= {hi:g}" if hi is not None else "")
+        else:
+            text = f"a {kind} in {'(' if lo_open else '['}{lo:g}, {hi:g}]"
+        raise ValueError(f"{source}: '{key}' = {value!r}; expected {text}")
+
+
+def _timing(s, source) -> None:
+    lo, hi = CONTROL_PERIOD_RANGE_S
+    _number(s["control_period"], "control_period", source, lo, hi, lo_open=False)
+    _number(s["substeps"], "substeps", source, 0, MAX_SUBSTEPS, integer=True)
+    h = s["control_period"] / s["substeps"]
+    if h > MAX_INTEGRATION_STEP_S:
+        need = math.ceil(s["control_period"] / MAX_INTEGRATION_STEP_S - 1e-9)
+        raise ValueError(f"{source}: control_period / substeps = {h:g} s; expected at most "
+                         f"{MAX_INTEGRATION_STEP_S} s (RK4 step): use substeps >= {need}")
+
+
+def _blocks(s, source) -> None:
+    for key, allowed in (("randomize", RANDOMIZE_KEYS), ("estimator_mismatch", MISMATCH_KEYS)):
+        block = s[key]
+        if not isinstance(block, dict):
+            raise ValueError(f"{source}: '{key}' = {block!r}; expected a mapping")
+        bad = sorted(set(block) - set(allowed), key=str)
+        if bad:
+            raise ValueError(f"{source}: '{key}' has unknown key(s) {bad}; valid: {list(allowed)}")
+    for name, value in s["randomize"].items():
+        if name in ("noise_scale", "mass_scale", "inertia_scale"):
+            lo, hi = (0.0, MAX_NOISE_SCALE) if name == "noise_scale" else SCALE_RANGE
+            ok = (isinstance(value, (list, tuple)) and len(value) == 2
+                  and all(is_real(v) and math.isfinite(v) for v in value)
+                  and lo <= value[0] <= value[1] <= hi and value[0] > 0)
+            if not ok:
+                raise ValueError(f"{source}: randomize '{name}' = {value!r}; expected a range "
+                                 f"[low, high] with {lo} {'<' if lo == 0 else '<='} low <= "
+                                 f"high <= {hi}")
+        else:
+            top = (MAX_INITIAL_POSITION_M if name == "initial_position_m"
+                   else MAX_INITIAL_HEADING_DEG)
+            _number(value, f"randomize.{name}", source, 0.0, top, lo_open=False)
+    for name, value in s["estimator_mismatch"].items():
+        if name == "noise_scale":
+            _number(value, f"estimator_mismatch.{name}", source, 0.0, MAX_NOISE_SCALE)
+        else:
+            _number(value, f"estimator_mismatch.{name}", source, *SCALE_RANGE, lo_open=False)
+
+
+def check_std(value, name: str) -> np.ndarray:
+    """12 initial standard deviations in (0, STD_LIMITS]; ``ValueError`` names ``name``,
+    the offending entries and the bounds."""
+    arr = _state_vector(value, name, "standard deviations", STD_LIMITS)
+    top = state_group_limits(STD_LIMITS)
+    _name_entries(arr, ~((arr > 0) & (arr <= top)), name, "(0, limit]", STD_LIMITS)
+    return arr
+
+
+def check_state(value, name: str) -> np.ndarray:
+    """A 12-state with every |entry| within STATE_LIMITS; ``ValueError`` names ``name``,
+    the offending entries and the bounds."""
+    arr = _state_vector(value, name, "finite numbers", STATE_LIMITS)
+    top = state_group_limits(STATE_LIMITS)
+    _name_entries(arr, ~(np.abs(arr) <= top), name, "[-limit, limit]", STATE_LIMITS)
+    return arr
+
+
+def _state_vector(value, name, what, limits) -> np.ndarray:
+    arr = real_array(value)
+    if arr is None or arr.shape != (len(STATE_NAMES),):
+        raise ValueError(f"{name} = {value!r}; expected {len(STATE_NAMES)} {what} "
+                         f"({', '.join(STATE_NAMES)}) within {_limit_text(limits)}")
+    return arr
+
+
+def _name_entries(arr, bad, name, span, limits) -> None:
+    if np.any(bad):
+        entries = ", ".join(f"{STATE_NAMES[i]} = {arr[i]:g}" for i in np.flatnonzero(bad))
+        raise ValueError(f"{name}: {entries}; expected every entry in {span} with the "
+                         f"limits {_limit_text(limits)}")
+
+
+def _limit_text(limits) -> str:
+    units = {"position": "m", "velocity": "m/s", "angle": "rad", "rate": "rad/s"}
+    return ", ".join(f"{g} {v:g} {units[g]}" for g, v in limits.items())
+
+
+def real_array(value) -> np.ndarray | None:
+    """``value`` as a float64 array, or None if it holds anything but real numbers."""
+    try:
+        arr = np.asarray(value)
+    except (TypeError, ValueError):  # ragged nesting
+        return None
+    if arr.dtype == object:
+        if not all(is_real(v) for v in arr.ravel()):
+            return None
+    elif arr.dtype.kind not in "iuf":
+        return None
+    return arr.astype(np.float64)
+
+
+def _estimator_config(s, source) -> None:
+    cfg = s["estimator_config"]
+    if not isinstance(cfg, dict):
+        raise ValueError(f"{source}: 'estimator_config' = {cfg!r}; expected a mapping of "
+                         "EstimatorSettings fields")
+    if s["estimator"] not in ESTIMATORS:
+        # any other estimator gets its config unchanged; only the initial std is the env's
+        if "initial_std" in cfg:
+            check_std(cfg["initial_std"], f"{source}: 'estimator_config.initial_std'")
+        return
+    fields = [f.name for f in dataclasses.fields(EstimatorSettings)]
+    bad = sorted(set(cfg) - set(fields), key=str)
+    if bad:
+        raise ValueError(f"{source}: 'estimator_config' has unknown key(s) {bad}; valid: "
+                         f"{fields}")
+    for key, hi in (("q_linear", MAX_PROCESS_NOISE), ("q_angular", MAX_PROCESS_NOISE),
+                    ("noise_scale", MAX_NOISE_SCALE)):
+        if key in cfg:
+            _number(cfg[key], f"estimator_config.{key}", source, 0.0, hi)
+    gate = cfg.get("gate_probability")
+    if gate is not None:
+        _number(gate, "estimator_config.gate_probability", source, 0.0, 1.0)
+        if gate == 1.0:
+            raise ValueError(f"{source}: 'estimator_config.gate_probability' = {gate!r}; "
+                             "expected a probability in (0, 1) or None (no gate)")
+    if "initial_std" in cfg:
+        check_std(cfg["initial_std"], f"{source}: 'estimator_config.initial_std'")
 
 
 def validate(s: dict[str, Any], source: str) -> None:
     _choice(s, "task", TASKS, source)
     _choice(s, "observation", OBSERVATIONS, source)
     _check_estimator(s["estimator"], source)
-    _positive(s["control_period"], "control_period", source)
-    _positive(s["substeps"], "substeps", source, integer=True)
-    _positive(s["max_depth"], "max_depth", source)
-    _positive(s["attitude_limit_deg"], "attitude_limit_deg", source)
-    for key, allowed in (("randomize", RANDOMIZE_KEYS), ("estimator_mismatch", MISMATCH_KEYS)):
-        block = s[key]
-        if not isinstance(block, dict):
-            raise ValueError(f"{source}: '{key}' = {block!r}; expected a mapping")
-        bad = sorted(set(block) - set(allowed))
-        if bad:
-            raise ValueError(f"{source}: '{key}' has unknown key(s) {bad}; valid: {list(allowed)}")
-    for name, value in s["randomize"].items():
-        if name in ("noise_scale", "mass_scale", "inertia_scale"):
-            ok = (isinstance(value, (list, tuple)) and len(value) == 2
-                  and all(isinstance(v, (int, float)) for v in value)
-                  and 0 < value[0] <= value[1])
-            if not ok:
-                raise ValueError(f"{source}: randomize '{name}' = {value!r}; expected a range "
-                                 "[low, high] with 0 < low <= high")
-        else:
-            if not (isinstance(value, (int, float)) and value >= 0):
-                raise ValueError(f"{source}: randomize '{name}' = {value!r}; expected a "
-                                 "number >= 0")
-    for name, value in s["estimator_mismatch"].items():
-        _positive(value, f"estimator_mismatch.{name}", source)
-    if not isinstance(s["estimator_config"], dict):
-        raise ValueError(f"{source}: 'estimator_config' = {s['estimator_config']!r}; expected "
-                         "a mapping of EstimatorSettings fields")
-    if s["estimator"] in ESTIMATORS:
-        try:
-            estimator_settings(s)
-        except TypeError as exc:
-            raise ValueError(f"{source}: 'estimator_config': {exc}") from None
-    elif "initial_std" in s["estimator_config"]:
-        std = s["estimator_config"]["initial_std"]
-        ok = (isinstance(std, (list, tuple)) and len(std) == len(DEFAULT_INITIAL_STD)
-              and all(isinstance(v, (int, float)) and v > 0 for v in std))
-        if not ok:
-            raise ValueError(f"{source}: 'estimator_config.initial_std' = {std!r}; expected "
-                             f"{len(DEFAULT_INITIAL_STD)} positive standard deviations")
-    if not isinstance(s["thruster_failures"], list):
-        raise ValueError(f"{source}: 'thruster_failures' = {s['thruster_failures']!r}; expected "
-                         "a list of {thruster, mode, value}")
+    _timing(s, source)
+    _number(s["max_depth"], "max_depth", source, 0.0)
+    _number(s["attitude_limit_deg"], "attitude_limit_deg", source, 0.0, MAX_ATTITUDE_LIMIT_DEG)
+    _blocks(s, source)
+    _estimator_config(s, source)
+    failures = s["thruster_failures"]
+    if not isinstance(failures, (list, tuple)):
+        raise ValueError(f"{source}: 'thruster_failures' = {failures!r}; expected a list of "
+                         "{thruster, mode, value}")
+    for entry in failures:
+        check_failure(entry, source)
+
+
+FAILURE_KEYS = ("thruster", "mode", "value")
+
+
+def check_failure(entry, source: str) -> None:
+    """One ``thruster_failures`` entry: a mapping of exactly ``FAILURE_KEYS`` (value
+    optional); the thruster index, mode and value are checked by ``Thrusters``."""
+    if not isinstance(entry, dict) or "thruster" not in entry or "mode" not in entry:
+        raise ValueError(f"{source}: thruster_failures entry {entry!r}; expected a mapping "
+                         "with 'thruster' (0-4), 'mode' and optionally 'value'")
+    bad = sorted(set(entry) - set(FAILURE_KEYS), key=str)
+    if bad:
+        raise ValueError(f"{source}: thruster_failures entry {entry!r} has unknown key(s) "
+                         f"{bad}; valid: {list(FAILURE_KEYS)}")
 
 
 def _check_estimator(spec, source: str) -> None:

@@ -121,6 +121,10 @@ class KambaraEnv(gym.Env):
         self.substeps = int(s["substeps"])
         self.h = self.dt / self.substeps
         self.suite = env_config.load_suite(s["sensors"], self.params)
+        if not len(self.suite) and s["observation"] != "truth":
+            raise ValueError(f"sensors = {s['sensors']!r}: no enabled sensor; observation "
+                             f"{s['observation']!r} needs at least one (only 'truth' works "
+                             "without sensors)")
         mm = s["estimator_mismatch"]
         believed = dataclasses.replace(self.params, mass_scale=mm.get("mass_scale", 1.0),
                                        inertia_scale=mm.get("inertia_scale", 1.0))
@@ -129,12 +133,12 @@ class KambaraEnv(gym.Env):
         self._suite_noise_scale = self.suite.noise_scale
         self.plant_thrusters = Thrusters(self.params)
         self.filter_thrusters = Thrusters(self.params)
-        for failure in s["thruster_failures"]:
-            if not isinstance(failure, dict) or "thruster" not in failure or "mode" not in failure:
-                raise ValueError(f"thruster_failures entry {failure!r}; expected a mapping with "
-                                 "'thruster' (0-4), 'mode' and optionally 'value'")
-            self.plant_thrusters.set_failure(failure["thruster"], failure["mode"],
-                                             failure.get("value"))
+        for failure in s["thruster_failures"]:  # entries checked by resolve_settings
+            try:
+                self.plant_thrusters.set_failure(failure["thruster"], failure["mode"],
+                                                 failure.get("value"))
+            except ValueError as exc:
+                raise ValueError(f"thruster_failures entry {failure!r}: {exc}") from None
         self.max_depth = float(s["max_depth"])
         self.attitude_limit = math.radians(s["attitude_limit_deg"])
         self.action_space = spaces.Box(-1.0, 1.0, (N_THRUST,), np.float32)
@@ -145,6 +149,7 @@ class KambaraEnv(gym.Env):
         self._work = np.empty((5, N_STATE))
         self.state = np.zeros(N_STATE)
         self._renderer = None
+        self._episode_over = None  # None: no reset yet; True: terminated; "warned"
 
     # ---- spaces --------------------------------------------------------------------
     def _make_observation_space(self, source: str) -> spaces.Box:
@@ -180,9 +185,10 @@ class KambaraEnv(gym.Env):
         self.plant_params = dataclasses.replace(self.params, mass_scale=scales["mass_scale"],
                                                 inertia_scale=scales["inertia_scale"])
         self._c = self.plant_params.kernel_constants()
-        self.task.reset(rng, options.get("target"))
+        self.task.reset(rng, _target_option(options["target"]) if "target" in options else None)
         if "initial_state" in options:
-            self.state = _state_option(options["initial_state"], "initial_state")
+            self.state = env_config.check_state(options["initial_state"],
+                                                "reset option 'initial_state'")
         else:
             self.state = self.task.initial_state(rng)
         self.task.update(self.state)
@@ -191,9 +197,11 @@ class KambaraEnv(gym.Env):
         self.suite.reset(0.0, noise_scale=self._suite_noise_scale * scales["noise_scale"])
         std = (np.asarray(self.settings["estimator_config"].get(
             "initial_std", env_config.DEFAULT_INITIAL_STD), dtype=np.float64)
-            if "initial_std" not in options else _std_option(options["initial_std"]))
+            if "initial_std" not in options
+            else env_config.check_std(options["initial_std"], "reset option 'initial_std'"))
         if "initial_estimate" in options:
-            x0 = _state_option(options["initial_estimate"], "initial_estimate")
+            x0 = env_config.check_state(options["initial_estimate"],
+                                        "reset option 'initial_estimate'")
         else:
             x0 = self.state + std * rng.standard_normal(N_STATE)
             x0[PSI] = wrap_angle(x0[PSI])
@@ -207,12 +215,15 @@ class KambaraEnv(gym.Env):
         self._last_samples = (np.zeros(0, np.int32), np.zeros(0), np.zeros((0, 6)),
                               np.zeros(0, bool))
         self._nis = (float("nan"), 0)
+        self._episode_over = False
         if self.render_mode is not None:
             self._get_renderer().reset()
             self._renderer.record()
         return self._observation(), self._info()
 
     def step(self, action):
+        if self._episode_over is not False:
+            self._after_episode()
         command = check_command(action, "action")
         n_clip = self.plant_thrusters.set_checked_command(command)
         self.filter_thrusters.set_checked_command(command)
@@ -228,11 +239,22 @@ class KambaraEnv(gym.Env):
         applied = np.clip(command, -1.0, 1.0) if n_clip else command
         reward = float(self.task.reward(self.state, applied))
         terminated = self._terminated() or self.task.done_success
+        if terminated and self._episode_over is False:
+            self._episode_over = True
         if self._renderer is not None:
             self._renderer.record()
             if self.render_mode == "human":
                 self.render()
         return self._observation(), reward, terminated, False, self._info()
+
+    def _after_episode(self) -> None:
+        """A step before the first reset is an error; one after termination warns once."""
+        if self._episode_over is None:
+            raise gym.error.ResetNeeded("KambaraEnv.step() before reset(): call reset() first")
+        if self._episode_over is True:
+            gym.logger.warn("KambaraEnv.step() after the episode terminated: call reset() "
+                            "first (the vehicle keeps moving, the task no longer scores it)")
+            self._episode_over = "warned"
 
     def _integrate(self) -> None:
         """RK4 over the control period with the thrust held (the lag is advanced once per
@@ -352,18 +374,13 @@ class KambaraEnv(gym.Env):
             self._renderer = None
 
 
-def _state_option(value, name: str) -> np.ndarray:
-    arr = np.asarray(value, dtype=np.float64)
-    if arr.shape != (N_STATE,) or not np.all(np.isfinite(arr)):
-        raise ValueError(f"reset option '{name}' = {value!r}; expected {N_STATE} finite numbers "
-                         f"({', '.join(STATE_NAMES)})")
-    return arr.copy()
+def _target_option(value) -> np.ndarray:
+    """The reset option ``target`` as float64 (its shape is the task's to check)."""
+    arr = env_config.real_array(value)
+    if arr is None or not np.all(np.isfinite(arr)) or np.any(np.abs(arr) > _MAX_TARGET):
+        raise ValueError(f"reset option 'target' = {value!r}; expected finite numbers with "
+                         f"|entry| <= {_MAX_TARGET:g} (the task's target)")
+    return arr
 
 
-def _std_option(value) -> np.ndarray:
-    arr = np.asarray(value, dtype=np.float64)
-    if arr.shape != (N_STATE,) or not np.all(np.isfinite(arr)) or np.any(arr <= 0):
-        raise ValueError(f"reset option 'initial_std' = {value!r}; expected {N_STATE} positive "
-                         "standard deviations")
-    return arr.copy()
-
+_MAX_TARGET = env_config.STATE_LIMITS["position"]

@@ -205,9 +205,10 @@ class Waypoint(Task):
             self.waypoints = np.hstack([xy, z])
         else:
             arr = np.asarray(target, dtype=np.float64)
-            if arr.ndim != 2 or arr.shape[1] != 3 or not np.all(np.isfinite(arr)):
+            if (arr.ndim != 2 or arr.shape[0] < 1 or arr.shape[1] != 3
+                    or not np.all(np.isfinite(arr))):
                 raise ValueError(f"Waypoint: target has shape {arr.shape}; expected (n, 3) "
-                                 "finite waypoints [x_m, y_m, z_m]")
+                                 "finite waypoints [x_m, y_m, z_m] with n >= 1")
             self.waypoints = arr.copy()
         self.index = 0
         self.done_success = False

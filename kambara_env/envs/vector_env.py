@@ -51,6 +51,7 @@ import numpy as np
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
+from kambara_env._config import is_integer
 from kambara_env.envs import vector_kernels as VK
 from kambara_env.envs.env import KambaraEnv
 from kambara_env.fusion.compiled import (
@@ -86,12 +87,14 @@ class KambaraVectorEnv(VectorEnv):
     def __init__(self, num_envs: int = 1, max_episode_steps: int | None = None,
                  render_mode: str | None = None, compiled: bool | None = None,
                  **kwargs: Any):
-        if not (isinstance(num_envs, int) and num_envs >= 1):
+        if not (is_integer(num_envs) and num_envs >= 1):
             raise ValueError(f"num_envs = {num_envs!r}; expected an integer >= 1")
-        if max_episode_steps is not None and not (isinstance(max_episode_steps, int)
+        if max_episode_steps is not None and not (is_integer(max_episode_steps)
                                                   and max_episode_steps >= 1):
             raise ValueError(f"max_episode_steps = {max_episode_steps!r}; expected an "
                              "integer >= 1 or None")
+        num_envs = int(num_envs)
+        max_episode_steps = None if max_episode_steps is None else int(max_episode_steps)
         self.num_envs = num_envs
         self.max_episode_steps = max_episode_steps
         self.render_mode = render_mode

@@ -116,11 +116,11 @@ def build_estimator(spec, suite, params, config: dict, noise_scale: float | None
 def estimator_settings(config: dict, noise_scale: float | None = None) -> EstimatorSettings:
     """:class:`EstimatorSettings` of the built-in Kalman filters from ``estimator_config``
     (the mismatch ``noise_scale``, if given, wins over a ``noise_scale`` key)."""
-    cfg = dict(config)
-    if "initial_std" in cfg:
-        cfg["initial_std"] = tuple(cfg["initial_std"])
+    cfg = {k: v if v is None or k == "initial_std" else float(v) for k, v in config.items()}
+    if "initial_std" in cfg:  # numbers of any real type (numpy scalars, a 1-D array)
+        cfg["initial_std"] = tuple(float(v) for v in np.ravel(cfg["initial_std"]))
     if noise_scale is not None:
-        cfg["noise_scale"] = noise_scale
+        cfg["noise_scale"] = float(noise_scale)
     return EstimatorSettings(**cfg)
 
 

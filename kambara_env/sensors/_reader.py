@@ -8,6 +8,8 @@ from typing import Any
 
 import numpy as np
 
+from kambara_env._config import is_integer, is_real
+
 DEG = math.pi / 180.0
 UNIT_FACTORS = {"": 1.0, "_deg": DEG, "_deg_s": DEG}
 
@@ -33,8 +35,7 @@ class Reader:
         return self.cfg.get(key, default)
 
     def _num(self, key: str, value: Any) -> float:
-        if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(
-                value):
+        if not is_real(value) or not math.isfinite(value):
             raise self.error(key, value, "a finite real number")
         return float(value)
 
@@ -50,7 +51,9 @@ class Reader:
         if positive and v <= 0:
             raise self.error(key, value, "a positive number")
         if (lo is not None and v < lo) or (hi is not None and v > hi):
-            raise self.error(key, value, f"a number in [{lo}, {hi}]")
+            span = (f"in [{lo}, {hi}]" if lo is not None and hi is not None
+                    else f">= {lo}" if lo is not None else f"<= {hi}")
+            raise self.error(key, value, f"a number {span}")
         return v
 
     def probability(self, key: str, default: float = 0.0) -> float:
@@ -62,7 +65,7 @@ class Reader:
 
     def integer(self, key: str, default: int, lo: int, hi: int) -> int:
         value = self.raw(key, default)
-        if isinstance(value, bool) or not isinstance(value, int) or not lo <= value <= hi:
+        if not is_integer(value) or not lo <= value <= hi:
             raise self.error(key, value, f"an integer in [{lo}, {hi}]")
         return int(value)
 

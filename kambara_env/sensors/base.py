@@ -8,8 +8,8 @@ angles, ``_deg_s`` for angular rates, nothing for SI; MotionPak prefixes ``gyro_
 ==========================  =============================================================
 ``type``                    sensor type (``depth``, ``accelerometer``, ``tcm2``, ...)
 ``enabled``                 false drops the sensor from the suite
-``rate_hz``                 sampling rate on the simulation clock (> 0)
-``latency_s``               delay from measurement to delivery (>= 0)
+``rate_hz``                 sampling rate on the simulation clock (0 < rate <= 1000 Hz)
+``latency_s``               delay from measurement to delivery (0 <= latency <= 10 s)
 ``noise_std{u}``            white noise standard deviation
 ``bias{u}``                 constant bias
 ``bias_walk{u}``            drift: random-walk density [unit/sqrt(s)]
@@ -38,6 +38,12 @@ from kambara_env.sensors import _kernels as K
 from kambara_env.sensors._reader import UNIT_FACTORS, Reader
 from kambara_env.vehicle.dynamics import STATE_NAMES, check_state, check_thrust, derivative_kernel
 
+MAX_RATE_HZ = 1000.0
+"""Upper bound of ``rate_hz`` (the thesis' fastest sensor samples at 200 Hz); the suite
+samples every tick of every control step, so the bound also bounds the work per step."""
+MAX_LATENCY_S = 10.0
+"""Upper bound of ``latency_s``: the latency queue holds ``rate_hz * latency_s`` samples."""
+
 
 class Sensor:
     """One instrument. Subclasses set the class attributes and ``_specific``."""
@@ -60,12 +66,13 @@ class Sensor:
         D = self.DEFAULTS
         r.raw("type", None)
         self.enabled = r.flag("enabled", True)
-        self.rate_hz = r.number("rate_hz", D["rate_hz"], positive=True)
+        self.rate_hz = r.number("rate_hz", D["rate_hz"], positive=True, hi=MAX_RATE_HZ)
         if self.RATE_RANGE and not self.RATE_RANGE[0] <= self.rate_hz <= self.RATE_RANGE[1]:
             raise r.error("rate_hz", cfg.get("rate_hz"),
                           f"a rate in [{self.RATE_RANGE[0]}, {self.RATE_RANGE[1]}] Hz "
                           f"({self.TYPE} datasheet)")
-        self.latency_s = r.number("latency_s", D.get("latency_s", 0.0), lo=0.0)
+        self.latency_s = r.number("latency_s", D.get("latency_s", 0.0), lo=0.0,
+                                  hi=MAX_LATENCY_S)
         tau = r.number("bias_tau_s", D.get("bias_tau_s"), positive=True, allow_none=True)
         self.dim = m = len(self.OUTPUT_NAMES)
         comp = np.zeros((K.N_COMP, K.MAX_DIM))

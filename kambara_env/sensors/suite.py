@@ -36,13 +36,14 @@ import numpy as np
 
 from kambara_env import _config
 from kambara_env import _packing as packing
-from kambara_env._config import load_yaml_mapping
+from kambara_env._config import is_real, load_yaml_mapping
 from kambara_env.sensors import _kernels as K
 from kambara_env.sensors.base import Sensor
 from kambara_env.sensors.instruments import SENSOR_TYPES
 from kambara_env.vehicle.params import VehicleParams
 
 _SUITE_KEYS = ("include", "noise_scale", "sensors")
+MAX_NOISE_SCALE = 100.0
 
 
 @dataclass(frozen=True)
@@ -78,10 +79,9 @@ def _load(cfg: Any, source: str, depth: int = 0) -> tuple[float, dict]:
         sensors = {k: (dict(v), src) for k, (v, src) in sensors.items()}
     if "noise_scale" in cfg:
         noise_scale = cfg["noise_scale"]
-        if isinstance(noise_scale, bool) or not isinstance(noise_scale, (int, float)) or not (
-                math.isfinite(noise_scale) and noise_scale >= 0):
+        if not (is_real(noise_scale) and 0 <= noise_scale <= MAX_NOISE_SCALE):
             raise ValueError(f"{source}: key 'noise_scale' = {noise_scale!r}; expected a "
-                             "number >= 0")
+                             f"number in [0, {MAX_NOISE_SCALE:g}]")
     own = cfg.get("sensors", {})
     if not isinstance(own, dict):
         raise ValueError(f"{source}: key 'sensors' = {own!r}; expected a mapping of "

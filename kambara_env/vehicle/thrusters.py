@@ -19,6 +19,7 @@ import math
 import numba
 import numpy as np
 
+from kambara_env._config import is_integer, is_real
 from kambara_env.vehicle.dynamics import N_THRUST, THRUSTER_NAMES
 from kambara_env.vehicle.params import VehicleParams
 
@@ -102,15 +103,18 @@ class Thrusters:
         whatever the command), ``"scaled"`` (thrust times ``value``, e.g. 0.5 for a
         fouled propeller) or ``"ok"`` (clears the failure).
         """
-        if not (isinstance(thruster, (int, np.integer)) and 0 <= thruster < N_THRUST):
+        if not (is_integer(thruster) and 0 <= thruster < N_THRUST):
             raise ValueError(f"thruster = {thruster!r}; expected an index 0..4 "
                              f"({', '.join(THRUSTER_NAMES)})")
-        if mode not in FAILURE_MODES:
+        if not isinstance(mode, str) or mode not in FAILURE_MODES:
             raise ValueError(f"failure mode = {mode!r}; expected one of {FAILURE_MODES}")
         needs_value = mode in ("stuck", "scaled")
-        if needs_value and (value is None or not math.isfinite(value)):
+        if needs_value and not (is_real(value) and math.isfinite(value)):
             raise ValueError(f"failure mode {mode!r} on {THRUSTER_NAMES[thruster]} needs a "
-                             f"finite value, got {value!r}")
+                             f"finite value (a number), got value = {value!r}")
+        if not needs_value and value is not None:
+            raise ValueError(f"failure mode {mode!r} on {THRUSTER_NAMES[thruster]}: value = "
+                             f"{value!r}; this mode takes no value")
         if mode == "scaled" and value < 0:
             raise ValueError(f"scaled failure on {THRUSTER_NAMES[thruster]}: value = {value!r}; "
                              "expected a factor >= 0")
@@ -167,7 +171,12 @@ class Thrusters:
 
 def check_command(command, name: str) -> np.ndarray:
     """Validate a 5-vector: shape (5,) and finite; ``ValueError`` names the entries."""
-    arr = np.asarray(command, dtype=np.float64)
+    arr = np.asarray(command)
+    if arr.dtype != np.float64:
+        if arr.dtype.kind not in "biuf":  # complex, strings, objects
+            raise ValueError(f"{name} = {command!r}; expected {N_THRUST} real numbers, got "
+                             f"dtype {arr.dtype}")
+        arr = arr.astype(np.float64)
     if arr.shape != (N_THRUST,):
         raise ValueError(f"{name} has shape {arr.shape}, expected ({N_THRUST},) "
                          f"(one entry per thruster {', '.join(THRUSTER_NAMES)})")

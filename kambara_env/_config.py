@@ -94,7 +94,7 @@ def load_yaml_mapping(path: str | Path) -> dict[str, Any]:
 
 def require_positive(value: Any, key: str, where: str) -> None:
     """Raise ``ValueError`` naming ``where`` and ``key`` unless value is a finite > 0."""
-    if isinstance(value, bool) or not isinstance(value, (int, float)):
+    if not is_real(value):
         raise ValueError(f"{where}: key '{key}' = {value!r} is not a number; expected a "
                          "positive real number")
     if not math.isfinite(value) or value <= 0:

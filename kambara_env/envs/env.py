@@ -126,8 +126,8 @@ class KambaraEnv(gym.Env):
                              f"{s['observation']!r} needs at least one (only 'truth' works "
                              "without sensors)")
         mm = s["estimator_mismatch"]
-        believed = dataclasses.replace(self.params, mass_scale=mm.get("mass_scale", 1.0),
-                                       inertia_scale=mm.get("inertia_scale", 1.0))
+        believed = dataclasses.replace(self.params, mass_scale=float(mm.get("mass_scale", 1.0)),
+                                       inertia_scale=float(mm.get("inertia_scale", 1.0)))
         self.estimator = build_estimator(s["estimator"], self.suite, believed,
                                          s["estimator_config"], mm.get("noise_scale"))
         self._suite_noise_scale = self.suite.noise_scale

@@ -15,7 +15,7 @@ from typing import Any
 
 import numpy as np
 
-from kambara_env._config import is_integer, is_real, load_yaml_mapping, resolve_config
+from kambara_env._config import is_real, load_yaml_mapping, resolve_config
 from kambara_env.envs.tasks import TASKS
 from kambara_env.fusion import hosted
 from kambara_env.fusion.estimation import ESTIMATORS, EstimatorSettings
@@ -107,7 +107,9 @@ def _choice(settings, key, options, source):
 def _number(value, key, source, lo=None, hi=None, integer=False, lo_open=True):
     """``value`` a finite real (an integer if ``integer``) in (lo, hi] ([lo, hi] with
     ``lo_open`` False); ``ValueError`` naming the key, the value and the range."""
-    ok = (is_integer(value) if integer else is_real(value)) and math.isfinite(value)
+    ok = is_real(value) and math.isfinite(value)
+    if ok and integer:
+        ok = float(value).is_integer()  # 2 and 2.0 (a YAML float) are both fine
     if ok and lo is not None:
         ok = value > lo if lo_open else value >= lo
     if ok and hi is not None:
@@ -116,6 +118,8 @@ def _number(value, key, source, lo=None, hi=None, integer=False, lo_open=True):
         kind = "integer" if integer else "number"
         if lo == 0 and lo_open:
             text = f"a positive {kind}" + (f" <= {hi:g}" if hi is not None else "")
+        elif hi is None:
+            text = f"a {kind} {'>' if lo_open else '>='} {lo:g}"
         else:
             text = f"a {kind} in {'(' if lo_open else '['}{lo:g}, {hi:g}]"
         raise ValueError(f"{source}: '{key}' = {value!r}; expected {text}")

@@ -312,7 +312,6 @@ def load_vehicle(spec) -> VehicleParams:
 def load_suite(spec, params: VehicleParams):
     """A sensor config name (``"thesis"``), a YAML path or a mapping."""
     from kambara_env.sensors import SensorSuite
-    from kambara_env.sensors.suite import resolve_config
 
     if isinstance(spec, dict):
         return SensorSuite(spec, source="sensors kwargs", params=params)

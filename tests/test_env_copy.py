@@ -76,9 +76,12 @@ def test_copied_env_shares_its_buffers(how):
         assert np.shares_memory(suite._counters, suite._I)
         assert np.shares_memory(suite._drift, suite._F)
         assert not np.shares_memory(suite._I, other._I)
-    fusion = twin.estimator._fusion[1]
-    assert np.shares_memory(fusion._views["consts"], fusion._F)
-    assert not np.shares_memory(fusion._F, env.estimator._fusion[1]._F)
+    fusion, original = twin.estimator._fusion[1], env.estimator._fusion[1]
+    assert not np.shares_memory(fusion.state, original.state)
+    twin.step(np.zeros(5, np.float32))  # the copy's filter is bound to its own state row
+    f = twin.estimator.filter
+    assert np.shares_memory(f.x, fusion.state) and np.shares_memory(f.P, fusion.state)
+    assert not np.shares_memory(f.x, original.state)
 
 
 @pytest.mark.parametrize("how", sorted(COPIES))

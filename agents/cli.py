@@ -1,4 +1,5 @@
-"""The ``kambara`` command: train, evaluate, sweep, compare (``--help`` on each)."""
+"""The ``kambara`` command: train, evaluate, sweep, compare, record, replay (``--help``
+on each)."""
 
 from __future__ import annotations
 
@@ -30,9 +31,10 @@ def _parser() -> argparse.ArgumentParser:
         "evaluate controllers on paired seeds, sweep sensor/vehicle degradations, and the "
         "main comparison job."))
     sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND",
-                         help="one of train, evaluate, sweep, compare")
+                         help="one of train, evaluate, sweep, compare, record, replay")
     _train_and_evaluate_parsers(sub, envs)
     _sweep_and_compare_parsers(sub, envs, METRICS)
+    _record_and_replay_parsers(sub, envs)
     return p
 
 
@@ -110,6 +112,81 @@ def _sweep_and_compare_parsers(sub, envs: list[str], metrics) -> None:
     c.add_argument("--config", default=None, help="PPO config (configs/train/ppo_compare.yaml)")
 
 
+def _record_and_replay_parsers(sub, envs: list[str]) -> None:
+    r = sub.add_parser("record", help="record episodes to Parquet (input of replay)",
+                       description="Runs episodes and writes every sensor sample, the filter's "
+                       "thrust, the true state and the online estimate to Parquet "
+                       "(README: Record and replay).")
+    r.add_argument("--benchmark", default=None,
+                   help="record a shipped benchmark (configs/benchmark/NAME.yaml, e.g. "
+                   "estimators_v1) or a YAML path; the options below are then ignored")
+    r.add_argument("--env", default="Kambara-DepthHeading-v0", help=f"one of {envs}")
+    r.add_argument("--sensors", default="thesis", help="sensor config name or YAML path")
+    r.add_argument("--controller", default="pid", help="pid lqr lqg random zero, or ALGO:RUN_DIR")
+    r.add_argument("--observation", default="truth", choices=OBSERVATIONS,
+                   help="what the controller observes (default: %(default)s)")
+    r.add_argument("--estimator", default="kf", help="the online estimator (default: kf); "
+                   + ESTIMATOR_HELP)
+    r.add_argument("--seeds", type=int, default=2, help="episodes (default: %(default)s)")
+    r.add_argument("--seed-base", type=int, default=0, help="first episode seed")
+    r.add_argument("--max-steps", type=int, default=None,
+                   help="episode length limit in control steps (default: the env's)")
+    r.add_argument("--env-kwargs", default=None,
+                   help="more env kwargs (faults: thruster_failures, sensors mapping, ...) "
+                   "as a YAML file or an inline YAML/JSON mapping")
+    r.add_argument("--out", default="results/record", help=_OUT_HELP)
+
+    p = sub.add_parser("replay", help="score estimators offline on a recording",
+                       description="Runs each estimator over a 'kambara record' folder through "
+                       "the env's own fusion loop and scores it as evaluate does.")
+    p.add_argument("log", metavar="LOG", help="a recording folder (or a benchmark's, "
+                   "with one sub-folder per scenario)")
+    p.add_argument("--estimator", nargs="+", default=["kf"], help=ESTIMATOR_HELP)
+
+
+def _record(parser, args, check_env_id) -> None:
+    from agents.record import load_benchmark, record
+
+    if args.benchmark is not None:
+        bench = load_benchmark(args.benchmark)
+        scenarios, out = bench["scenarios"], args.out
+        if out == parser.get_default("out"):
+            out = f"results/benchmark/{bench['name']}"
+    else:
+        _positive(parser, "--seeds", args.seeds)
+        _positive(parser, "--max-steps", args.max_steps)
+        check_env_id(args.env, "--env")
+        kwargs = {"sensors": args.sensors, **_env_kwargs(args.env_kwargs)}
+        seeds = list(range(args.seed_base, args.seed_base + args.seeds))
+        scenarios = [dict(name="run", env=args.env, seeds=seeds, controller=args.controller,
+                          observation=args.observation, estimator=args.estimator,
+                          max_steps=args.max_steps, env_kwargs=kwargs)]
+        out = args.out
+    folder, digest = record(out, scenarios)
+    print(f"wrote {folder}; sha256 of its SHA256SUMS: {digest}")
+
+
+def _env_kwargs(text: str | None) -> dict:
+    import yaml
+
+    if text is None:
+        return {}
+    data = yaml.safe_load(Path(text).read_text()) if Path(text).is_file() else yaml.safe_load(text)
+    if not isinstance(data, dict):
+        raise ValueError(f"--env-kwargs {text!r}: expected a mapping of env kwargs")
+    return data
+
+
+def _replay(args) -> None:
+    from agents.replay import replay, summary_table
+
+    rows = replay(args.log, args.estimator)
+    print(summary_table(rows))
+    devs = [r["max_dev_online"] for r in rows if r["max_dev_online"] == r["max_dev_online"]]
+    if devs:
+        print(f"max |replayed - online estimate| of the recorded estimator: {max(devs):.3g}")
+
+
 def _positive(parser, name: str, value: int) -> None:
     if value is not None and value <= 0:
         parser.error(f"{name} = {value}; expected a positive integer")
@@ -145,6 +222,10 @@ def main(argv: list[str] | None = None) -> int:
                   args.levels, args.out, args.workers, args.backend, args.address,
                   args.metric, controller_config=load_controller_config(
                       args.controller_config))
+        elif args.command == "record":
+            _record(sub, args, check_env_id)
+        elif args.command == "replay":
+            _replay(args)
         elif args.command == "compare":
             from agents.compare import DEFAULT_CONFIG, compare
 

@@ -218,6 +218,8 @@ class KambaraEnv(gym.Env):
             x0 = self.state + std * rng.standard_normal(N_STATE)
             x0[PSI] = wrap_angle(x0[PSI])
         self.estimator.reset(x0, np.diag(std**2))
+        # what the estimator started from, for `kambara record` (agents/record.py)
+        self.initial_estimate, self.initial_std = x0.copy(), std.copy()
         self.t = 0.0
         self.n_steps = 0
         self.counters = dict(clipped_actions=0, dropouts=0, spikes=0, gated_updates=0,

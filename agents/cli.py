@@ -142,6 +142,9 @@ def _record_and_replay_parsers(sub, envs: list[str]) -> None:
     p.add_argument("log", metavar="LOG", help="a recording folder (or a benchmark's, "
                    "with one sub-folder per scenario)")
     p.add_argument("--estimator", nargs="+", default=["kf"], help=ESTIMATOR_HELP)
+    p.add_argument("--out", default=None, help="also write replay.csv (per episode) and "
+                   "summary.md to this folder (built as <out>.partial-<pid>, renamed when "
+                   "complete, never overwritten)")
 
 
 def _record(parser, args, check_env_id) -> None:
@@ -178,10 +181,12 @@ def _env_kwargs(text: str | None) -> dict:
 
 
 def _replay(args) -> None:
-    from agents.replay import replay, summary_table
+    from agents.replay import replay, summary_table, write_results
 
     rows = replay(args.log, args.estimator)
     print(summary_table(rows))
+    if args.out is not None:
+        print(f"wrote {write_results(args.out, rows, args.log)}")
     devs = [r["max_dev_online"] for r in rows if r["max_dev_online"] == r["max_dev_online"]]
     if devs:
         print(f"max |replayed - online estimate| of the recorded estimator: {max(devs):.3g}")

@@ -220,3 +220,23 @@ def summary_table(rows: list[dict]) -> str:
                      f"{m['est_depth_rmse_m']:.4f} | {m['est_heading_rmse_deg']:.3f} | "
                      f"{m['nees']:.3f} | {m['nis']:.3f} |")
     return "\n".join(lines)
+
+
+def write_results(out: str | Path, rows: list[dict], log: str | Path) -> Path:
+    """``replay.csv`` (one row per scenario, estimator and episode) and ``summary.md``
+    in ``out``, built in a partial folder and renamed when complete (never over an
+    existing run)."""
+    import csv
+    import io
+
+    from kambara_env._io import atomic_write_text, partial_dir, publish_dir
+
+    partial = partial_dir(out)
+    buf = io.StringIO()
+    writer = csv.DictWriter(buf, fieldnames=list(rows[0]), lineterminator="\n")
+    writer.writeheader()
+    writer.writerows(rows)
+    atomic_write_text(partial / "replay.csv", buf.getvalue())
+    atomic_write_text(partial / "summary.md", f"# kambara replay {log}\n\n"
+                      f"{summary_table(rows)}\n")
+    return publish_dir(partial, out)

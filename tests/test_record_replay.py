@@ -174,9 +174,13 @@ def test_cli_record_with_faults_never_overwrites_and_replays(tmp_path, capsys):
     meta = load_log(out).meta
     assert meta["faults"]["thruster_failures"] == [{"thruster": 1, "mode": "dead"}]
     capsys.readouterr()
-    assert main(["replay", str(out), "--estimator", "kf", "complementary"]) == 0
+    assert main(["replay", str(out), "--estimator", "kf", "complementary",
+                 "--out", str(tmp_path / "scores")]) == 0
     text = capsys.readouterr().out
     assert "| rec | kf | 1 |" in text and "| rec | complementary | 1 |" in text
+    lines = (tmp_path / "scores" / "replay.csv").read_text().splitlines()
+    assert lines[0].startswith("scenario,estimator,episode,seed,est_pos_rmse_m")
+    assert [ln.split(",")[1] for ln in lines[1:]] == ["kf", "complementary"]
     with pytest.raises(SystemExit):
         main(["replay", str(out), "--estimator", "nosuch"])
     assert "nosuch" in capsys.readouterr().err
@@ -192,7 +196,7 @@ def test_benchmark_records_the_same_bytes_twice(tmp_path):
         assert (a / rel).read_bytes() == (b / rel).read_bytes(), rel
     assert digest_a == digest_b == hashlib.sha256((a / "SHA256SUMS").read_bytes()).hexdigest()
     # the README's checksum holds for the pyarrow version it names
-    m = re.search(r"sha256 `([0-9a-f]{64})` \(pyarrow ([0-9.]+)", README.read_text())
+    m = re.search(r"sha256 `([0-9a-f]{64})`\s+\(pyarrow ([0-9.]+)", README.read_text())
     assert m, "README: the estimators_v1 checksum line is missing"
     if m.group(2) == pa.__version__:
         assert digest_a == m.group(1)

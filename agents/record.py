@@ -26,7 +26,6 @@ from kambara_env.vehicle.dynamics import STATE_NAMES, THRUSTER_NAMES
 SCHEMA_VERSION = 1
 MAX_DIM = 6
 """Value columns ``z0..z5`` per sample (the widest sensor); unused ones are NaN."""
-BENCHMARK_DIR = Path(__file__).resolve().parent.parent / "configs" / "benchmark"
 FILES = ("episodes", "steps", "samples")
 
 # column name -> (Arrow type name, unit, meaning); the README table is this, in words
@@ -209,15 +208,13 @@ def write_checksums(folder: Path) -> str:
 
 
 def load_benchmark(name: str) -> dict:
-    """The benchmark ``configs/benchmark/<name>.yaml`` (or a YAML path), checked."""
-    from kambara_env._config import load_yaml_mapping
+    """The shipped benchmark ``configs/benchmark/<name>.yaml`` (or a YAML path), checked."""
+    from kambara_env._config import load_yaml_mapping, resolve_config
 
-    path = Path(name)
-    if not path.is_file():
-        path = BENCHMARK_DIR / f"{name}.yaml"
-    if not path.is_file():
-        known = sorted(p.stem for p in BENCHMARK_DIR.glob("*.yaml"))
-        raise ValueError(f"--benchmark {name!r}: no file {path}; known benchmarks: {known}")
+    try:
+        path = resolve_config("benchmark", name)
+    except ValueError as exc:
+        raise ValueError(f"--benchmark {name!r}: {exc}") from None
     data = load_yaml_mapping(path)
     scenarios = data.get("scenarios")
     if not isinstance(scenarios, list) or not scenarios:

@@ -208,3 +208,8 @@ def test_schema_table_in_readme_lists_every_column():
         for col in cols:
             if not re.match(r"(x0_|std0_|est_|thrust_|z\d)", col) and col not in STATE_NAMES:
                 assert f"| `{col}` |" in text, (table, col)
+
+
+def test_unknown_benchmark_lists_the_shipped_ones():
+    with pytest.raises(ValueError, match=r"--benchmark 'nope'.*\['estimators_v1'\]"):
+        load_benchmark("nope")

@@ -20,6 +20,7 @@ from kambara_env.envs.tasks import TASKS
 from kambara_env.fusion import hosted
 from kambara_env.fusion.estimation import ESTIMATORS, EstimatorSettings
 from kambara_env.vehicle.dynamics import STATE_NAMES
+from kambara_env.vehicle.hydro_params import CurrentParams
 from kambara_env.vehicle.params import VehicleParams
 
 OBSERVATIONS = ("truth", "sensors", "filtered", "filtered_uncertainty")
@@ -38,9 +39,14 @@ DEFAULTS: dict[str, Any] = {
     "thruster_failures": [],
     "max_depth": 3.0,
     "attitude_limit_deg": 60.0,
+    "plant": "thesis",
+    "hydro": "default",
+    "current": {},
 }
+PLANTS = ("thesis", "hydrodynamic")
+PLANT_RANDOMIZE_KEYS = ("current_speed", "current_direction_deg", "hydro")
 RANDOMIZE_KEYS = ("noise_scale", "mass_scale", "inertia_scale", "initial_position_m",
-                  "initial_heading_deg")
+                  "initial_heading_deg", *PLANT_RANDOMIZE_KEYS)
 MISMATCH_KEYS = ("mass_scale", "inertia_scale", "noise_scale")
 DEFAULT_INITIAL_STD = EstimatorSettings.initial_std
 """The env's initial estimate error std when ``estimator_config`` has no ``initial_std``."""
@@ -145,6 +151,8 @@ def _blocks(s, source) -> None:
         if bad:
             raise ValueError(f"{source}: '{key}' has unknown key(s) {bad}; valid: {list(allowed)}")
     for name, value in s["randomize"].items():
+        if name in PLANT_RANDOMIZE_KEYS:  # checked by _validate_plant
+            continue
         if name in ("noise_scale", "mass_scale", "inertia_scale"):
             lo, hi = (0.0, MAX_NOISE_SCALE) if name == "noise_scale" else SCALE_RANGE
             ok = (isinstance(value, (list, tuple)) and len(value) == 2
@@ -254,6 +262,7 @@ def validate(s: dict[str, Any], source: str) -> None:
     _number(s["max_depth"], "max_depth", source, 0.0)
     _number(s["attitude_limit_deg"], "attitude_limit_deg", source, 0.0, MAX_ATTITUDE_LIMIT_DEG)
     _blocks(s, source)
+    _validate_plant(s, source)
     _estimator_config(s, source)
     failures = s["thruster_failures"]
     if not isinstance(failures, (list, tuple)):
@@ -287,6 +296,39 @@ def _check_estimator(spec, source: str) -> None:
         hosted.check_spec(spec)
     except (ValueError, hosted.EstimatorError) as exc:
         raise ValueError(f"{source}: 'estimator': {exc}") from None
+
+
+def _validate_plant(s: dict[str, Any], source: str) -> None:
+    """``plant``, ``current`` and the plant's ``randomize`` keys (current_speed and
+    current_direction_deg ranges [low, high], hydro: bool)."""
+    _choice(s, "plant", PLANTS, source)
+    CurrentParams.from_dict(s["current"], source=f"{source}: 'current'")
+    used = sorted(set(s["randomize"]) & set(PLANT_RANDOMIZE_KEYS))
+    if used and s["plant"] != "hydrodynamic":
+        raise ValueError(f"{source}: randomize {used} apply to plant='hydrodynamic' only "
+                         f"(plant = {s['plant']!r})")
+    for name in used:
+        value = s["randomize"][name]
+        if name == "hydro":
+            ok = isinstance(value, bool)
+        else:
+            ok = (isinstance(value, (list, tuple)) and len(value) == 2
+                  and all(isinstance(v, (int, float)) and math.isfinite(v) for v in value)
+                  and value[0] <= value[1])
+        if not ok:
+            expected = ("true or false" if name == "hydro"
+                        else "a range [low, high] of finite numbers")
+            raise ValueError(f"{source}: randomize '{name}' = {value!r}; expected {expected}")
+
+
+def load_plant(s: dict[str, Any]):
+    """The :class:`HydroPlant` for ``plant="hydrodynamic"``, None for the thesis plant."""
+    if s["plant"] == "thesis":
+        return None
+    from kambara_env.vehicle.hydro_plant import HydroPlant, load_hydro
+
+    rnd = {k: v for k, v in s["randomize"].items() if k in PLANT_RANDOMIZE_KEYS}
+    return HydroPlant(load_hydro(s["hydro"]), CurrentParams.from_dict(s["current"]), rnd)
 
 
 def estimator_settings(s: dict[str, Any]) -> EstimatorSettings:

@@ -91,7 +91,10 @@ class KambaraEnv(gym.Env):
     unchanged to any other estimator),
     ``thruster_failures`` (list of {thruster, mode, value}), ``max_depth``,
     ``attitude_limit_deg``, ``config`` (a YAML under ``configs/env/`` with these keys),
-    ``render_mode``.
+    ``render_mode``; ``plant`` (``thesis``, the default, or ``hydrodynamic``: the Fossen-form
+    truth of :mod:`kambara_env.vehicle.hydro`, which the filter does not know), ``hydro``
+    (its coefficients: a YAML path or mapping, default ``configs/vehicle/kambara_hydro.yaml``)
+    and ``current`` (:class:`kambara_env.vehicle.hydro_params.CurrentParams` fields).
 
     ## Bounds
     Checked at make/reset (``ValueError`` naming the field; numpy scalars are numbers):
@@ -114,12 +117,14 @@ class KambaraEnv(gym.Env):
     def __init__(self, task=None, observation=None, estimator=None, sensors=None, vehicle=None,
                  control_period=None, substeps=None, randomize=None, estimator_mismatch=None,
                  estimator_config=None, thruster_failures=None, max_depth=None,
-                 attitude_limit_deg=None, config=None, render_mode=None):
+                 attitude_limit_deg=None, config=None, render_mode=None, plant=None,
+                 hydro=None, current=None):
         given = dict(task=task, observation=observation, estimator=estimator, sensors=sensors,
                      vehicle=vehicle, control_period=control_period, substeps=substeps,
                      randomize=randomize, estimator_mismatch=estimator_mismatch,
                      estimator_config=estimator_config, thruster_failures=thruster_failures,
-                     max_depth=max_depth, attitude_limit_deg=attitude_limit_deg)
+                     max_depth=max_depth, attitude_limit_deg=attitude_limit_deg, plant=plant,
+                     hydro=hydro, current=current)
         s = self.settings = env_config.resolve_settings(given, config)
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"render_mode = {render_mode!r}; expected one of "
@@ -129,6 +134,7 @@ class KambaraEnv(gym.Env):
         self.task = make_task(s["task"], **{k: rnd[k] for k in ("initial_position_m",
                                                                 "initial_heading_deg") if k in rnd})
         self.params = env_config.load_vehicle(s["vehicle"])
+        self.hydro_plant = env_config.load_plant(s)  # None for the thesis plant
         self.dt = float(s["control_period"])
         self.substeps = int(s["substeps"])
         self.h = self.dt / self.substeps
@@ -197,6 +203,9 @@ class KambaraEnv(gym.Env):
         self.plant_params = dataclasses.replace(self.params, mass_scale=scales["mass_scale"],
                                                 inertia_scale=scales["inertia_scale"])
         self._c = self.plant_params.kernel_constants()
+        if self.hydro_plant is not None:  # its own stream: the sensors' draws stay paired
+            self._plant_rng = rng.spawn(1)[0]
+            self.hydro_plant.reset(self.plant_params, self._plant_rng)
         self.task.reset(rng, _target_option(options["target"]) if "target" in options else None)
         if "initial_state" in options:
             self.state = env_config.check_state(options["initial_state"],
@@ -276,7 +285,13 @@ class KambaraEnv(gym.Env):
         s = self.state
         thrust = self.plant_thrusters.advance(self.dt)
         self._filter_thrust[0] = self.filter_thrusters.advance(self.dt)
-        integrate_nodes_kernel(s, thrust, self._c, self.h, self._nodes, self._derivs, self._work)
+        if self.hydro_plant is None:
+            integrate_nodes_kernel(s, thrust, self._c, self.h, self._nodes, self._derivs,
+                                   self._work)
+        else:
+            self.hydro_plant.integrate_nodes(s, thrust, self.h, self._nodes, self._derivs,
+                                             self._work)
+            self.hydro_plant.advance_current(self.dt, self._plant_rng)
         if not math.isfinite(s.sum()) and not np.all(np.isfinite(s)):
             raise ValueError(f"the plant state became non-finite at t = {self.t:.3f} s: "
                              f"{dict(zip(STATE_NAMES, s.tolist()))}")

@@ -121,6 +121,8 @@ class KambaraVectorEnv(VectorEnv):
         s = env.settings
         if self.render_mode is not None:
             return "render_mode"
+        if s["plant"] != "thesis":  # the compiled step runs the thesis kernel only
+            return f"plant = {s['plant']!r}"
         if s["observation"] not in _OBS_KIND:
             return f"observation = {s['observation']!r}"
         if env.estimator.kind != "kf":

@@ -54,6 +54,7 @@ def test_simulate_command_writes_figures_and_table(tmp_path, capsys):
     for name in ("simulation.png", "glide_turn.png", "simulation.md"):
         assert (tmp_path / name).stat().st_size > 0
     assert "ground-frame RK4" in (tmp_path / "simulation.md").read_text()
+    assert "hydrodynamic plant RK4" in (tmp_path / "simulation.md").read_text()
     assert "wrote" in capsys.readouterr().out
 
 

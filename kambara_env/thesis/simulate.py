@@ -9,6 +9,9 @@ t = 0:0.05:65 s.
   turned into the ground frame {0} with the current angles and integrated (Euler) into
   positions.
 * *Ground-frame model*: :func:`kambara_env.vehicle.dynamics.rk4_step` on the nonlinear model.
+* *Hydrodynamic plant*: :func:`kambara_env.vehicle.hydro.hydro_rk4_step` with
+  ``configs/vehicle/kambara_hydro.yaml`` (added mass, Coriolis, quadratic damping; no
+  current): the env's ``plant="hydrodynamic"`` truth on the same inputs.
 
 The second figure is the thesis' own failure case: during a glide a pure yaw moment
 turns the body; in the sketch the velocity turns with it (wrong), in the ground-frame
@@ -38,6 +41,8 @@ from kambara_env.vehicle.dynamics import (
     rk4_step,
     rotation_matrix,
 )
+from kambara_env.vehicle.hydro import hydro_rk4_step
+from kambara_env.vehicle.hydro_plant import load_hydro
 from kambara_env.vehicle.linear import discretize, linear_model
 from kambara_env.vehicle.params import VehicleParams
 
@@ -74,6 +79,8 @@ class Trajectories:
     """Sketch state with ground-frame velocities and integrated positions, (n, 12)."""
     ground: np.ndarray
     """Ground-frame nonlinear model, (n, 12)."""
+    hydro: np.ndarray
+    """Hydrodynamic plant, (n, 12)."""
 
 
 def body_frame_sketch(params: VehicleParams, thrust: np.ndarray, script_compat: bool = True):
@@ -99,11 +106,23 @@ def ground_frame_run(params: VehicleParams, thrust: np.ndarray, substeps: int = 
     return states
 
 
-def simulate(params: VehicleParams, thrust: np.ndarray, script_compat: bool = True):
+def hydrodynamic_run(params: VehicleParams, thrust: np.ndarray, hydro=None,
+                     substeps: int = 4) -> np.ndarray:
+    """RK4 on the hydrodynamic plant (``hydro``: as the env's ``hydro`` kwarg), no current."""
+    hp = load_hydro(hydro)
+    states = np.zeros((thrust.shape[0], 12))
+    for k in range(thrust.shape[0] - 1):
+        states[k + 1] = hydro_rk4_step(states[k], thrust[k], params, hp, TS, substeps)
+    return states
+
+
+def simulate(params: VehicleParams, thrust: np.ndarray, script_compat: bool = True,
+             hydro=None):
     body, sketch = body_frame_sketch(params, thrust, script_compat)
     ground = ground_frame_run(params, thrust)
     t = np.arange(thrust.shape[0]) * TS
-    return Trajectories(t=t, thrust=thrust, body=body, sketch=sketch, ground=ground)
+    return Trajectories(t=t, thrust=thrust, body=body, sketch=sketch, ground=ground,
+                        hydro=hydrodynamic_run(params, thrust, hydro))
 
 
 def course_deg(states: np.ndarray) -> np.ndarray:
@@ -116,7 +135,8 @@ def final_positions_table(run: Trajectories) -> str:
         "| model | x [m] | y [m] | z [m] | yaw [deg] |",
         "|---|---:|---:|---:|---:|",
     ]
-    for name, s in (("body-frame sketch (script)", run.sketch), ("ground-frame RK4", run.ground)):
+    for name, s in (("body-frame sketch (script)", run.sketch), ("ground-frame RK4", run.ground),
+                    ("hydrodynamic plant RK4", run.hydro)):
         end = s[-1]
         rows.append(f"| {name} | {end[X]:.3f} | {end[Y]:.3f} | {end[Z]:.3f} | "
                     f"{math.degrees(end[PSI]):.1f} |")
@@ -147,12 +167,14 @@ def glide_turn_summary(turn: Trajectories) -> tuple[str, dict[str, float]]:
 SKETCH_K = "sketch, body frame {K}"
 SKETCH_0 = "sketch, turned into ground frame {0}"
 GROUND = "ground-frame model (RK4)"
+HYDRO = "hydrodynamic plant (RK4)"
 FRAMES_NOTE = (
     "sketch, body frame {K}: the script's linear model, its velocities in the vehicle's "
     "body frame {K}.   sketch, turned into ground frame {0}: those velocities rotated into "
     "the earth-fixed frame {0}\nwith the current angles and integrated into positions (the "
     "script's procedure).   ground-frame model (RK4): the nonlinear model integrated in "
-    "{0}. Angles in degrees; depth z points down.")
+    "{0}.   hydrodynamic plant: Fossen's form with added mass\nand quadratic damping "
+    "(kambara_hydro.yaml). Angles in degrees; depth z points down.")
 
 
 def _pyplot():
@@ -177,6 +199,7 @@ def simulation_figure(run: Trajectories):
     ax3d = fig.add_subplot(4, 3, 1, projection="3d")
     ax3d.plot(run.sketch[:, X], run.sketch[:, Y], run.sketch[:, Z], "r", label=SKETCH_0)
     ax3d.plot(run.ground[:, X], run.ground[:, Y], run.ground[:, Z], "b", label=GROUND)
+    ax3d.plot(run.hydro[:, X], run.hydro[:, Y], run.hydro[:, Z], "m", label=HYDRO)
     ax3d.set_xlabel("x [m]")
     ax3d.set_ylabel("y [m]")
     ax3d.set_zlabel("depth z [m]")
@@ -194,6 +217,7 @@ def simulation_figure(run: Trajectories):
         ax = fig.add_subplot(4, 3, slot)
         ax.plot(run.t, np.degrees(run.body[:, idx]), "g", label="sketch (both frames)")
         ax.plot(run.t, np.degrees(run.ground[:, idx]), "b--", label=GROUND)
+        ax.plot(run.t, np.degrees(run.hydro[:, idx]), "m:", label=HYDRO)
         _time_axis(ax, f"{name} [deg]")
         if slot == 3:
             ax.legend(fontsize=6)
@@ -204,11 +228,13 @@ def simulation_figure(run: Trajectories):
             ax.plot(run.t, run.body[:, idx], "g", label=SKETCH_K)
             ax.plot(run.t, run.sketch[:, idx], "r", label=SKETCH_0)
             ax.plot(run.t, run.ground[:, idx], "b--", label=GROUND)
+            ax.plot(run.t, run.hydro[:, idx], "m:", label=HYDRO)
             _time_axis(ax, f"{name} {kind}")
     key = fig.add_subplot(4, 3, 12)
     key.axis("off")
     key.legend(*ax.get_legend_handles_labels(), loc="center", fontsize=9)
-    fig.suptitle("Thesis input profile: linear body-frame sketch vs ground-frame model (Fig. 20)")
+    fig.suptitle("Thesis input profile: linear body-frame sketch, ground-frame model and "
+                 "hydrodynamic plant (Fig. 20)")
     fig.text(0.01, 0.005, FRAMES_NOTE, fontsize=7, va="bottom")
     fig.tight_layout(rect=(0, 0.04, 1, 0.98))
     return fig

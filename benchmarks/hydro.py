@@ -1,0 +1,89 @@
+"""The hydrodynamic plant against the thesis plant, measured in the same run.
+
+Run: ``OPENBLAS_NUM_THREADS=1 python benchmarks/hydro.py``. Prints the cost of one
+derivative and one RK4 step of each plant, and of one env step (DepthHeading, thesis
+sensors, kf, filtered) with ``plant="thesis"`` and ``plant="hydrodynamic"`` (Gauss-Markov
+current). Goal (issue 12): hydrodynamic env step <= 1.3x the thesis env step.
+"""
+
+import os
+
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
+import sys  # noqa: E402
+from pathlib import Path  # noqa: E402
+
+import numpy as np  # noqa: E402
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from _timing import per_call_seconds  # noqa: E402
+
+from kambara_env.envs.env import KambaraEnv  # noqa: E402
+from kambara_env.vehicle.dynamics import derivative_kernel, rk4_kernel  # noqa: E402
+from kambara_env.vehicle.hydro import (  # noqa: E402
+    hydro_constants,
+    hydro_derivative_kernel,
+    hydro_rk4_kernel,
+)
+from kambara_env.vehicle.hydro_plant import load_hydro  # noqa: E402
+from kambara_env.vehicle.params import VehicleParams  # noqa: E402
+
+CURRENT = {"model": "gauss_markov", "speed": 0.2, "speed_std": 0.05, "direction_deg": 45.0,
+           "direction_std_deg": 10.0, "time_constant": 60.0}
+
+
+def _row(label, t, base):
+    print(f"  {label:<34}: {t * 1e6:8.2f} us  {t / base:5.2f}x")
+
+
+def kernels() -> None:
+    params = VehicleParams.thesis()
+    c = params.kernel_constants()
+    k = hydro_constants(params, load_hydro(None))
+    s = np.array([0, 0.3, 0, -0.1, 1.0, 0.05, 0.2, 0.1, -0.15, 0.0, 0.5, 0.2])
+    u = np.array([3.0, 1.0, 2.0, -1.0, 0.5])
+    vc = np.array([0.1, 0.2, 0.0])
+    out, work = np.empty(12), np.empty((5, 12))
+    buf = s.copy()
+    t_d = per_call_seconds(lambda: derivative_kernel(s, u, c, out), 200_000)
+    t_h = per_call_seconds(lambda: hydro_derivative_kernel(s, u, k, vc, out), 200_000)
+    buf[:] = s
+    t_rk = per_call_seconds(lambda: rk4_kernel(buf, u, c, 0.025, work), 100_000)
+    buf[:] = s
+    t_hrk = per_call_seconds(lambda: hydro_rk4_kernel(buf, u, k, vc, 0.025, work), 100_000)
+    print("derivative (ratio to the thesis derivative)")
+    _row("thesis derivative_kernel", t_d, t_d)
+    _row("hydro_derivative_kernel", t_h, t_d)
+    print("RK4 step (ratio to the thesis RK4 step)")
+    _row("thesis rk4_kernel", t_rk, t_rk)
+    _row("hydro_rk4_kernel", t_hrk, t_rk)
+
+
+def env_step(plant: str, **kwargs) -> float:
+    env = KambaraEnv(task="DepthHeading", observation="filtered", plant=plant, **kwargs)
+    env.reset(seed=0)
+    action = np.full(5, 0.1, np.float32)
+    state = {"n": 0}
+
+    def step():
+        state["n"] += 1
+        if state["n"] % 500 == 0:
+            env.reset(seed=state["n"])
+        env.step(action)
+
+    return per_call_seconds(step, 2_000)
+
+
+def main() -> None:
+    kernels()
+    t_thesis = env_step("thesis")
+    t_hydro = env_step("hydrodynamic", current=CURRENT)
+    print("env step, DepthHeading, thesis sensors, kf (goal: hydrodynamic <= 1.3x)")
+    _row("plant='thesis'", t_thesis, t_thesis)
+    _row("plant='hydrodynamic' (GM current)", t_hydro, t_thesis)
+
+
+if __name__ == "__main__":
+    main()

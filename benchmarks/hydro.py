@@ -61,7 +61,7 @@ def kernels() -> None:
     _row("hydro_rk4_kernel", t_hrk, t_rk)
 
 
-def env_step(plant: str, **kwargs) -> float:
+def env_stepper(plant: str, **kwargs):
     env = KambaraEnv(task="DepthHeading", observation="filtered", plant=plant, **kwargs)
     env.reset(seed=0)
     action = np.full(5, 0.1, np.float32)
@@ -73,13 +73,17 @@ def env_step(plant: str, **kwargs) -> float:
             env.reset(seed=state["n"])
         env.step(action)
 
-    return per_call_seconds(step, 2_000)
+    return step
 
 
 def main() -> None:
     kernels()
-    t_thesis = env_step("thesis")
-    t_hydro = env_step("hydrodynamic", current=CURRENT)
+    # alternate the two plants so that both see the same machine load; best of 7 rounds
+    thesis, hydro = env_stepper("thesis"), env_stepper("hydrodynamic", current=CURRENT)
+    t_thesis = t_hydro = float("inf")
+    for _ in range(7):
+        t_thesis = min(t_thesis, per_call_seconds(thesis, 1_000, repeats=1))
+        t_hydro = min(t_hydro, per_call_seconds(hydro, 1_000, repeats=1))
     print("env step, DepthHeading, thesis sensors, kf (goal: hydrodynamic <= 1.3x)")
     _row("plant='thesis'", t_thesis, t_thesis)
     _row("plant='hydrodynamic' (GM current)", t_hydro, t_thesis)

@@ -128,7 +128,7 @@ def test_coriolis_is_skew_symmetric_and_the_kernel_applies_it():
         c = coriolis_matrix(P, hp, nu)
         np.testing.assert_allclose(c + c.T, 0.0, atol=1e-12)
         out = np.empty(6)
-        hydro.body_rhs_kernel(nu, np.eye(3), np.zeros(5), k, out)
+        hydro.body_rhs_kernel(nu, np.eye(3), np.zeros(5), k, out, np.empty(6))
         # no thrust or damping; at level the restoring moment is r_g x [0, 0, W]
         wt = P.mass * P.g
         restoring = np.concatenate([np.zeros(3), np.cross(hp.r_g, [0, 0, wt])])

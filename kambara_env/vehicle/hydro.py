@@ -107,9 +107,9 @@ def _cross(a0, a1, a2, b0, b1, b2):
 
 
 @numba.njit(cache=True)
-def body_rhs_kernel(nu, rot, u, k, out):
+def body_rhs_kernel(nu, rot, u, k, out, a):
     """``tau - C(nu) nu - D(nu) nu - g(eta)`` into ``out`` (6,), ``nu`` relative velocity,
-    ``rot`` the body-to-ground rotation."""
+    ``rot`` the body-to-ground rotation; ``a`` is (6,) scratch for ``M_A nu``."""
     sc = k.scalars
     m = sc[_MASS]
     v0, v1, v2, w0, w1, w2 = nu[0], nu[1], nu[2], nu[3], nu[4], nu[5]
@@ -154,7 +154,6 @@ def body_rhs_kernel(nu, rot, u, k, out):
     out[5] -= h2 + m * r2
     # C_A(nu) nu (eq. 6.43): [w x a1; v x a1 + w x a2], [a1; a2] = M_A nu
     ma = k.added
-    a = np.zeros(6)
     for i in range(6):
         acc = 0.0
         for j in range(6):
@@ -181,8 +180,8 @@ def hydro_derivative_kernel(s, u, k, current, out):
     rot = np.empty((3, 3))
     rotation_kernel(phi, theta, s[10], rot)
     dphi, dth, dpsi = s[7], s[9], s[11]
-    nu = np.empty(6)
-    vc = np.empty(3)
+    scratch = np.empty((4, 6))  # nu_r, the right-hand side, nu_r', M_A nu_r
+    nu, rhs, acc, vc = scratch[0], scratch[1], scratch[2], np.empty(3)
     for i in range(3):
         nu[i] = rot[0, i] * s[1] + rot[1, i] * s[3] + rot[2, i] * s[5]
         vc[i] = rot[0, i] * current[0] + rot[1, i] * current[1] + rot[2, i] * current[2]
@@ -193,9 +192,7 @@ def hydro_derivative_kernel(s, u, k, current, out):
     nu[3], nu[4], nu[5] = w0, w1, w2
     for i in range(3):
         nu[i] -= vc[i]
-    rhs = np.empty(6)
-    body_rhs_kernel(nu, rot, u, k, rhs)
-    acc = np.zeros(6)
+    body_rhs_kernel(nu, rot, u, k, rhs, scratch[3])
     for i in range(6):
         total = 0.0
         for j in range(6):

@@ -33,12 +33,6 @@ def gauss_markov_step(x: float, mean: float, std: float, time_constant: float, d
     return mean + a * (x - mean) + std * math.sqrt(1.0 - a * a) * noise
 
 
-def current_velocity(speed: float, direction: float) -> np.ndarray:
-    """Ground-frame current (3,) [m/s] of ``speed`` towards ``direction`` [rad]
-    (0 = +x, pi/2 = +y), horizontal."""
-    return np.array([speed * math.cos(direction), speed * math.sin(direction), 0.0])
-
-
 def load_hydro(spec) -> HydroParams:
     """``None``/``"default"`` (``configs/vehicle/kambara_hydro.yaml``), a YAML path or a mapping."""
     if isinstance(spec, HydroParams):
@@ -95,20 +89,22 @@ class HydroPlant:
     def _set_velocity(self) -> None:
         if self.current_params.model == "none" and not self.randomize.get("current_speed"):
             self.current[:] = 0.0
-        else:
-            self.current[:] = current_velocity(self.speed, self.direction)
+        else:  # in place: the compiled step reads this array
+            self.current[0] = self.speed * math.cos(self.direction)
+            self.current[1] = self.speed * math.sin(self.direction)
+            self.current[2] = 0.0
 
     def advance_current(self, dt: float, rng: np.random.Generator) -> None:
         """Advance the Gauss-Markov speed and direction by ``dt`` (no-op otherwise)."""
         c = self.current_params
         if c.model != "gauss_markov":
             return
-        noise = rng.standard_normal(2)
+        n_speed, n_direction = rng.standard_normal(2).tolist()
         self.speed = gauss_markov_step(self.speed, self.mean_speed, c.speed_std,
-                                       c.time_constant, dt, noise[0])
+                                       c.time_constant, dt, n_speed)
         self.direction = gauss_markov_step(self.direction, self.mean_direction,
                                            math.radians(c.direction_std_deg),
-                                           c.time_constant, dt, noise[1])
+                                           c.time_constant, dt, n_direction)
         self._set_velocity()
 
     def integrate_nodes(self, s, thrust, h, nodes, derivs, work) -> None:

@@ -27,7 +27,7 @@ ENV = "Kambara-DepthHeading-v0"
 def test_the_names_are_the_files_of_the_top_level_configs_folder():
     assert config_dir("env") == REPO / "configs" / "env"
     assert config_names("env") == ["depth_heading", "station_keeping_positioning"]
-    assert config_names("vehicle") == ["kambara"]
+    assert config_names("vehicle") == ["kambara", "kambara_hydro"]  # + plant="hydrodynamic"
     assert config_names("sensors") == ["ideal", "motionpak", "positioning", "thesis"]
     assert config_names("train") == ["ppo_compare", "ppo_depth_heading", "ppo_station_keeping",
                                      "sac_depth_heading", "td3_depth_heading"]

@@ -10,12 +10,12 @@ import pytest
 from kambara_env.vehicle import hydro
 from kambara_env.vehicle.dynamics import ground_frame_derivative, rotation_matrix
 from kambara_env.vehicle.hydro_params import HydroParams
+from kambara_env.vehicle.hydro_plant import DEFAULT_HYDRO
 from kambara_env.vehicle.params import VehicleParams
 
 P = VehicleParams.thesis()
 THESIS_LIKE = HydroParams(linear_damping=(10.0,) * 6, r_b=(0.0, 0.0, -P.l6))
-FULL = HydroParams.from_yaml(hydro.__file__.replace("kambara_env/vehicle/hydro.py",
-                                                    "configs/vehicle/kambara_hydro.yaml"))
+FULL = HydroParams.from_yaml(DEFAULT_HYDRO)
 TRANSLATION_ROWS = [0, 1, 2, 3, 4, 5]
 
 

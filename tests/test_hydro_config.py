@@ -176,6 +176,17 @@ def test_env_randomizes_the_current_per_episode_and_rejects_bad_settings():
         KambaraEnv(plant="hydrodynamic", current={"model": "gauss_markov", "time_constant": 0})
 
 
+def test_hydro_file_by_name_from_another_directory(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    from kambara_env.vehicle.hydro_plant import load_hydro
+
+    by_name, by_path = load_hydro("kambara_hydro"), load_hydro("configs/vehicle/kambara_hydro.yaml")
+    np.testing.assert_array_equal(by_name.added_mass, by_path.added_mass)
+    assert by_name.quadratic_damping == by_path.quadratic_damping != (0.0,) * 6
+    with pytest.raises(ValueError, match="kambara_hydro"):
+        load_hydro("no_such_file")
+
+
 def test_vector_env_steps_the_hydrodynamic_plant_on_its_python_path():
     from kambara_env.envs.vector_env import KambaraVectorEnv
 

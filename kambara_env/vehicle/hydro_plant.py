@@ -10,15 +10,15 @@ Gauss-Markov process (:func:`gauss_markov_step`).
 from __future__ import annotations
 
 import math
-from pathlib import Path
 
 import numpy as np
 
+from kambara_env._config import config_dir, resolve_config
 from kambara_env.vehicle.hydro import hydro_constants, hydro_integrate_nodes_kernel
 from kambara_env.vehicle.hydro_params import CurrentParams, HydroParams
 from kambara_env.vehicle.params import VehicleParams
 
-DEFAULT_HYDRO = Path(__file__).resolve().parents[2] / "configs" / "vehicle" / "kambara_hydro.yaml"
+DEFAULT_HYDRO = config_dir("vehicle") / "kambara_hydro.yaml"
 # env randomize keys that belong to this plant
 CURRENT_RANDOMIZE_KEYS = ("current_speed", "current_direction_deg")
 
@@ -34,17 +34,15 @@ def gauss_markov_step(x: float, mean: float, std: float, time_constant: float, d
 
 
 def load_hydro(spec) -> HydroParams:
-    """``None``/``"default"`` (``configs/vehicle/kambara_hydro.yaml``), a YAML path or a mapping."""
+    """``None``/``"default"`` (``configs/vehicle/kambara_hydro.yaml``), a config name
+    (``"kambara_hydro"``), a YAML path or a mapping."""
     if isinstance(spec, HydroParams):
         return spec
     if spec is None or spec == "default":
         return HydroParams.from_yaml(DEFAULT_HYDRO)
     if isinstance(spec, dict):
         return HydroParams.from_dict(spec, source="hydro kwargs")
-    path = Path(spec)
-    if not path.is_file() and (DEFAULT_HYDRO.parents[2] / path).is_file():
-        path = DEFAULT_HYDRO.parents[2] / path
-    return HydroParams.from_yaml(path)
+    return HydroParams.from_yaml(resolve_config("vehicle", spec))
 
 
 class HydroPlant:

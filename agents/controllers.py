@@ -23,6 +23,7 @@ import math
 
 import numpy as np
 
+from estimators.angles import wrap_angle
 from kambara_env.vehicle.linear import discretize, linear_model
 from kambara_env.vehicle.params import VehicleParams
 
@@ -90,10 +91,6 @@ def heading_error(obs) -> float:
     return math.atan2(float(obs[SIN_E]), float(obs[COS_E]))
 
 
-def wrap(a: float) -> float:
-    return (a + math.pi) % (2.0 * math.pi) - math.pi
-
-
 class Guidance:
     """Horizontal guidance for the underactuated vehicle (no sway thruster).
 
@@ -126,7 +123,7 @@ class Guidance:
         fy = ey - self.damping_s * float(obs[V])
         bearing = math.atan2(fy, fx)          # where to push, body frame
         if abs(bearing) > math.pi / 2:        # back up instead of turning round
-            bearing = wrap(bearing - math.pi)
+            bearing = wrap_angle(bearing - math.pi)
         return fx * math.cos(bearing) ** 2, bearing
 
 

@@ -14,8 +14,9 @@ from ._common import (
     ResetEvent,
     gate_threshold,
 )
+from .angles import wrap_angle, wrap_to_pi
 from .diagnostics import chi2_bounds, in_bounds, nees, nis
-from .extended import ExtendedKalmanFilter, numerical_jacobian, wrap_angles, wrap_to_pi
+from .extended import ExtendedKalmanFilter, numerical_jacobian, wrap_angles
 from .kalman import KalmanFilter
 from .steady_state import (
     ObservabilityResult,
@@ -41,6 +42,7 @@ __all__ = [
     "in_bounds",
     "gate_threshold",
     "numerical_jacobian",
+    "wrap_angle",
     "wrap_angles",
     "wrap_to_pi",
     "circular_mean",

@@ -21,13 +21,9 @@ import numpy as np
 
 from ._common import FilterBookkeeping
 from ._validation import as_covariance, as_matrix, as_vector
+from .angles import wrap_to_pi
 
 __all__ = ["ExtendedKalmanFilter", "numerical_jacobian", "wrap_angles", "wrap_to_pi"]
-
-
-def wrap_to_pi(a):
-    """Wrap angles (radians) to ``[-pi, pi)``: ``((a + pi) mod 2 pi) - pi``."""
-    return np.mod(np.asarray(a, dtype=float) + np.pi, 2.0 * np.pi) - np.pi
 
 
 def wrap_angles(indices: Sequence[int]) -> Callable[[np.ndarray, np.ndarray], np.ndarray]:

@@ -10,9 +10,10 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
+from estimators.angles import wrap_angle
 from kambara_env.envs import config as env_config
 from kambara_env.envs.observation import estimate_info_kernel, task_bounds, task_observation
-from kambara_env.envs.tasks import make_task, wrap_angle
+from kambara_env.envs.tasks import make_task
 from kambara_env.fusion.hosted import build_estimator, fuse_step
 from kambara_env.sensors._kernels import K_DROPOUTS as _K_DROPOUTS
 from kambara_env.sensors._kernels import K_INVALID as _K_INVALID

@@ -27,6 +27,7 @@ import math
 import numba
 import numpy as np
 
+from estimators.angles import wrap_angle
 from kambara_env.envs.tasks import Reference
 from kambara_env.vehicle.dynamics import (
     DPHI,
@@ -131,7 +132,7 @@ def task_observation_kernel(state, position, heading, horizontal, std, out):
 def estimate_info_kernel(x_full, P_full, state):
     """(estimate, its std, estimation error with the heading wrapped) as fresh arrays:
     ``x[:12]``, ``sqrt(max(diag P[:12], 0))`` and ``x - state`` with
-    ``error[psi]`` wrapped into [-pi, pi) (``tasks.wrap_angle``'s arithmetic)."""
+    ``error[psi]`` wrapped into [-pi, pi) (:func:`estimators.angles.wrap_angle`)."""
     x = np.empty(N_STATE)
     std = np.empty(N_STATE)
     err = np.empty(N_STATE)
@@ -140,5 +141,5 @@ def estimate_info_kernel(x_full, P_full, state):
         d = P_full[i, i]
         std[i] = math.sqrt(0.0 if d < 0.0 else d)
         err[i] = x[i] - state[i]
-    err[PSI] = (err[PSI] + math.pi) % (2.0 * math.pi) - math.pi
+    err[PSI] = wrap_angle(err[PSI])
     return x, std, err

@@ -9,6 +9,7 @@ import math
 
 import numpy as np
 
+from estimators.angles import wrap_angle
 from kambara_env.vehicle.dynamics import PHI, PSI, THETA, X, Y, Z
 
 _HISTORY = 2000
@@ -100,8 +101,8 @@ class Renderer:
         ax.cla()
         labels = ["roll", "pitch", "yaw err"]
         true_deg = np.degrees([truth[-1, PHI], truth[-1, THETA],
-                               _wrap(ref.heading - truth[-1, PSI])])
-        est_deg = np.degrees([est[-1, PHI], est[-1, THETA], _wrap(ref.heading - est[-1, PSI])])
+                               wrap_angle(ref.heading - truth[-1, PSI])])
+        est_deg = np.degrees([est[-1, PHI], est[-1, THETA], wrap_angle(ref.heading - est[-1, PSI])])
         pos = np.arange(3)
         ax.bar(pos - 0.2, true_deg, 0.4, color="b", label="truth")
         ax.bar(pos + 0.2, est_deg, 0.4, color="r", label="estimate")
@@ -129,7 +130,3 @@ class Renderer:
 
     def close(self) -> None:
         self.plt.close(self.fig)
-
-
-def _wrap(a: float) -> float:
-    return (a + math.pi) % (2 * math.pi) - math.pi

@@ -13,12 +13,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from estimators.angles import wrap_angle
 from kambara_env.vehicle.dynamics import DPHI, DPSI, DTHETA, N_STATE, PSI, X, Y, Z
-
-
-def wrap_angle(a: float) -> float:
-    """Wrap to [-pi, pi)."""
-    return (a + math.pi) % (2.0 * math.pi) - math.pi
 
 
 @dataclass

@@ -21,6 +21,7 @@ import math
 import numba
 import numpy as np
 
+from estimators.angles import wrap_angle
 from kambara_env.envs.observation import task_observation_kernel
 from kambara_env.fusion.kernels import fuse_kernel
 from kambara_env.sensors._kernels import suite_kernel
@@ -33,14 +34,8 @@ OBS_TRUTH, OBS_FILTERED, OBS_FILTERED_STD = 0, 1, 2
 # status codes per vehicle
 V_OK, V_STATE_NONFINITE, V_SUITE_OVERFLOW, V_FUSE = 0, 1, 2, 3
 
-_TWO_PI = 2.0 * math.pi
 _SK_TOL_PSI = math.radians(10.0)
 _DH_TOL_PSI = math.radians(5.0)
-
-
-@numba.njit(cache=True, inline="always")
-def _wrap(a):
-    return (a + math.pi) % _TWO_PI - math.pi
 
 
 @numba.njit(cache=True, inline="always")
@@ -104,7 +99,7 @@ def vector_step_kernel(active, actions, t, dt, h, state, consts, th_p, th_f, tgt
         if not finite:
             code[i] = V_STATE_NONFINITE
             continue
-        s[10] = _wrap(s[10])
+        s[10] = wrap_angle(s[10])
         n = suite_kernel(t[i], dt, nodes[i], derivs[i], th_p[i], sF[i], sI[i], normals[i],
                          unif[i], noise[i], out_sensor[i], out_t[i], out_value[i],
                          out_valid[i])
@@ -126,7 +121,7 @@ def vector_step_kernel(active, actions, t, dt, h, state, consts, th_p, th_f, tgt
         cost = _action_cost(cmd, n_clip[i])
         done = False
         if kind == TASK_SK:
-            e_psi = _wrap(tp[3] - s[10])
+            e_psi = wrap_angle(tp[3] - s[10])
             d = _dist(s, tp[0], tp[1], tp[2])
             r = (0.6 * math.exp(-math.pow(d / 0.5, two))
                  + 0.4 * math.exp(-math.pow(e_psi / 0.35, two)) - cost)
@@ -135,11 +130,11 @@ def vector_step_kernel(active, actions, t, dt, h, state, consts, th_p, th_f, tgt
         elif kind == TASK_DH:
             tp[2], tp[3] = s[0], s[2]
             e_z = tp[0] - s[4]
-            e_psi = _wrap(tp[1] - s[10])
+            e_psi = wrap_angle(tp[1] - s[10])
             rates = math.pow(s[7], two) + math.pow(s[9], two) + math.pow(s[11], two)
             r = (0.6 * math.exp(-math.pow(e_z / 0.3, two))
                  + 0.4 * math.exp(-math.pow(e_psi / 0.35, two)) - 0.01 * rates - cost)
-            within[i] = abs(tp[0] - s[4]) < 0.1 and abs(_wrap(tp[1] - s[10])) < _DH_TOL_PSI
+            within[i] = abs(tp[0] - s[4]) < 0.1 and abs(wrap_angle(tp[1] - s[10])) < _DH_TOL_PSI
             rx, ry, rz, rpsi, horiz = tp[2], tp[3], tp[0], tp[1], False
         else:
             wpos[i, 0], wpos[i, 1], wpos[i, 2] = s[0], s[2], s[4]
@@ -176,7 +171,7 @@ def vector_step_kernel(active, actions, t, dt, h, state, consts, th_p, th_f, tgt
             dj = P[j, j]
             est_std[i, j] = math.sqrt(0.0 if dj < 0.0 else dj)
             est_err[i, j] = x[j] - s[j]
-        est_err[i, 10] = _wrap(est_err[i, 10])
+        est_err[i, 10] = wrap_angle(est_err[i, 10])
         if obs_kind == OBS_TRUTH:
             task_observation_kernel(s, ref, rpsi, horiz, empty, obs[i])
         elif obs_kind == OBS_FILTERED:

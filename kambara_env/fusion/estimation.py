@@ -38,7 +38,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from estimators import ExtendedKalmanFilter, KalmanFilter, UnscentedKalmanFilter
-from estimators.extended import wrap_angles, wrap_to_pi
+from estimators.angles import wrap_to_pi
+from estimators.extended import wrap_angles
 from estimators.unscented import circular_mean
 from kambara_env.fusion.linear_kf import LinearKFModel, measurement_matrix, skew
 from kambara_env.fusion.protocol import UpdateResult

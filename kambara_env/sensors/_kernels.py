@@ -18,6 +18,8 @@ import math
 import numba
 import numpy as np
 
+from estimators.angles import wrap_angle  # noqa: F401  (base.py calls K.wrap_angle)
+
 MAX_DIM = 6
 TWO_PI = 2.0 * math.pi
 TIME_TOL = 1e-9
@@ -48,12 +50,6 @@ N_SP = 16
 K_SAMPLES, K_DROPOUTS, K_SPIKES, K_INVALID, K_STUCK, K_SATURATED = range(6)
 N_COUNTERS = 6
 COUNTER_NAMES = ("samples", "dropouts", "spikes", "invalid", "stuck", "saturated")
-
-
-@numba.njit(cache=True)
-def wrap_angle(a):
-    """Wrap to [-pi, pi)."""
-    return a - TWO_PI * math.floor((a + math.pi) / TWO_PI)
 
 
 @numba.njit(cache=True)

@@ -33,6 +33,7 @@ from kambara_env.vehicle.dynamics import (
     Z,
     check_state,
     check_thrust,
+    rotation_matrix,
 )
 from kambara_env.vehicle.params import VehicleParams
 
@@ -106,7 +107,8 @@ def discretize(a, b, c, d, dt: float):
 
 
 def rotation_and_partials(phi: float, theta: float, psi: float):
-    """R = Rz Ry Rx and its partial derivatives dR/dphi, dR/dtheta, dR/dpsi."""
+    """R = Rz Ry Rx (:func:`~kambara_env.vehicle.dynamics.rotation_matrix`) and its partial
+    derivatives dR/dphi, dR/dtheta, dR/dpsi."""
     sf, cf = math.sin(phi), math.cos(phi)
     st, ct = math.sin(theta), math.cos(theta)
     sp, cp = math.sin(psi), math.cos(psi)
@@ -116,7 +118,7 @@ def rotation_and_partials(phi: float, theta: float, psi: float):
     drx = np.array([[0, 0, 0], [0, -sf, -cf], [0, cf, -sf]])
     dry = np.array([[-st, 0, ct], [0, 0, 0], [-ct, 0, -st]])
     drz = np.array([[-sp, -cp, 0], [cp, -sp, 0], [0, 0, 0]])
-    return rz @ ry @ rx, rz @ ry @ drx, rz @ dry @ rx, drz @ ry @ rx
+    return (rotation_matrix(phi, theta, psi), rz @ ry @ drx, rz @ dry @ rx, drz @ ry @ rx)
 
 
 def linearize(params: VehicleParams, state0, thrust0):

@@ -12,8 +12,10 @@ from gymnasium import spaces
 
 from estimators.angles import wrap_angle
 from kambara_env.envs import config as env_config
+from kambara_env.envs import step_buffers
 from kambara_env.envs.observation import estimate_info_kernel, task_bounds, task_observation
-from kambara_env.envs.tasks import make_task
+from kambara_env.envs.step_kernel import V_FUSE, V_STATE_NONFINITE, step_serial
+from kambara_env.envs.tasks import make_task, out_of_bounds
 from kambara_env.fusion.hosted import build_estimator, fuse_step
 from kambara_env.sensors._kernels import K_DROPOUTS as _K_DROPOUTS
 from kambara_env.sensors._kernels import K_INVALID as _K_INVALID
@@ -21,16 +23,14 @@ from kambara_env.sensors._kernels import K_SPIKES as _K_SPIKES
 from kambara_env.vehicle.dynamics import (
     N_STATE,
     N_THRUST,
-    PHI,
     PSI,
     STATE_NAMES,
-    THETA,
-    Z,
     integrate_nodes_kernel,
 )
 from kambara_env.vehicle.thrusters import Thrusters, check_command
 
 RESET_OPTIONS = ("initial_state", "target", "initial_estimate", "initial_std")
+_ONE = np.ones(1, np.bool_)
 
 
 class KambaraEnv(gym.Env):
@@ -146,6 +146,8 @@ class KambaraEnv(gym.Env):
         self._work = np.empty((5, N_STATE))
         self.state = np.zeros(N_STATE)
         self._renderer = None
+        self._rows = None  # the compiled step's record (step_buffers.StepRows), bound lazily
+        self._compiled_why = step_buffers.unsupported(self)
 
     # ---- spaces --------------------------------------------------------------------
     def _make_observation_space(self, source: str) -> spaces.Box:
@@ -208,6 +210,8 @@ class KambaraEnv(gym.Env):
         self._last_samples = (np.zeros(0, np.int32), np.zeros(0), np.zeros((0, 6)),
                               np.zeros(0, bool))
         self._nis = (float("nan"), 0)
+        if self._rows is not None and not self._rows.load(self._row):
+            self._rows = None  # more waypoints than the records hold: new ones next step
         if self.render_mode is not None:
             self._get_renderer().reset()
             self._renderer.record()
@@ -215,6 +219,8 @@ class KambaraEnv(gym.Env):
 
     def step(self, action):
         command = check_command(action, "action")
+        if self._compiled_why is None and self.estimator.use_compiled:
+            return self._step_compiled(command)
         n_clip = self.plant_thrusters.set_checked_command(command)
         self.filter_thrusters.set_checked_command(command)
         if n_clip:
@@ -229,11 +235,60 @@ class KambaraEnv(gym.Env):
         applied = np.clip(command, -1.0, 1.0) if n_clip else command
         reward = float(self.task.reward(self.state, applied))
         terminated = self._terminated() or self.task.done_success
+        if self._rows is not None:  # this step bypassed the records: bring them up to date
+            self._rows.load(self._row)
+        self._render_step()
+        return self._observation(), reward, terminated, False, self._info()
+
+    def _step_compiled(self, command):
+        """:meth:`step` through the compiled step (:mod:`kambara_env.envs.step_kernel`),
+        the vector env's with N = 1: the same arithmetic, the same info."""
+        rows = self._rows
+        if rows is None:
+            rows = step_buffers.StepRows([self])
+        v = self._views
+        rows.refill_one(self._row)
+        self._cmd1[0] = command
+        step_serial(self._rec1, rows.setup, self._cmd1, _ONE)
+        if v.code[0]:
+            self._raise_code(int(v.code[0]))
+        rows.account(self._row)
+        self.n_steps += 1
+        self.t = t = float(v.t[0])
+        self._last_samples, self._last_n = None, int(v.n_out[0])
+        self.counters = counters = rows.counters(self._row)
+        rows.sync_task(self._row)
+        dof = int(v.nis_dof[0])
+        self._nis = (float(v.nis[0]), dof)
+        self._render_step()
+        info = {
+            "state": self.state.copy(), "estimate": v.est_x.copy(),
+            "estimate_std": v.est_std.copy(), "estimation_error": v.est_err.copy(),
+            "nis": self._nis[0], "nis_dof": dof, "thrust": self.plant_thrusters.thrust.copy(),
+            "time": t, "within_tolerance": bool(v.within[0]), "counters": dict(counters),
+        }
+        return v.obs.copy(), float(v.reward[0]), bool(v.terminated[0]), False, info
+
+    def _raise_code(self, code: int) -> None:
+        """The Python path's error for a failed compiled step."""
+        if code == V_STATE_NONFINITE:
+            raise ValueError(f"the plant state became non-finite at t = {self.t:.3f} s: "
+                             f"{dict(zip(STATE_NAMES, self.state.tolist()))}")
+        if code == V_FUSE:
+            err = int(self._views.n_out[0])
+            from kambara_env.fusion.compiled import ERR_U_NONFINITE, ERR_Z_NONFINITE
+            if err == ERR_U_NONFINITE:
+                raise ValueError(f"u has non-finite entries: {self._filter_thrust[0]!r}")
+            if err == ERR_Z_NONFINITE:
+                raise ValueError("z has non-finite entries")
+            raise RuntimeError("a fusion interval fell off the sensor time grid")
+        raise RuntimeError("sensor latency queue overflow (step longer than expected)")
+
+    def _render_step(self) -> None:
         if self._renderer is not None:
             self._renderer.record()
             if self.render_mode == "human":
                 self.render()
-        return self._observation(), reward, terminated, False, self._info()
 
     def _integrate(self) -> None:
         """RK4 over the control period with the thrust held (the lag is advanced once per
@@ -286,9 +341,7 @@ class KambaraEnv(gym.Env):
         counters["invalid_compass"] = sum(rows[i][_K_INVALID] for i in compass)
 
     def _terminated(self) -> bool:
-        s = self.state
-        return bool(s[Z] < 0.0 or s[Z] > self.max_depth or abs(s[PHI]) > self.attitude_limit
-                    or abs(s[THETA]) > self.attitude_limit)
+        return bool(out_of_bounds(self.state, self.max_depth, self.attitude_limit))
 
     # ---- outputs -------------------------------------------------------------------
     def _observation(self) -> np.ndarray:
@@ -345,6 +398,8 @@ class KambaraEnv(gym.Env):
         # The matplotlib figure is not picklable; a copy draws its own frames.
         state = self.__dict__.copy()
         state["_renderer"] = None
+        for key in ("_rows", "_rec1", "_views"):  # the copy binds its own records
+            state[key] = None
         return state
 
     def close(self):

@@ -11,10 +11,81 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+import numba
 import numpy as np
 
 from estimators.angles import wrap_angle
-from kambara_env.vehicle.dynamics import DPHI, DPSI, DTHETA, N_STATE, PSI, X, Y, Z
+from kambara_env.vehicle.dynamics import DPHI, DPSI, DTHETA, N_STATE, PHI, PSI, THETA, X, Y, Z
+
+SK_TOL_PSI = math.radians(10.0)
+DH_TOL_PSI = math.radians(5.0)
+WAYPOINT_RADIUS = 0.5
+
+
+# ---- the scores, compiled: the Python tasks below and the env's step kernel call these --
+@numba.njit(cache=True)
+def action_cost(command):
+    """0.02 mean(a^2) of the command clipped into [-1, 1] (the applied command)."""
+    total = 0.0
+    for j in range(command.shape[0]):
+        c = min(max(command[j], -1.0), 1.0)
+        total += c * c
+    return 0.02 * (total / command.shape[0])
+
+
+@numba.njit(cache=True)
+def distance_to(s, point):
+    """|(x, y, z) - point| [m] of the state ``s``."""
+    ex, ey, ez = s[X] - point[0], s[Y] - point[1], s[Z] - point[2]
+    return math.sqrt(ex * ex + ey * ey + ez * ez)
+
+
+@numba.njit(cache=True)
+def station_keeping_score(s, position, heading, cost):
+    """(reward, within tolerance) of :class:`StationKeeping`."""
+    d = distance_to(s, position)
+    e_psi = wrap_angle(heading - s[PSI])
+    r = 0.6 * math.exp(-((d / 0.5) ** 2)) + 0.4 * math.exp(-((e_psi / 0.35) ** 2)) - cost
+    return r, d < 0.25 and abs(e_psi) < SK_TOL_PSI
+
+
+@numba.njit(cache=True)
+def depth_heading_score(s, depth, heading, cost):
+    """(reward, within tolerance) of :class:`DepthHeading`."""
+    e_z = depth - s[Z]
+    e_psi = wrap_angle(heading - s[PSI])
+    rates = s[DPHI] ** 2 + s[DTHETA] ** 2 + s[DPSI] ** 2
+    r = (0.6 * math.exp(-((e_z / 0.3) ** 2)) + 0.4 * math.exp(-((e_psi / 0.35) ** 2))
+         - 0.01 * rates - cost)
+    return r, abs(e_z) < 0.1 and abs(e_psi) < DH_TOL_PSI
+
+
+@numba.njit(cache=True)
+def waypoint_score(s, waypoints, index, last_distance, cost):
+    """One step of :class:`Waypoint`: (reward, new index, distance to the (new) current
+    waypoint, success, within tolerance). ``last_distance`` NaN: the first step (the
+    progress is counted from the present distance)."""
+    d = distance_to(s, waypoints[index])
+    if math.isnan(last_distance):
+        last_distance = d
+    r = (last_distance - d) - cost
+    done = False
+    if d < WAYPOINT_RADIUS:
+        r += 5.0
+        index += 1
+        if index >= waypoints.shape[0]:
+            index = waypoints.shape[0] - 1
+            done = True
+        d = distance_to(s, waypoints[index])
+    return r, index, d, done, d < WAYPOINT_RADIUS
+
+
+@numba.njit(cache=True)
+def out_of_bounds(s, max_depth, attitude_limit):
+    """The episode's failure end: above the surface, below ``max_depth`` [m], or roll or
+    pitch past ``attitude_limit`` [rad]."""
+    return (s[Z] < 0.0 or s[Z] > max_depth or abs(s[PHI]) > attitude_limit
+            or abs(s[THETA]) > attitude_limit)
 
 
 @dataclass
@@ -68,16 +139,7 @@ class Task:
 
     @staticmethod
     def _action_cost(action: np.ndarray) -> float:
-        """0.02 mean(a^2). For a float64 vector of fewer than 8 entries NumPy's mean is a
-        sequential sum divided by the count, which plain float arithmetic reproduces bit
-        for bit (and faster)."""
-        if isinstance(action, np.ndarray) and action.dtype == np.float64 and action.size < 8:
-            total = 0.0
-            vals = action.tolist()
-            for v in vals:
-                total += v * v
-            return 0.02 * (total / len(vals))
-        return 0.02 * float(np.mean(np.square(action)))
+        return action_cost(np.asarray(action, dtype=np.float64))
 
 
 def _pose_target(target, source: str) -> tuple[np.ndarray, float]:
@@ -117,19 +179,12 @@ class StationKeeping(Task):
     def reference(self):
         return Reference(self.position, self.heading, True)
 
-    def _errors(self, s):
-        e = s[X:Z + 1:2] - self.position  # x, y, z
-        d = math.sqrt(e.dot(e))  # np.linalg.norm's arithmetic
-        return d, wrap_angle(self.heading - s[PSI])
-
     def reward(self, s, action):
-        d, e_psi = self._errors(s)
-        return (0.6 * math.exp(-((d / 0.5) ** 2)) + 0.4 * math.exp(-((e_psi / 0.35) ** 2))
-                - self._action_cost(action))
+        return station_keeping_score(s, self.position, self.heading,
+                                     self._action_cost(action))[0]
 
     def within_tolerance(self, s):
-        d, e_psi = self._errors(s)
-        return d < 0.25 and abs(e_psi) < math.radians(10.0)
+        return station_keeping_score(s, self.position, self.heading, 0.0)[1]
 
 
 class DepthHeading(Task):
@@ -169,15 +224,10 @@ class DepthHeading(Task):
         return Reference(np.array([self._xy[0], self._xy[1], self.depth]), self.heading, False)
 
     def reward(self, s, action):
-        e_z = self.depth - s[Z]
-        e_psi = wrap_angle(self.heading - s[PSI])
-        rates = s[DPHI] ** 2 + s[DTHETA] ** 2 + s[DPSI] ** 2
-        return (0.6 * math.exp(-((e_z / 0.3) ** 2)) + 0.4 * math.exp(-((e_psi / 0.35) ** 2))
-                - 0.01 * rates - self._action_cost(action))
+        return depth_heading_score(s, self.depth, self.heading, self._action_cost(action))[0]
 
     def within_tolerance(self, s):
-        return (abs(self.depth - s[Z]) < 0.1
-                and abs(wrap_angle(self.heading - s[PSI])) < math.radians(5.0))
+        return depth_heading_score(s, self.depth, self.heading, 0.0)[1]
 
 
 class Waypoint(Task):
@@ -191,7 +241,7 @@ class Waypoint(Task):
 
     name = "Waypoint"
     max_episode_steps = 1800
-    radius = 0.5
+    radius = WAYPOINT_RADIUS
     n_waypoints = 3
 
     def reset(self, rng, target=None):
@@ -217,8 +267,7 @@ class Waypoint(Task):
         return s
 
     def _distance(self, s):
-        e = s[X:Z + 1:2] - self.waypoints[self.index]  # x, y, z
-        return math.sqrt(e.dot(e))  # np.linalg.norm's arithmetic
+        return distance_to(s, self.waypoints[self.index])
 
     def update(self, true_state):
         self._pos = true_state[X:Z + 1:2].copy()
@@ -231,16 +280,10 @@ class Waypoint(Task):
         return Reference(wp, math.atan2(delta[1], delta[0]), True)
 
     def reward(self, s, action):
-        d = self._distance(s)
-        r = (self._last_distance - d) - self._action_cost(action)
-        if d < self.radius:
-            r += 5.0
-            self.index += 1
-            if self.index >= len(self.waypoints):
-                self.index = len(self.waypoints) - 1
-                self.done_success = True
-            d = self._distance(s)
-        self._last_distance = d
+        last = math.nan if self._last_distance is None else self._last_distance
+        r, self.index, self._last_distance, done, _ = waypoint_score(
+            s, self.waypoints, self.index, last, self._action_cost(action))
+        self.done_success = self.done_success or done
         return r
 
     def within_tolerance(self, s):

@@ -1,0 +1,288 @@
+"""The vehicle records of :mod:`kambara_env.envs.step_kernel`, bound to the env objects.
+
+:class:`StepRows` allocates one structured array with a record per vehicle
+(:func:`vehicle_dtype`) and re-binds every per-vehicle array of the given
+:class:`~kambara_env.envs.env.KambaraEnv` objects (plant state, thrusters, the sensor
+suite's packed buffers and random-number buffers, the ``kf`` fusion's packed tables, the
+filter's ``x`` and ``P``) as views of its record, so the compiled step and the Python
+objects see the same numbers. What lives in plain Python attributes (time, counters,
+task progress, the filter's step and gate counters) is written back after each step.
+The single env builds one for itself (N = 1); the vector env one for its N envs, which
+replaces theirs.
+"""
+
+from __future__ import annotations
+
+import math
+from types import SimpleNamespace
+
+import numpy as np
+
+from estimators import kernels as _k
+from estimators._common import ResetEvent
+from kambara_env.envs import step_kernel as SK_
+from kambara_env.fusion.compiled import (
+    C_LAST_NIS,
+    C_NIS_SUM,
+    F_FIELDS,
+    I_FIELDS,
+    N_CONSTS,
+    N_OUT,
+    O_DOF,
+    O_EVENTS,
+    O_GATED,
+    O_RESETS,
+    O_STEPS,
+    O_UPDATES,
+    CompiledFusion,
+)
+from kambara_env.fusion.estimation import StateEstimator
+from kambara_env.sensors import _kernels as SK
+from kambara_env.vehicle.dynamics import N_STATE, N_THRUST
+
+OBS_KIND = {"truth": SK_.OBS_TRUTH, "filtered": SK_.OBS_FILTERED,
+            "filtered_uncertainty": SK_.OBS_FILTERED_STD}
+TASK_KIND = {"StationKeeping": SK_.TASK_SK, "DepthHeading": SK_.TASK_DH,
+             "Waypoint": SK_.TASK_WP}
+
+
+def unsupported(env) -> str | None:
+    """Why the compiled step does not apply to ``env`` (None: it does)."""
+    s = env.settings
+    if s["observation"] not in OBS_KIND:
+        return f"observation = {s['observation']!r}"
+    if not isinstance(env.estimator, StateEstimator) or env.estimator.kind != "kf":
+        return f"estimator = {env.settings['estimator']!r}"
+    if env.estimator.filter.on_divergence != "reset":
+        return "on_divergence != 'reset'"
+    if env.task.name not in TASK_KIND:
+        return f"task {env.task.name!r}"
+    if _fusion(env) is None:
+        return "the sensor rates have no common time grid"
+    return None
+
+
+def _fusion(env) -> CompiledFusion | None:
+    est = env.estimator
+    cached = est.__dict__.get("_fusion")
+    if cached is None or cached[0] != env.dt:
+        cached = est._fusion = (env.dt, CompiledFusion.build(est, env.dt))
+    return cached[1]
+
+
+def vehicle_dtype(env, fusion: CompiledFusion, n_waypoints: int, len_n: int,
+                  len_u: int) -> np.dtype:
+    """The record of one vehicle shaped for ``env`` (all vehicles of an env share it)."""
+    su, nodes = env.suite, env._nodes.shape
+    out_len, n = len(su.out_t), env.estimator.n
+    f8 = "f8"
+    return np.dtype([
+        ("t", f8), ("state", f8, (N_STATE,)), ("consts", f8, env.params.kernel_constants().shape),
+        ("thrust_p", f8, (N_THRUST,)), ("target_p", f8, (N_THRUST,)),
+        ("par_p", f8, (6, N_THRUST)), ("decay_p", f8, (N_THRUST,)),
+        ("thrust_f", f8, (N_THRUST,)), ("target_f", f8, (N_THRUST,)),
+        ("par_f", f8, (6, N_THRUST)), ("decay_f", f8, (N_THRUST,)),
+        ("nodes", f8, nodes), ("derivs", f8, nodes), ("work", f8, env._work.shape),
+        ("sF", f8, su._F.shape), ("sI", "i8", su._I.shape),
+        ("normals", f8, (len_n,)), ("unif", f8, (len_u,)), ("noise", f8),
+        ("out_sensor", "i4", (out_len,)), ("out_t", f8, (out_len,)),
+        ("out_value", f8, (out_len, SK.MAX_DIM)), ("out_valid", "u1", (out_len,)),
+        ("n_out", "i8"), ("fx", f8, (n,)), ("fP", f8, (n, n)),
+        ("fF", f8, fusion._F.shape), ("fI", "i8", fusion._I.shape), ("code", "i8"),
+        ("tpar", f8, (4,)), ("wps", f8, (n_waypoints, 3)), ("nwp", "i8"), ("widx", "i8"),
+        ("wlast", f8), ("wpos", f8, (3,)), ("wdone", "?"),
+        ("obs", "f4", env.observation_space.shape), ("reward", f8), ("terminated", "?"),
+        ("within", "?"), ("est_x", f8, (N_STATE,)), ("est_std", f8, (N_STATE,)),
+        ("est_err", f8, (N_STATE,)), ("counters", "i8", (len(SK_.COUNTER_NAMES),)),
+        ("nis", f8), ("nis_dof", "i8"),
+    ], align=True)
+
+
+class StepRows:
+    """The records of ``envs`` (one configuration) and their binding to the objects."""
+
+    def __init__(self, envs, n_waypoints: int = 3):
+        self.envs = list(envs)
+        e0 = self.envs[0]
+        for env in self.envs:
+            env.suite._prepare(e0.dt)
+        _, nn, nu = e0.suite._need
+        self.need = (nn, nu)
+        # the sizes SensorSuite.step_arrays allocates, so the refills fall where they do
+        len_n, len_u = max(4096, 16 * nn), max(4096, 16 * nu)
+        fusions = [_fusion(env) for env in self.envs]
+        for env, f in zip(self.envs, fusions, strict=True):
+            if f._cap < 2 * len(env.suite.out_t) + 2:
+                f._alloc(env.estimator, 2 * len(env.suite.out_t) + 2)
+        nwp = max([n_waypoints] + [len(getattr(e.task, "waypoints", ())) for e in self.envs])
+        self.rec = np.zeros(len(self.envs), vehicle_dtype(e0, fusions[0], nwp, len_n, len_u))
+        self.setup = self._setup(e0, fusions[0])
+        self.refill = np.zeros(len(self.envs), np.int64)
+        offs = e0.suite._I[2:]
+        self._pos_off = int(offs[len(SK.F_FIELDS) + SK.I_FIELDS.index("pos")])
+        for i, (env, f) in enumerate(zip(self.envs, fusions, strict=True)):
+            self._bind(i, env, f)
+            if "_c" in env.__dict__:  # reset already: its episode goes on in the record
+                self.load(i)
+        c, r = self.setup[0], self.rec
+        self.fu_out = r["fI"][:, c["fu_out"]:c["fu_out"] + N_OUT]
+        self.fu_consts = r["fF"][:, c["fu_nis_sum"] - C_NIS_SUM:][:, :N_CONSTS]
+
+    @staticmethod
+    def _setup(env, fusion: CompiledFusion) -> np.ndarray:
+        setup = np.zeros(1, SK_.SETUP_DTYPE)
+        c = setup[0]
+        c["dt"], c["h"] = env.dt, env.h
+        c["max_depth"], c["attitude_limit"] = env.max_depth, env.attitude_limit
+        c["obs_kind"] = OBS_KIND[env.settings["observation"]]
+        c["task"] = TASK_KIND[env.task.name]
+        offs = fusion._I[8:]
+        c["fu_out"] = int(offs[len(F_FIELDS) + I_FIELDS.index("out")])
+        c["fu_nis_sum"] = int(offs[F_FIELDS.index("consts")]) + C_NIS_SUM
+        c["fu_gated"], c["fu_resets"], c["fu_dof"] = O_GATED, O_RESETS, O_DOF
+        so = env.suite._I[2:]
+        c["su_counters"] = int(so[len(SK.F_FIELDS) + SK.I_FIELDS.index("counters")])
+        c["n_sensors"] = len(env.suite.sensors)
+        c["compass_mask"] = sum(1 << i for i, s in enumerate(env.suite.sensors)
+                                if s.TYPE == "tcm2")
+        return setup
+
+    def _bind(self, i: int, env, fusion: CompiledFusion) -> None:
+        """Make the env's arrays views of record ``i`` (their values copied in)."""
+        r, dt = self.rec, env.dt
+        for thr, tag in ((env.plant_thrusters, "p"), (env.filter_thrusters, "f")):
+            T, G = r["thrust_" + tag][i], r["target_" + tag][i]
+            T[:], G[:] = thr.thrust, thr.target
+            thr.thrust, thr.target = T, G
+            r["par_" + tag][i] = (thr.forward_max, thr.reverse_max, thr.deadband, thr.scale,
+                                  thr.stuck, thr.stuck_value)
+            r["decay_" + tag][i] = thr.decay(dt)
+        env._filter_thrust = r["thrust_f"][i:i + 1]
+        env._nodes, env._derivs, env._work = r["nodes"][i], r["derivs"][i], r["work"][i]
+        su = env.suite
+        r["sF"][i], r["sI"][i] = su._F, su._I
+        su.use_buffers(r["sF"][i], r["sI"][i])
+        for j, name in enumerate(("normals", "unif")):
+            row, own = r[name][i], getattr(su, "_" + name)
+            if len(own) == len(row):  # keep the unread numbers (a bound copy goes on alike)
+                row[:] = own
+            else:
+                su._pos[j] = len(row)  # read fresh ones at the next step
+            setattr(su, "_" + name, row)
+        su.out_sensor, su.out_t = r["out_sensor"][i], r["out_t"][i]
+        su.out_value, su.out_valid = r["out_value"][i], r["out_valid"][i].view(np.bool_)
+        r["fF"][i], r["fI"][i] = fusion._F, fusion._I
+        fusion.use_buffers(r["fF"][i], r["fI"][i])
+        env._rows, env._row = self, i
+        env._rec1, env._cmd1 = r[i:i + 1], np.zeros((1, N_THRUST))
+        env._views = SimpleNamespace(**{
+            name: r[name][i] if r.dtype[name].shape else r[name][i:i + 1]
+            for name in ("t", "code", "n_out", "reward", "terminated", "within", "nis",
+                         "nis_dof", "obs", "est_x", "est_std", "est_err")})
+
+    def load(self, i: int) -> bool:
+        """After ``envs[i].reset()``: copy what the reset made new into record ``i``;
+        False if its Waypoint target has more waypoints than the records hold (then
+        build new records)."""
+        env, r = self.envs[i], self.rec
+        r["state"][i] = env.state
+        env.state = r["state"][i]
+        r["consts"][i] = env._c
+        r["noise"][i] = env.suite.noise_scale
+        r["t"][i] = env.t
+        f = env.estimator.filter
+        r["fx"][i], r["fP"][i] = f.x, f.P
+        f.x, f.P = r["fx"][i], r["fP"][i]
+        env.estimator._fusion[1]._bind(f)
+        task, kind = env.task, TASK_KIND[env.task.name]
+        if kind == SK_.TASK_SK:
+            r["tpar"][i] = (*task.position, task.heading)
+        elif kind == SK_.TASK_DH:
+            r["tpar"][i] = (task.depth, task.heading, *task._xy)
+        else:
+            wps = task.waypoints
+            if len(wps) > r["wps"].shape[1]:
+                return False
+            r["wps"][i, :len(wps)] = wps
+            r["nwp"][i], r["widx"][i] = len(wps), task.index
+            r["wlast"][i] = math.nan if task._last_distance is None else task._last_distance
+            r["wpos"][i], r["wdone"][i] = task._pos, task.done_success
+        r["counters"][i] = [env.counters[k] for k in SK_.COUNTER_NAMES]
+        return True
+
+    def refill_rng(self, active) -> None:
+        """Refill the random-number rows that would run short this step, each from its
+        vehicle's own Generator (as :meth:`SensorSuite.step_arrays` does)."""
+        SK_.refill_mask(self.rec, self._pos_off, self.need[0], self.need[1], self.refill)
+        if not self.refill.any():
+            return
+        r = self.rec
+        for i in np.flatnonzero(self.refill).tolist():
+            if not active[i]:
+                continue
+            rng, flag, si = self.envs[i].np_random, self.refill[i], r["sI"][i]
+            if flag & 1:
+                rng.standard_normal(out=r["normals"][i])
+                si[self._pos_off] = 0
+            if flag & 2:
+                rng.random(out=r["unif"][i])
+                si[self._pos_off + 1] = 0
+
+    def account(self, i: int) -> None:
+        """What :meth:`CompiledFusion.fuse` does after its kernel, for vehicle ``i``: the
+        filter object's step, gate, reset and NIS bookkeeping."""
+        env = self.envs[i]
+        est, f = env.estimator, env.estimator.filter
+        out = self.fu_out[i].tolist()
+        gated, resets, steps = out[O_GATED], out[O_RESETS], out[O_STEPS]
+        n_events, updates = out[O_EVENTS], out[O_UPDATES]
+        if steps:
+            f.nis = float(self.fu_consts[i, C_LAST_NIS])
+        if n_events:
+            events = env.estimator._fusion[1]._views["events"]
+            for count, step, status in events[:n_events].tolist():
+                f.resets.append(ResetEvent(f.n_steps + count, "update" if step else "predict",
+                                           _k.STATUS_TEXT[status]))
+            f.n_resets += resets
+        f.n_steps += steps
+        if gated:
+            f.n_gated += gated
+        if updates:
+            est.n_updates += updates
+
+    def refill_one(self, i: int) -> None:
+        """:meth:`refill_rng` for vehicle ``i`` alone (the single env)."""
+        su, (nn, nu) = self.envs[i].suite, self.need
+        pos = su._pos
+        if pos[0] + nn > len(su._normals):
+            self.envs[i].np_random.standard_normal(out=su._normals)
+            pos[0] = 0
+        if pos[1] + nu > len(su._unif):
+            self.envs[i].np_random.random(out=su._unif)
+            pos[1] = 0
+
+    def counters(self, i: int) -> dict[str, int]:
+        """Record ``i``'s counters as the env's ``counters`` dict."""
+        return dict(zip(SK_.COUNTER_NAMES, self.rec["counters"][i].tolist(), strict=True))
+
+    def sync(self, i: int) -> None:
+        """Write record ``i``'s time, counters and task progress back to ``envs[i]``."""
+        env = self.envs[i]
+        env.t = float(self.rec["t"][i])
+        env.counters = self.counters(i)
+        self.sync_task(i)
+
+    def sync_task(self, i: int) -> None:
+        """Write record ``i``'s task progress (DepthHeading, Waypoint) to its task."""
+        env, r = self.envs[i], self.rec
+        task, kind = env.task, self.setup[0]["task"]
+        if kind == SK_.TASK_SK:
+            return
+        if kind == SK_.TASK_DH:
+            task._xy = r["tpar"][i, 2:4].copy()
+        elif kind == SK_.TASK_WP:
+            task.index = int(r["widx"][i])
+            last = float(r["wlast"][i])
+            task._last_distance = None if math.isnan(last) else last
+            task._pos = r["wpos"][i].copy()
+            task.done_success = bool(r["wdone"][i])

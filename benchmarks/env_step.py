@@ -6,9 +6,9 @@ under the same conditions (the registered wrappers, pre-sampled actions, reset o
 done): steps per second, microseconds per step and their ratio; the same with
 ``action_space.sample()`` in the loop; the first-step latency (``import kambara_env``,
 ``make``, ``reset`` and the first ``step`` in a fresh interpreter: numba's on-disk cache
-decides it, goal < 3 s); and where the step's time goes (dynamics, sensor suite,
-fusion, observation/info, the rest) in microseconds per step, plus the Python
-predict/update path of the same filter for comparison.
+decides it, goal < 3 s); and where the step's time goes (the compiled step, the Python
+around it, the wrappers) in microseconds per step, plus the Python reference path
+(``use_compiled=False``) for comparison. Goal: Kambara <= 2.0x Pendulum's time.
 
     OPENBLAS_NUM_THREADS=1 .venv/bin/python benchmarks/env_step.py
 """
@@ -74,7 +74,11 @@ def first_step_seconds() -> float:
 
 
 def breakdown(n: int = 3000) -> dict[str, float]:
-    """Microseconds per step spent in each part, by timing wrappers on one env."""
+    """Microseconds per step spent in the compiled step, in the Python around it
+    (command check, random-number refill, filter bookkeeping, info) and in the
+    wrappers, by timing wrappers on one env."""
+    from kambara_env.envs import env as env_module
+
     env = gym.make(ENV_ID)
     inner = env.unwrapped
     totals: dict[str, float] = {}
@@ -87,30 +91,32 @@ def breakdown(n: int = 3000) -> dict[str, float]:
             return out
         return wrapper
 
-    inner._integrate = timed("dynamics (RK4, thrusters)", inner._integrate)
-    inner.suite.step_arrays = timed("sensor suite", inner.suite.step_arrays)
-    inner._fuse = timed("fusion (kf, incl. suite counters)", inner._fuse)
-    inner._observation = timed("observation", inner._observation)
-    inner._info = timed("info", inner._info)
-    rng = np.random.default_rng(1)
-    actions = rng.uniform(-1, 1, (N_ACTIONS, 5)).astype(np.float32)
-    env.reset(seed=1)
-    for k in range(200):
-        _, _, te, tr, _ = env.step(actions[k])
-        if te or tr:
-            env.reset()
-    totals.clear()
-    start = time.perf_counter()
-    for k in range(n):
-        _, _, te, tr, _ = env.step(actions[k % N_ACTIONS])
-        if te or tr:
-            env.reset()
-    total = time.perf_counter() - start
-    out = {k: v / n * 1e6 for k, v in totals.items()}
-    # observation/info also run in reset(): charge steps only approximately
-    out["rest (wrappers, command, task, reward, resets)"] = total / n * 1e6 - sum(out.values())
-    out["total"] = total / n * 1e6
-    return out
+    kernel = env_module.step_serial
+    env_module.step_serial = timed("kernel", kernel)
+    inner.step = timed("env.step", inner.step)
+    try:
+        rng = np.random.default_rng(1)
+        actions = rng.uniform(-1, 1, (N_ACTIONS, 5)).astype(np.float32)
+        env.reset(seed=1)
+        for k in range(200):
+            _, _, te, tr, _ = env.step(actions[k])
+            if te or tr:
+                env.reset()
+        totals.clear()
+        start = time.perf_counter()
+        for k in range(n):
+            _, _, te, tr, _ = env.step(actions[k % N_ACTIONS])
+            if te or tr:
+                env.reset()
+        total = time.perf_counter() - start
+    finally:
+        env_module.step_serial = kernel
+    us = {k: v / n * 1e6 for k, v in totals.items()}
+    return {"compiled step (plant, sensors, fusion, task, observation)": us["kernel"],
+            "Python in KambaraEnv.step (check, refill, bookkeeping, info)":
+                us["env.step"] - us["kernel"],
+            "wrappers and resets": total / n * 1e6 - us["env.step"],
+            "total": total / n * 1e6}
 
 
 def main() -> int:
@@ -125,7 +131,7 @@ def main() -> int:
         p = steps_per_second(pendulum, 20000, sample)
         print(f"  {label:22s}: Kambara {k:9.0f} steps/s ({1e6 / k:7.1f} us)   "
               f"Pendulum {p:9.0f} steps/s ({1e6 / p:6.1f} us)   "
-              f"Kambara/Pendulum time {p / k:5.2f}x")
+              f"Kambara/Pendulum time {p / k:5.2f}x (goal <= 2.0x)")
     python_path = gym.make(ENV_ID)
     python_path.unwrapped.estimator.use_compiled = False
     k = steps_per_second(python_path, 500, False, repeats=2)

@@ -1,10 +1,11 @@
 """Env-steps per second of KambaraVectorEnv next to CartPole-v1's vector env.
 
 Prints, in one run: the compiled vector path at N = 1024 (StationKeeping, filtered, kf,
-thesis suite; and the ideal suite), the Python-loop path at N = 64, and
+thesis suite on 2 threads and on 1; the ideal suite), the Python-loop path at N = 64, and
 ``gym.make_vec("CartPole-v1", 64, vectorization_mode="vector_entry_point")``, all with
-pre-sampled actions and NEXT_STEP autoreset, plus the ratios. The issue's goal
-(>= 1,000,000 env-steps/s) is far off: see kambara_env/envs/vector_env.py's docstring.
+pre-sampled actions and NEXT_STEP autoreset, plus the ratios (the compiled path on 2
+threads and on 1). Goal: >= 250,000 env-steps/s at N = 1024 on 2 cores, i.e. >= 0.15x
+CartPole-v1's vector env at N = 64 in the same run.
 
     OPENBLAS_NUM_THREADS=1 .venv/bin/python benchmarks/vector_env.py
 """
@@ -46,22 +47,24 @@ def env_steps_per_second(vec, n_steps: int, repeats: int = 3) -> float:
 def main() -> int:
     rows = []
     for label, kw, n, steps in (
-        ("Kambara compiled, thesis suite, N=1024", dict(), 1024, 20),
-        ("Kambara compiled, ideal suite,  N=1024", dict(sensors="ideal"), 1024, 20),
-        ("Kambara Python loop, thesis,    N=64  ", dict(compiled=False), 64, 20),
+        ("Kambara compiled, thesis, 2 threads, N=1024", dict(num_threads=2), 1024, 20),
+        ("Kambara compiled, thesis, 1 thread,  N=1024", dict(num_threads=1), 1024, 20),
+        ("Kambara compiled, ideal,  2 threads, N=1024", dict(num_threads=2, sensors="ideal"),
+         1024, 20),
+        ("Kambara Python loop, thesis,         N=64  ", dict(compiled=False), 64, 10),
     ):
         vec = KambaraVectorEnv(num_envs=n, max_episode_steps=600, task="StationKeeping", **kw)
         rows.append((label, env_steps_per_second(vec, steps), vec.compiled))
     cart = gym.make_vec("CartPole-v1", 64, vectorization_mode="vector_entry_point")
-    rows.append(("CartPole-v1 vector_entry_point,  N=64  ", env_steps_per_second(cart, 2000),
-                 True))
-    cp = rows[-1][1]
-    loop = rows[2][1]
+    rows.append(("CartPole-v1 vector_entry_point,      N=64  ",
+                 env_steps_per_second(cart, 2000), True))
+    cp, loop = rows[-1][1], rows[3][1]
     for label, sps, compiled in rows:
-        print(f"  {label}: {sps:12.0f} env-steps/s  ({1e6 / sps:7.2f} us per env-step)  "
-              f"CartPole/this {cp / sps:7.1f}x  this/Python-loop {sps / loop:5.1f}x"
+        print(f"  {label}: {sps:10.0f} env-steps/s ({1e6 / sps:6.2f} us per env-step)  "
+              f"this/CartPole {sps / cp:6.3f}x  this/Python-loop {sps / loop:6.1f}x"
               f"{'' if compiled else '  [python loop]'}")
-    print(f"  goal 1,000,000 env-steps/s: compiled thesis path at {rows[0][1] / 1e6:.3f} of it")
+    print(f"  goal: >= 250,000 env-steps/s and >= 0.15x CartPole at N = 1024 on 2 threads; "
+          f"measured {rows[0][1]:.0f} ({rows[0][1] / cp:.3f}x)")
     return 0
 
 

@@ -91,3 +91,24 @@ def test_poisoned_covariance_resets_like_the_single_env():
         results.append((env.estimator.filter.x.copy(), list(env.estimator.filter.resets)))
     np.testing.assert_allclose(results[0][0], results[1][0], atol=1e-10)
     assert results[0][1] == results[1][1] and len(results[0][1]) == 1
+
+
+def test_thread_count_does_not_change_the_results():
+    kw = dict(num_envs=5, max_episode_steps=40, task="Waypoint", sensors="thesis")
+    one = KambaraVectorEnv(num_threads=1, **kw)
+    two = KambaraVectorEnv(num_threads=2, **kw)
+    one.reset(seed=11)
+    two.reset(seed=11)
+    rng = np.random.default_rng(2)
+    for k in range(90):  # two autoresets per vehicle
+        a = rng.uniform(-1, 1, (5, 5)).astype(np.float32)
+        ra, rb = one.step(a), two.step(a)
+        for x, y in zip(ra[:4], rb[:4], strict=True):
+            np.testing.assert_array_equal(x, y, err_msg=f"step {k}")
+        _same_infos(ra[4], rb[4], k)
+    np.testing.assert_array_equal(one.FP, two.FP)
+
+
+def test_num_threads_is_checked():
+    with pytest.raises(ValueError, match="num_threads = 0"):
+        KambaraVectorEnv(num_envs=2, num_threads=0)

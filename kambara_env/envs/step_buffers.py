@@ -35,6 +35,7 @@ from kambara_env.fusion.compiled import (
     O_STEPS,
     O_UPDATES,
     CompiledFusion,
+    time_grid,
 )
 from kambara_env.fusion.estimation import StateEstimator
 from kambara_env.sensors import _kernels as SK
@@ -57,7 +58,9 @@ def unsupported(env) -> str | None:
         return "on_divergence != 'reset'"
     if env.task.name not in TASK_KIND:
         return f"task {env.task.name!r}"
-    if _fusion(env) is None:
+    sensors = env.suite.sensors
+    if time_grid([1.0 / x.rate_hz for x in sensors], env.dt,
+                 [x.latency_s for x in sensors]) is None:  # (the tables are built later)
         return "the sensor rates have no common time grid"
     return None
 

@@ -112,3 +112,22 @@ def test_thread_count_does_not_change_the_results():
 def test_num_threads_is_checked():
     with pytest.raises(ValueError, match="num_threads = 0"):
         KambaraVectorEnv(num_envs=2, num_threads=0)
+
+
+def test_sync_brings_the_filter_objects_up_to_date():
+    vec = KambaraVectorEnv(num_envs=2, task="StationKeeping", sensors="ideal")
+    vec.reset(seed=5)
+    actions = np.random.default_rng(3).uniform(-1, 1, (30, 2, 5)).astype(np.float32)
+    for a in actions:
+        vec.step(a)
+    vec.sync()
+    for i in range(2):
+        env = KambaraEnv(task="StationKeeping", sensors="ideal")
+        env.reset(seed=5 + i)
+        for a in actions:
+            env.step(a[i])
+        fa, fb = vec.envs[i].estimator.filter, env.estimator.filter
+        assert (fa.n_steps, fa.n_gated, fa.nis) == (fb.n_steps, fb.n_gated, fb.nis)
+        assert fa.n_steps >= 30 * 16  # at least one filter step per sample (16 a step)
+        assert vec.envs[i].estimator.n_updates == env.estimator.n_updates
+        assert vec.envs[i].counters == env.counters and vec.envs[i].t == env.t

@@ -14,7 +14,7 @@ from estimators.angles import wrap_angle
 from kambara_env.envs import config as env_config
 from kambara_env.envs import step_buffers
 from kambara_env.envs.observation import estimate_info_kernel, task_bounds, task_observation
-from kambara_env.envs.step_kernel import V_FUSE, V_STATE_NONFINITE, step_serial
+from kambara_env.envs.step_kernel import step_serial
 from kambara_env.envs.tasks import make_task, out_of_bounds
 from kambara_env.fusion.hosted import build_estimator, fuse_step
 from kambara_env.sensors._kernels import K_DROPOUTS as _K_DROPOUTS
@@ -254,35 +254,17 @@ class KambaraEnv(gym.Env):
             self._raise_code(int(v.code[0]))
         rows.account(self._row)
         self.n_steps += 1
-        self.t = t = float(v.t[0])
+        self.t = float(v.t[0])
         self._last_samples, self._last_n = None, int(v.n_out[0])
-        self.counters = counters = rows.counters(self._row)
+        self.counters = rows.counters(self._row)
         rows.sync_task(self._row)
-        dof = int(v.nis_dof[0])
-        self._nis = (float(v.nis[0]), dof)
+        self._nis = (float(v.nis[0]), int(v.nis_dof[0]))
         self._render_step()
-        info = {
-            "state": self.state.copy(), "estimate": v.est_x.copy(),
-            "estimate_std": v.est_std.copy(), "estimation_error": v.est_err.copy(),
-            "nis": self._nis[0], "nis_dof": dof, "thrust": self.plant_thrusters.thrust.copy(),
-            "time": t, "within_tolerance": bool(v.within[0]), "counters": dict(counters),
-        }
+        info = self._info((v.est_x.copy(), v.est_std.copy(), v.est_err.copy()), v.within[0])
         return v.obs.copy(), float(v.reward[0]), bool(v.terminated[0]), False, info
 
     def _raise_code(self, code: int) -> None:
-        """The Python path's error for a failed compiled step."""
-        if code == V_STATE_NONFINITE:
-            raise ValueError(f"the plant state became non-finite at t = {self.t:.3f} s: "
-                             f"{dict(zip(STATE_NAMES, self.state.tolist()))}")
-        if code == V_FUSE:
-            err = int(self._views.n_out[0])
-            from kambara_env.fusion.compiled import ERR_U_NONFINITE, ERR_Z_NONFINITE
-            if err == ERR_U_NONFINITE:
-                raise ValueError(f"u has non-finite entries: {self._filter_thrust[0]!r}")
-            if err == ERR_Z_NONFINITE:
-                raise ValueError("z has non-finite entries")
-            raise RuntimeError("a fusion interval fell off the sensor time grid")
-        raise RuntimeError("sensor latency queue overflow (step longer than expected)")
+        step_buffers.raise_step_error(self, code)
 
     def _render_step(self) -> None:
         if self._renderer is not None:
@@ -356,20 +338,24 @@ class KambaraEnv(gym.Env):
         obs = np.concatenate([self._held, self.task.target_vector()])
         return np.clip(obs, self._sensor_low, self._sensor_high).astype(np.float32)
 
-    def _info(self) -> dict[str, Any]:
-        f = self.estimator.filter
-        x, std, error = estimate_info_kernel(f.x, f.P, self.state)
+    def _info(self, estimate=None, within=None) -> dict[str, Any]:
+        """The info dict; ``estimate`` (x, std, error) and ``within`` as the compiled
+        step computed them, else computed here."""
+        if estimate is None:
+            f = self.estimator.filter
+            estimate = estimate_info_kernel(f.x, f.P, self.state)
+            within = self.task.within_tolerance(self.state)
         nis_sum, dof = self._nis
         return {
             "state": self.state.copy(),
-            "estimate": x,
-            "estimate_std": std,
-            "estimation_error": error,
+            "estimate": estimate[0],
+            "estimate_std": estimate[1],
+            "estimation_error": estimate[2],
             "nis": nis_sum if dof else float("nan"),
             "nis_dof": dof,
             "thrust": self.plant_thrusters.thrust.copy(),
             "time": self.t,
-            "within_tolerance": bool(self.task.within_tolerance(self.state)),
+            "within_tolerance": bool(within),
             "counters": dict(self.counters),
         }
 

@@ -24,6 +24,8 @@ from kambara_env.envs import step_kernel as SK_
 from kambara_env.fusion.compiled import (
     C_LAST_NIS,
     C_NIS_SUM,
+    ERR_U_NONFINITE,
+    ERR_Z_NONFINITE,
     F_FIELDS,
     I_FIELDS,
     N_CONSTS,
@@ -39,7 +41,7 @@ from kambara_env.fusion.compiled import (
 )
 from kambara_env.fusion.estimation import StateEstimator
 from kambara_env.sensors import _kernels as SK
-from kambara_env.vehicle.dynamics import N_STATE, N_THRUST
+from kambara_env.vehicle.dynamics import N_STATE, N_THRUST, STATE_NAMES
 
 OBS_KIND = {"truth": SK_.OBS_TRUTH, "filtered": SK_.OBS_FILTERED,
             "filtered_uncertainty": SK_.OBS_FILTERED_STD}
@@ -63,6 +65,21 @@ def unsupported(env) -> str | None:
                  [x.latency_s for x in sensors]) is None:  # (the tables are built later)
         return "the sensor rates have no common time grid"
     return None
+
+
+def raise_step_error(env, code: int) -> None:
+    """Raise the Python path's error for ``env``'s failed compiled step (``code``)."""
+    if code == SK_.V_STATE_NONFINITE:
+        raise ValueError(f"the plant state became non-finite at t = {env.t:.3f} s: "
+                         f"{dict(zip(STATE_NAMES, env.state.tolist()))}")
+    if code == SK_.V_FUSE:
+        err = int(env._views.n_out[0])
+        if err == ERR_U_NONFINITE:
+            raise ValueError(f"u has non-finite entries: {env._filter_thrust[0]!r}")
+        if err == ERR_Z_NONFINITE:
+            raise ValueError("z has non-finite entries")
+        raise RuntimeError("a fusion interval fell off the sensor time grid")
+    raise RuntimeError("sensor latency queue overflow (step longer than expected)")
 
 
 def _fusion(env) -> CompiledFusion | None:
@@ -121,6 +138,11 @@ class StepRows:
         self.rec = np.zeros(len(self.envs), vehicle_dtype(e0, fusions[0], nwp, len_n, len_u))
         self.setup = self._setup(e0, fusions[0])
         self.refill = np.zeros(len(self.envs), np.int64)
+        # filter-object counts not yet written to the objects (account_all): steps,
+        # gated, updates; the last NIS and whether there is one
+        self.pending = np.zeros((len(self.envs), 3), np.int64)
+        self.last_nis = np.full(len(self.envs), np.nan)
+        self.has_nis = np.zeros(len(self.envs), np.bool_)
         offs = e0.suite._I[2:]
         self._pos_off = int(offs[len(SK.F_FIELDS) + SK.I_FIELDS.index("pos")])
         for i, (env, f) in enumerate(zip(self.envs, fusions, strict=True)):
@@ -268,12 +290,41 @@ class StepRows:
         """Record ``i``'s counters as the env's ``counters`` dict."""
         return dict(zip(SK_.COUNTER_NAMES, self.rec["counters"][i].tolist(), strict=True))
 
+    def account_all(self, active) -> None:
+        """:meth:`account` for every ``active`` vehicle, the counts gathered in arrays
+        and written to the filter objects by :meth:`flush` (no Python per vehicle; a
+        vehicle with reset events is accounted at once)."""
+        out = self.fu_out
+        events = active & (out[:, O_EVENTS] > 0)
+        for i in np.flatnonzero(events).tolist():
+            self.flush(i)
+            self.account(i)
+        act = active & ~events
+        self.pending += np.where(act[:, None], out[:, [O_STEPS, O_GATED, O_UPDATES]], 0)
+        stepped = act & (out[:, O_STEPS] > 0)
+        self.last_nis[stepped] = self.fu_consts[stepped, C_LAST_NIS]
+        self.has_nis |= stepped
+
+    def flush(self, i: int) -> None:
+        """Write vehicle ``i``'s pending counts (:meth:`account_all`) to its objects."""
+        est = self.envs[i].estimator
+        f = est.filter
+        steps, gated, updates = self.pending[i].tolist()
+        f.n_steps += steps
+        f.n_gated += gated
+        est.n_updates += updates
+        if self.has_nis[i]:
+            f.nis = float(self.last_nis[i])
+        self.pending[i] = 0
+        self.has_nis[i] = False
+
     def sync(self, i: int) -> None:
         """Write record ``i``'s time, counters and task progress back to ``envs[i]``."""
         env = self.envs[i]
         env.t = float(self.rec["t"][i])
         env.counters = self.counters(i)
         self.sync_task(i)
+        self.flush(i)
 
     def sync_task(self, i: int) -> None:
         """Write record ``i``'s task progress (DepthHeading, Waypoint) to its task."""

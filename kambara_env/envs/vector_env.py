@@ -122,7 +122,9 @@ class KambaraVectorEnv(VectorEnv):
 
     def sync(self) -> None:
         """Write the compiled path's per-vehicle bookkeeping (time, counters, task
-        progress) back into the single env objects (``self.envs``), e.g. to inspect them."""
+        progress, the filter objects' step/gate/update counts and last NIS) back into
+        the single env objects (``self.envs``), e.g. to inspect them; done for a vehicle
+        before each of its resets."""
         if self.compiled:
             for i in range(self.num_envs):
                 self._rows.sync(i)
@@ -138,6 +140,8 @@ class KambaraVectorEnv(VectorEnv):
                 raise ValueError(f"reset got {len(seeds)} seeds for {self.num_envs} envs")
         infos: dict[str, Any] = {}
         for i, (env, s) in enumerate(zip(self.envs, seeds, strict=True)):
+            if self.compiled:
+                self._rows.flush(i)
             self._obs[i], info = env.reset(seed=s, options=options)
             if self.compiled:
                 self._load(i)
@@ -193,8 +197,7 @@ class KambaraVectorEnv(VectorEnv):
         bad = np.flatnonzero(active & (r["code"] != V_OK))
         if bad.size:
             self._raise(int(bad[0]))
-        for i in np.flatnonzero(active).tolist():
-            rows.account(i)
+        rows.account_all(active)
         rewards = np.where(active, r["reward"], 0.0)
         terminated = active & r["terminated"]
         self._elapsed[active] += 1

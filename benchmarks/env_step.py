@@ -34,8 +34,11 @@ ENV_ID = "Kambara-StationKeeping-v0"
 N_ACTIONS = 4096
 
 
-def steps_per_second(env, n: int, sample: bool, repeats: int = 3) -> float:
-    """Best-of-``repeats`` steps/s over ``n`` steps, resetting on done."""
+def steps_per_second(env, n: int, sample: bool, repeats: int = 3,
+                     clock=time.perf_counter) -> float:
+    """Best-of-``repeats`` steps/s over ``n`` steps, resetting on done; ``clock``
+    ``time.process_time`` counts this process's CPU time only (robust to other load
+    on a shared machine)."""
     rng = np.random.default_rng(0)
     space = env.action_space
     actions = rng.uniform(space.low, space.high, (N_ACTIONS,) + space.shape).astype(space.dtype)
@@ -43,13 +46,13 @@ def steps_per_second(env, n: int, sample: bool, repeats: int = 3) -> float:
     space.seed(0)
     best = 0.0
     for _ in range(repeats):
-        start = time.perf_counter()
+        start = clock()
         for k in range(n):
             action = space.sample() if sample else actions[k % N_ACTIONS]
             _, _, terminated, truncated, _ = env.step(action)
             if terminated or truncated:
                 env.reset()
-        best = max(best, n / (time.perf_counter() - start))
+        best = max(best, n / (clock() - start))
     return best
 
 
@@ -125,10 +128,13 @@ def main() -> int:
     print(f"{ENV_ID} (observation={kambara.unwrapped.settings['observation']}, "
           f"estimator={kambara.unwrapped.estimator.kind}, sensors=thesis) vs Pendulum-v1, "
           "both through gym.make")
-    for sample in (False, True):
+    for sample, clock in ((False, time.perf_counter), (True, time.perf_counter),
+                          (False, time.process_time)):
         label = "action_space.sample()" if sample else "pre-sampled actions"
-        k = steps_per_second(kambara, 5000, sample)
-        p = steps_per_second(pendulum, 20000, sample)
+        if clock is time.process_time:
+            label = "pre-sampled, CPU time"
+        k = steps_per_second(kambara, 5000, sample, clock=clock)
+        p = steps_per_second(pendulum, 20000, sample, clock=clock)
         print(f"  {label:22s}: Kambara {k:9.0f} steps/s ({1e6 / k:7.1f} us)   "
               f"Pendulum {p:9.0f} steps/s ({1e6 / p:6.1f} us)   "
               f"Kambara/Pendulum time {p / k:5.2f}x (goal <= 2.0x)")

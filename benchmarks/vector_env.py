@@ -26,7 +26,10 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 from kambara_env.envs.vector_env import KambaraVectorEnv  # noqa: E402
 
 
-def env_steps_per_second(vec, n_steps: int, repeats: int = 3) -> float:
+def env_steps_per_second(vec, n_steps: int, repeats: int = 3,
+                         clock=time.perf_counter) -> float:
+    """Best-of-``repeats`` env-steps/s; ``clock=time.process_time``: per second of this
+    process's CPU time, summed over its threads."""
     space = vec.action_space
     rng = np.random.default_rng(0)
     if hasattr(space, "low"):
@@ -37,10 +40,10 @@ def env_steps_per_second(vec, n_steps: int, repeats: int = 3) -> float:
     vec.step(actions[0])
     best = 0.0
     for _ in range(repeats):
-        start = time.perf_counter()
+        start = clock()
         for k in range(n_steps):
             vec.step(actions[k % 16])
-        best = max(best, n_steps * vec.num_envs / (time.perf_counter() - start))
+        best = max(best, n_steps * vec.num_envs / (clock() - start))
     return best
 
 
@@ -55,16 +58,20 @@ def main() -> int:
     ):
         vec = KambaraVectorEnv(num_envs=n, max_episode_steps=600, task="StationKeeping", **kw)
         rows.append((label, env_steps_per_second(vec, steps), vec.compiled))
+        if n == 1024:
+            cpu = env_steps_per_second(vec, steps, clock=time.process_time)
+            rows.append((label + " per CPU s", cpu, vec.compiled))
     cart = gym.make_vec("CartPole-v1", 64, vectorization_mode="vector_entry_point")
     rows.append(("CartPole-v1 vector_entry_point,      N=64  ",
                  env_steps_per_second(cart, 2000), True))
-    cp, loop = rows[-1][1], rows[3][1]
+    cp, loop = rows[-1][1], rows[-2][1]
     for label, sps, compiled in rows:
         print(f"  {label}: {sps:10.0f} env-steps/s ({1e6 / sps:6.2f} us per env-step)  "
               f"this/CartPole {sps / cp:6.3f}x  this/Python-loop {sps / loop:6.1f}x"
               f"{'' if compiled else '  [python loop]'}")
     print(f"  goal: >= 250,000 env-steps/s and >= 0.15x CartPole at N = 1024 on 2 threads; "
-          f"measured {rows[0][1]:.0f} ({rows[0][1] / cp:.3f}x)")
+          f"measured {rows[0][1]:.0f} ({rows[0][1] / cp:.3f}x); 'per CPU s' rows: per second "
+          "of CPU time summed over the threads (other load on the machine not counted)")
     return 0
 
 

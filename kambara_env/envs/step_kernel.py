@@ -191,18 +191,25 @@ def vehicle_step(v, setup, cmd, empty):
     _counters(v, c, n_clip)
 
 
-def _step_all(vehicles, setup, actions, active):
-    """:func:`vehicle_step` of every vehicle ``i`` with ``active[i]``."""
+@numba.njit(cache=True)
+def step_serial(vehicles, setup, actions, active):
+    """:func:`vehicle_step` of every vehicle ``i`` with ``active[i]``, one after the other
+    (the single env, or one thread)."""
     empty = np.zeros(0)
-    for i in numba.prange(vehicles.shape[0]):
+    for i in range(vehicles.shape[0]):
         if active[i]:
             vehicle_step(vehicles[i], setup, actions[i], empty)
 
 
-step_serial = numba.njit(cache=True)(_step_all)
-"""The vehicles one after the other (the single env, or one thread)."""
-step_parallel = numba.njit(cache=True, parallel=True)(_step_all)
-"""The vehicles split across ``numba.get_num_threads()`` threads."""
+@numba.njit(cache=True, parallel=True)
+def step_parallel(vehicles, setup, actions, active):
+    """:func:`step_serial` with the vehicles split across ``numba.get_num_threads()``
+    threads. (A function of its own: numba's cache is keyed by the function's name, so
+    one Python function compiled twice would share one cache entry.)"""
+    empty = np.zeros(0)
+    for i in numba.prange(vehicles.shape[0]):
+        if active[i]:
+            vehicle_step(vehicles[i], setup, actions[i], empty)
 
 
 @numba.njit(cache=True)

@@ -10,9 +10,12 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
+from estimators.angles import wrap_angle
 from kambara_env.envs import config as env_config
+from kambara_env.envs import step_buffers
 from kambara_env.envs.observation import estimate_info_kernel, task_bounds, task_observation
-from kambara_env.envs.tasks import make_task, wrap_angle
+from kambara_env.envs.step_kernel import step_serial
+from kambara_env.envs.tasks import make_task, out_of_bounds
 from kambara_env.fusion.hosted import build_estimator, fuse_step
 from kambara_env.sensors._kernels import K_DROPOUTS as _K_DROPOUTS
 from kambara_env.sensors._kernels import K_INVALID as _K_INVALID
@@ -20,16 +23,14 @@ from kambara_env.sensors._kernels import K_SPIKES as _K_SPIKES
 from kambara_env.vehicle.dynamics import (
     N_STATE,
     N_THRUST,
-    PHI,
     PSI,
     STATE_NAMES,
-    THETA,
-    Z,
     integrate_nodes_kernel,
 )
 from kambara_env.vehicle.thrusters import Thrusters, check_command
 
 RESET_OPTIONS = ("initial_state", "target", "initial_estimate", "initial_std")
+_ONE = np.ones(1, np.bool_)
 
 
 class KambaraEnv(gym.Env):
@@ -162,6 +163,8 @@ class KambaraEnv(gym.Env):
         self.state = np.zeros(N_STATE)
         self._renderer = None
         self._episode_over = None  # None: no reset yet; True: terminated; "warned"
+        self._rows = None  # the compiled step's record (step_buffers.StepRows), bound lazily
+        self._compiled_why = step_buffers.unsupported(self)
 
     # ---- spaces --------------------------------------------------------------------
     def _make_observation_space(self, source: str) -> spaces.Box:
@@ -228,6 +231,8 @@ class KambaraEnv(gym.Env):
                               np.zeros(0, bool))
         self._nis = (float("nan"), 0)
         self._episode_over = False
+        if self._rows is not None and not self._rows.load(self._row):
+            self._rows = None  # more waypoints than the records hold: new ones next step
         if self.render_mode is not None:
             self._get_renderer().reset()
             self._renderer.record()
@@ -237,6 +242,8 @@ class KambaraEnv(gym.Env):
         if self._episode_over is not False:
             self._after_episode()
         command = check_command(action, "action")
+        if self._compiled_why is None and self.estimator.use_compiled:
+            return self._step_compiled(command)
         n_clip = self.plant_thrusters.set_checked_command(command)
         self.filter_thrusters.set_checked_command(command)
         if n_clip:
@@ -251,13 +258,49 @@ class KambaraEnv(gym.Env):
         applied = np.clip(command, -1.0, 1.0) if n_clip else command
         reward = float(self.task.reward(self.state, applied))
         terminated = self._terminated() or self.task.done_success
+        self._note_terminated(terminated)
+        if self._rows is not None:  # this step bypassed the records: bring them up to date
+            self._rows.load(self._row)
+        self._render_step()
+        return self._observation(), reward, terminated, False, self._info()
+
+    def _step_compiled(self, command):
+        """:meth:`step` through the compiled step (:mod:`kambara_env.envs.step_kernel`),
+        the vector env's with N = 1: the same arithmetic, the same info."""
+        rows = self._rows
+        if rows is None:
+            rows = step_buffers.StepRows([self])
+        v = self._views
+        rows.refill_one(self._row)
+        self._cmd1[0] = command
+        step_serial(self._rec1, rows.setup, rows.tables, self._fst1, self._cmd1, _ONE)
+        if v.code[0]:
+            self._raise_code(int(v.code[0]))
+        rows.account(self._row)
+        self.n_steps += 1
+        self.t = float(v.t[0])
+        self._last_samples, self._last_n = None, int(v.n_out[0])
+        self.counters = rows.counters(self._row)
+        rows.sync_task(self._row)
+        self._nis = (float(v.nis[0]), int(v.nis_dof[0]))
+        terminated = bool(v.terminated[0])
+        self._note_terminated(terminated)
+        self._render_step()
+        info = self._info((v.est_x.copy(), v.est_std.copy(), v.est_err.copy()), v.within[0])
+        return v.obs.copy(), float(v.reward[0]), terminated, False, info
+
+    def _raise_code(self, code: int) -> None:
+        step_buffers.raise_step_error(self, code)
+
+    def _note_terminated(self, terminated: bool) -> None:
         if terminated and self._episode_over is False:
             self._episode_over = True
+
+    def _render_step(self) -> None:
         if self._renderer is not None:
             self._renderer.record()
             if self.render_mode == "human":
                 self.render()
-        return self._observation(), reward, terminated, False, self._info()
 
     def _after_episode(self) -> None:
         """A step before the first reset is an error; one after termination warns once."""
@@ -319,9 +362,7 @@ class KambaraEnv(gym.Env):
         counters["invalid_compass"] = sum(rows[i][_K_INVALID] for i in compass)
 
     def _terminated(self) -> bool:
-        s = self.state
-        return bool(s[Z] < 0.0 or s[Z] > self.max_depth or abs(s[PHI]) > self.attitude_limit
-                    or abs(s[THETA]) > self.attitude_limit)
+        return bool(out_of_bounds(self.state, self.max_depth, self.attitude_limit))
 
     # ---- outputs -------------------------------------------------------------------
     def _observation(self) -> np.ndarray:
@@ -336,20 +377,24 @@ class KambaraEnv(gym.Env):
         obs = np.concatenate([self._held, self.task.target_vector()])
         return np.clip(obs, self._sensor_low, self._sensor_high).astype(np.float32)
 
-    def _info(self) -> dict[str, Any]:
-        f = self.estimator.filter
-        x, std, error = estimate_info_kernel(f.x, f.P, self.state)
+    def _info(self, estimate=None, within=None) -> dict[str, Any]:
+        """The info dict; ``estimate`` (x, std, error) and ``within`` as the compiled
+        step computed them, else computed here."""
+        if estimate is None:
+            f = self.estimator.filter
+            estimate = estimate_info_kernel(f.x, f.P, self.state)
+            within = self.task.within_tolerance(self.state)
         nis_sum, dof = self._nis
         return {
             "state": self.state.copy(),
-            "estimate": x,
-            "estimate_std": std,
-            "estimation_error": error,
+            "estimate": estimate[0],
+            "estimate_std": estimate[1],
+            "estimation_error": estimate[2],
             "nis": nis_sum if dof else float("nan"),
             "nis_dof": dof,
             "thrust": self.plant_thrusters.thrust.copy(),
             "time": self.t,
-            "within_tolerance": bool(self.task.within_tolerance(self.state)),
+            "within_tolerance": bool(within),
             "counters": dict(self.counters),
         }
 
@@ -378,6 +423,8 @@ class KambaraEnv(gym.Env):
         # The matplotlib figure is not picklable; a copy draws its own frames.
         state = self.__dict__.copy()
         state["_renderer"] = None
+        for key in ("_rows", "_rec1", "_fst1", "_views"):  # the copy binds its own records
+            state[key] = None
         return state
 
     def close(self):

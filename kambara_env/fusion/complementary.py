@@ -50,6 +50,7 @@ from dataclasses import dataclass, fields
 
 import numpy as np
 
+from estimators.angles import wrap_angle
 from kambara_env.fusion.protocol import UpdateResult
 from kambara_env.vehicle.dynamics import N_STATE, N_THRUST, rk4_kernel
 
@@ -113,10 +114,6 @@ def alpha_beta_variance(alpha: float, beta: float, r: float) -> tuple[float, flo
     return (r * (2 * alpha**2 + 2 * beta - 3 * alpha * beta) / d, r * 2 * beta**2 / d)
 
 
-def _wrap(a):
-    return (a + math.pi) % (2.0 * math.pi) - math.pi
-
-
 class ComplementaryFilter:
     """The estimator of the module docstring; ``ComplementaryFilter(sensors, params,
     config)`` as the protocol constructs it."""
@@ -166,7 +163,7 @@ class ComplementaryFilter:
         if self._gyro_rates is not None:
             x[7:12:2] = self._gyro_rates
             x[6:12:2] = angles_before + self._gyro_rates * dt
-        x[_PSI] = _wrap(x[_PSI])
+        x[_PSI] = wrap_angle(x[_PSI])
         C = self.C
         q = self._q
         # F C F' + q Qb with F = [[1, dt], [0, 1]], elementwise
@@ -181,7 +178,7 @@ class ComplementaryFilter:
         x = self.x
         y = np.asarray(z, dtype=np.float64) - d.h(x, self._u)
         for j in d.angle_components:
-            y[j] = _wrap(y[j])
+            y[j] = wrap_angle(y[j])
         corrections = self._corrections(d, x)
         S = d.R.copy()
         for rows, cols, _kind, _, Jb in corrections:
@@ -198,7 +195,7 @@ class ComplementaryFilter:
             return UpdateResult(False, y, S, nis)
         for rows, cols, kind, tau, Jb in corrections:
             self._correct(d, y[rows], d.R[np.ix_(rows, rows)], cols, kind, tau, Jb)
-        x[_PSI] = _wrap(x[_PSI])
+        x[_PSI] = wrap_angle(x[_PSI])
         return UpdateResult(True, y, S, nis)
 
     # ---- corrections ---------------------------------------------------------------

@@ -77,23 +77,14 @@ def _innovation(st, l, thrust):
 
 @numba.njit(cache=True, fastmath=FASTMATH, error_model="numpy")
 def _cholesky(st, l):
-    """L L' = S into the lower triangle of ``st.L[v]``; False if S is not positive definite."""
+    """L L' = S into the lower triangle of ``st.L``; False if S is not positive definite
+    (the library's in-place factorisation, on a copy of S's lower triangle)."""
     L = st.L
     S = st.S
     for j in range(l):
-        s = S[j, j]
-        for p in range(j):
-            s -= L[j, p] * L[j, p]
-        if not s > 0.0:
-            return False
-        d = math.sqrt(s)
-        L[j, j] = d
-        for i in range(j + 1, l):
-            t = S[i, j]
-            for p in range(j):
-                t -= L[i, p] * L[j, p]
-            L[i, j] = t / d
-    return True
+        for i in range(j, l):
+            L[i, j] = S[i, j]
+    return _k._cholesky_lower(L, l)
 
 
 @numba.njit(cache=True, fastmath=FASTMATH, error_model="numpy")

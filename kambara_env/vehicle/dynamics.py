@@ -209,16 +209,22 @@ def ground_frame_derivative(state, thrust, params: VehicleParams) -> np.ndarray:
     return out
 
 
+def check_step(dt, substeps) -> None:
+    """``ValueError`` unless ``dt`` is a positive finite time step [s] and ``substeps`` an
+    integer >= 1 (the arguments of every RK4 stepper)."""
+    if not (isinstance(dt, (int, float)) and math.isfinite(dt) and dt > 0):
+        raise ValueError(f"dt = {dt!r}; expected a positive, finite time step in seconds")
+    if not (isinstance(substeps, (int, np.integer)) and substeps >= 1):
+        raise ValueError(f"substeps = {substeps!r}; expected an integer >= 1")
+
+
 def rk4_step(state, thrust, params: VehicleParams, dt: float, substeps: int = 1) -> np.ndarray:
     """Advance ``state`` by ``dt`` seconds with ``substeps`` RK4 steps, thrust held.
 
     Returns a new array; the input is not modified. A non-finite result (the model blew
     up, e.g. an absurd dt) raises ``ValueError`` instead of returning NaN.
     """
-    if not (isinstance(dt, (int, float)) and math.isfinite(dt) and dt > 0):
-        raise ValueError(f"dt = {dt!r}; expected a positive, finite time step in seconds")
-    if not (isinstance(substeps, (int, np.integer)) and substeps >= 1):
-        raise ValueError(f"substeps = {substeps!r}; expected an integer >= 1")
+    check_step(dt, substeps)
     s = check_state(state).copy()
     u = check_thrust(thrust)
     c = params.kernel_constants()

@@ -42,7 +42,13 @@ from typing import NamedTuple
 import numba
 import numpy as np
 
-from kambara_env.vehicle.dynamics import N_STATE, check_state, check_thrust, rotation_kernel
+from kambara_env.vehicle.dynamics import (
+    N_STATE,
+    check_state,
+    check_step,
+    check_thrust,
+    rotation_kernel,
+)
 from kambara_env.vehicle.hydro_params import HydroParams
 from kambara_env.vehicle.params import VehicleParams
 
@@ -268,10 +274,7 @@ def hydro_derivative(state, thrust, vehicle: VehicleParams, hydro: HydroParams,
 def hydro_rk4_step(state, thrust, vehicle: VehicleParams, hydro: HydroParams, dt: float,
                    substeps: int = 1, current=None) -> np.ndarray:
     """Advance by ``dt`` with ``substeps`` RK4 steps (thrust and current held)."""
-    if not (isinstance(dt, (int, float)) and math.isfinite(dt) and dt > 0):
-        raise ValueError(f"dt = {dt!r}; expected a positive, finite time step in seconds")
-    if not (isinstance(substeps, (int, np.integer)) and substeps >= 1):
-        raise ValueError(f"substeps = {substeps!r}; expected an integer >= 1")
+    check_step(dt, substeps)
     s = check_state(state).copy()
     u = check_thrust(thrust)
     k = hydro_constants(vehicle, hydro)

@@ -56,7 +56,8 @@ def _train_and_evaluate_parsers(sub, envs: list[str]) -> None:
     e = sub.add_parser("evaluate", help="controllers x observations x estimators x seeds",
                        description="Paired-seed evaluation; writes CSV, Markdown and plots.")
     e.add_argument("--controller", nargs="+", default=["pid", "lqg"],
-                   help="pid lqr lqg random zero, or ALGO:RUN_DIR (ppo/sac/td3)")
+                   help="pid lqr lqg random zero, or ALGO:RUN_DIR "
+                        "(ppo/sac/td3/recurrent_ppo)")
     e.add_argument("--observation", nargs="+", default=["truth", "filtered"],
                    choices=OBSERVATIONS, help="observation sources (default: truth filtered)")
     e.add_argument("--estimator", nargs="+", default=["kf"], help=ESTIMATOR_HELP)

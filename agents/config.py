@@ -12,8 +12,16 @@ A file maps env ids to an rl-zoo3 block, plus one ``kambara`` block with the key
       env_kwargs: {estimator: kf}
       learning_rate: 3.0e-4     # anything else: keyword arguments of the SB3 algorithm
     kambara:                    # rl-zoo3 reads only the env-id block, so it ignores this
-      algo: ppo                 # ppo | sac | td3 (rl-zoo3 takes --algo)
-      eval_freq: 20000          # also n_eval_episodes, checkpoint_freq, seed, asymmetric
+      algo: ppo                 # ppo | sac | td3 | recurrent_ppo (rl-zoo3 takes --algo)
+      eval_freq: 20000          # also n_eval_episodes, checkpoint_freq, seed, asymmetric,
+                                # frame_stack
+
+``algo: recurrent_ppo`` is sb3-contrib's RecurrentPPO (rl-zoo3 calls it ``ppo_lstm``,
+:data:`RL_ZOO_ALGO`) and takes an LSTM policy (``MlpLstmPolicy``). ``frame_stack: k``
+(an integer >= 1, default 1 = none) feeds any algorithm the last k observations,
+oldest first, through SB3's VecFrameStack placed after VecNormalize, exactly as rl-zoo3
+does with its own ``frame_stack`` key; it may therefore sit in either block, and in the
+env-id block rl-zoo3 trains the same stacked model.
 
 rl-zoo3 passes every key it does not know to the algorithm's constructor, which is why
 the project's own keys live in the ``kambara`` block; inside the env block they are still
@@ -35,7 +43,10 @@ from typing import Any
 from kambara_env import TASK_IDS
 from kambara_env._config import load_yaml_mapping, resolve_config
 
-ALGOS = ("ppo", "sac", "td3")
+ALGOS = ("ppo", "sac", "td3", "recurrent_ppo")
+RECURRENT = ("recurrent_ppo",)
+# rl-zoo3's name of an algorithm where it differs (its --algo argument)
+RL_ZOO_ALGO = {"recurrent_ppo": "ppo_lstm"}
 OBSERVATIONS = ("truth", "sensors", "filtered", "filtered_uncertainty")
 REQUIRED = ("algo", "n_timesteps", "policy")
 RUNNER_KEYS = {
@@ -49,13 +60,15 @@ RUNNER_KEYS = {
     "checkpoint_freq": (25_000, "posint"),
     "seed": (0, "int"),
     "asymmetric": (False, "bool"),
+    "frame_stack": (1, "posint"),
 }
 PROJECT_BLOCK = "kambara"
 # the keys rl-zoo3 does not read; they go in the ``kambara`` block
-PROJECT_KEYS = ("algo", "eval_freq", "n_eval_episodes", "checkpoint_freq", "seed", "asymmetric")
+PROJECT_KEYS = ("algo", "eval_freq", "n_eval_episodes", "checkpoint_freq", "seed", "asymmetric",
+                "frame_stack")
 # rl-zoo3 keys that `kambara train` does not implement
-RL_ZOO_ONLY = ("env_wrapper", "vec_env_wrapper", "frame_stack", "callback", "monitor_kwargs",
-               "noise_type", "noise_std")
+RL_ZOO_ONLY = ("env_wrapper", "vec_env_wrapper", "callback", "monitor_kwargs", "noise_type",
+               "noise_std")
 ACTIVATIONS = ("tanh", "relu", "elu", "leaky_relu", "gelu")
 _ACTIVATION_CLASSES = {"Tanh": "tanh", "ReLU": "relu", "ELU": "elu", "LeakyReLU": "leaky_relu",
                        "GELU": "gelu"}
@@ -68,10 +81,15 @@ class ConfigError(ValueError):
 
 
 def algo_class(name: str):
+    """The SB3 (or sb3-contrib) class of the algorithm ``name``."""
     import stable_baselines3 as sb3
 
     if name not in ALGOS:
         raise ConfigError(f"unknown algorithm {name!r}; valid: {list(ALGOS)}")
+    if name == "recurrent_ppo":
+        from sb3_contrib import RecurrentPPO
+
+        return RecurrentPPO
     return {"ppo": sb3.PPO, "sac": sb3.SAC, "td3": sb3.TD3}[name]
 
 
@@ -243,9 +261,7 @@ def resolve_block(block: dict, where: str, env_id: str, source: str) -> dict[str
     if "net_arch" in pk and not isinstance(pk["net_arch"], (list, dict)):
         raise ConfigError(f"{where}: policy_kwargs.net_arch = {pk['net_arch']!r}; expected a "
                           "list of layer sizes or {pi: [...], vf: [...]}")
-    if out["asymmetric"] and out["algo"] != "ppo":
-        raise ConfigError(f"{where}: key 'asymmetric' is supported for algo ppo only, not "
-                          f"{out['algo']!r}")
+    _check_memory(out, where)
     hyper = algo_hyperparameters(out)
     zoo = sorted(set(hyper) & set(RL_ZOO_ONLY))
     if zoo:
@@ -260,6 +276,24 @@ def resolve_block(block: dict, where: str, env_id: str, source: str) -> dict[str
     out["env_id"] = env_id
     out["config_file"] = source
     return out
+
+
+def _check_memory(out: dict, where: str) -> None:
+    """The policy matches the algorithm (LSTM policies for recurrent_ppo only), and the
+    asymmetric critic's masking (the truth appended last) is not mixed with memory."""
+    lstm = "Lstm" in out["policy"]
+    if out["algo"] in RECURRENT and not lstm:
+        raise ConfigError(f"{where}: key 'policy' = {out['policy']!r}; algo {out['algo']!r} "
+                          "needs a recurrent policy such as MlpLstmPolicy")
+    if lstm and out["algo"] not in RECURRENT:
+        raise ConfigError(f"{where}: key 'policy' = {out['policy']!r} is recurrent; it needs "
+                          f"algo one of {list(RECURRENT)}, not {out['algo']!r}")
+    if out["asymmetric"] and out["algo"] != "ppo":
+        raise ConfigError(f"{where}: key 'asymmetric' is supported for algo ppo only, not "
+                          f"{out['algo']!r}")
+    if out["asymmetric"] and out["frame_stack"] > 1:
+        raise ConfigError(f"{where}: key 'frame_stack' = {out['frame_stack']}; the asymmetric "
+                          "critic needs frame_stack 1 (it masks the truth appended last)")
 
 
 def algo_hyperparameters(cfg: dict[str, Any]) -> dict[str, Any]:

@@ -10,7 +10,7 @@ from pathlib import Path
 import gymnasium as gym
 import numpy as np
 
-from agents.config import ALGOS, ConfigError, algo_class
+from agents.config import ALGOS, RECURRENT, ConfigError, algo_class
 from agents.controllers import Controller
 from kambara_env.envs.observation import N_TASK_OBS, task_bounds, task_observation
 
@@ -139,7 +139,11 @@ class SB3Controller(Controller):
     """A trained SB3 model (and its VecNormalize statistics) as a controller.
 
     ``act`` normalises the observation with the saved running mean/variance (frozen) and
-    returns the deterministic action.
+    returns the deterministic action. A frame-stacked run (``frame_stack`` k in its
+    ``run.json``) is fed the last k normalised observations through SB3's own
+    StackedObservations, the buffer VecFrameStack trains with (zeros before the episode's
+    first observation); a recurrent run (``recurrent_ppo``) carries its LSTM state from
+    one ``act`` to the next and starts it afresh (``episode_start``) after ``reset``.
     """
 
     def __init__(self, run_dir: str | Path, name: str | None = None):
@@ -155,22 +159,51 @@ class SB3Controller(Controller):
             with open(norm_path, "rb") as fh:
                 self.normalizer = pickle.load(fh)
             self.normalizer.training = False
-        self.n_in = int(np.prod(self.model.observation_space.shape))
+        self.frame_stack = int(self.meta.get("frame_stack", 1))
+        self.recurrent = self.meta["algo"] in RECURRENT
+        self.n_in = int(np.prod(self.model.observation_space.shape)) // self.frame_stack
         self.n_pad = self.n_in - N_TASK_OBS if self.meta.get("asymmetric") else 0
         self.observation = self.meta.get("observation")
+        self.reset()
+
+    def reset(self, seed=None) -> None:
+        """Start an episode: empty frame stack, fresh LSTM state."""
+        self.lstm_state = None            # (hidden, cell) of the actor's LSTM, or None
+        self.episode_start = True
+        self._stack = None
 
     def check_observation_space(self, space) -> None:
-        n = int(np.prod(space.shape)) + self.n_pad
-        if n != self.n_in:
+        self._check_entries(int(np.prod(space.shape)))
+
+    def _check_entries(self, n: int) -> None:
+        if n + self.n_pad != self.n_in:
             raise ConfigError(f"controller {self.name}: trained on observation "
                               f"{self.observation!r} ({self.n_in - self.n_pad} entries), "
-                              f"cannot act on {int(np.prod(space.shape))} entries")
+                              f"cannot act on an observation of {n} entries")
+
+    def _stacked(self, x: np.ndarray) -> np.ndarray:
+        from stable_baselines3.common.vec_env.stacked_observations import StackedObservations
+
+        if self._stack is None:
+            space = gym.spaces.Box(-np.inf, np.inf, x.shape, np.float32)
+            self._stack = StackedObservations(1, self.frame_stack, space)
+            return self._stack.reset(x[None])[0].copy()
+        return self._stack.update(x[None], np.zeros(1, bool), [{}])[0][0].copy()
 
     def act(self, obs, info=None):
         x = np.asarray(obs, np.float32).ravel()
+        self._check_entries(x.size)
         if self.n_pad:
             x = np.concatenate([x, np.zeros(self.n_pad, np.float32)])
         if self.normalizer is not None:
             x = self.normalizer.normalize_obs(x[None])[0]
-        action, _ = self.model.predict(x, deterministic=True)
-        return np.asarray(action, np.float32)
+        if self.frame_stack > 1:
+            x = self._stacked(x)
+        if not self.recurrent:
+            action, _ = self.model.predict(x, deterministic=True)
+            return np.asarray(action, np.float32)
+        action, self.lstm_state = self.model.predict(
+            x[None], state=self.lstm_state, episode_start=np.array([self.episode_start]),
+            deterministic=True)
+        self.episode_start = False
+        return np.asarray(action[0], np.float32)

@@ -1,7 +1,9 @@
 """Controller specs -> controller objects.
 
 A spec is a name (``pid``, ``lqr``, ``lqg``, ``random``, ``zero``) or ``ALGO:RUN_DIR``
-for a trained model (``ppo:runs/Kambara-DepthHeading-v0__ppo__filtered__0__...``).
+for a trained model (``ppo:runs/Kambara-DepthHeading-v0__ppo__filtered__0__...``,
+``recurrent_ppo:RUN_DIR`` for an LSTM policy; a frame-stacked run is ``ppo:RUN_DIR`` too,
+its ``run.json`` says how many observations it stacks).
 Specs are plain strings so evaluation jobs can be sent to worker processes.
 """
 
@@ -96,23 +98,31 @@ def make_controller(spec: str, env, config: dict | None = None):
     if ctrl.meta["algo"] != algo:
         raise ConfigError(f"controller {spec!r}: {run} holds a {ctrl.meta['algo']} model, not "
                           f"{algo}")
-    ctrl.name = f"{algo}[{ctrl.meta['observation']}]"
+    ctrl.name = run_label(ctrl.meta)
     ctrl.check_observation_space(env.observation_space)
     return ctrl
 
 
+def run_label(meta: dict) -> str:
+    """``algo[trained observation]`` of a run's ``run.json``, ``algo+stackK[...]`` for a
+    run trained on the last K observations."""
+    k = meta.get("frame_stack", 1)
+    stack = f"+stack{k}" if isinstance(k, int) and k > 1 else ""
+    return f"{meta.get('algo', '?')}{stack}[{meta.get('observation', '?')}]"
+
+
 def controller_label(spec: str) -> str:
-    """A short table label: the name, or ``algo[trained observation]``."""
+    """A short table label: the name, or :func:`run_label` of the run."""
     if spec in CLASSICAL:
         return spec
     import json
 
     algo, _, run = spec.partition(":")
     try:
-        obs = json.loads((Path(run) / "run.json").read_text()).get("observation", "?")
+        meta = json.loads((Path(run) / "run.json").read_text())
     except (OSError, ValueError):
-        obs = "?"
-    return f"{algo}[{obs}]"
+        meta = {}
+    return run_label({**meta, "algo": algo})
 
 
 def controller_labels(specs) -> dict[str, str]:

@@ -7,7 +7,8 @@ Run directory ``runs/<env>__<algo>__<observation>__<seed>__<time>/``::
     config.yaml         the resolved config (defaults filled in) and the observation
     command.txt         the command line
     model.zip           the final model (also written on Ctrl-C)
-    vecnormalize.pkl    its observation/reward normaliser (if normalize)
+    vecnormalize.pkl    its observation/reward normaliser (if normalize; of one observation,
+                        before any frame stacking; run.json records frame_stack)
     checkpoints/        model_<N>_steps.zip + vecnormalize_<N>_steps.pkl, atomically
     eval/               EvalCallback: best_model.zip, evaluations.npz
     tb/                 TensorBoard logs
@@ -29,11 +30,14 @@ from typing import Any
 import yaml
 
 from agents.config import (
+    ConfigError,
     algo_class,
     algo_hyperparameters,
+    check_env_id,
     check_observation,
     load_train_config,
     policy_kwargs,
+    resolve_block,
 )
 from agents.learned import require_rl
 from kambara_env._io import atomic_write_text, run_names
@@ -145,23 +149,34 @@ def _callbacks(run: Path, cfg: dict, eval_env, progress: bool):
     return cbs
 
 
+def _stacked(venv, k: int):
+    """``venv`` fed the last ``k`` observations (oldest first; zeros before the episode's
+    first), after normalisation as rl-zoo3 does: the saved VecNormalize keeps the
+    statistics of one observation."""
+    from stable_baselines3.common.vec_env import VecFrameStack
+
+    return VecFrameStack(venv, k) if k > 1 else venv
+
+
 def _make_envs(cfg: dict, observation: str, evaluate: bool):
-    """The training VecEnv (normalised if configured) and the evaluation env or None."""
+    """The training VecEnv (normalised and frame-stacked if configured) and the
+    evaluation env or None."""
     from stable_baselines3.common.vec_env import VecNormalize
 
     env_kwargs, asym = cfg["env_kwargs"], cfg["asymmetric"]
+    n_stack = cfg.get("frame_stack", 1)
     venv = make_vec_env(cfg["env_id"], observation, env_kwargs, cfg["n_envs"], cfg["seed"], asym)
     if cfg["normalize"]:
         venv = VecNormalize(venv, gamma=cfg.get("gamma", 0.99), **cfg["normalize"])
     if not evaluate:
-        return venv, None
+        return _stacked(venv, n_stack), None
     eval_env = make_vec_env(cfg["env_id"], observation, env_kwargs, 1, cfg["seed"] + 10_000,
                             asym)
     if cfg["normalize"]:
         eval_env = VecNormalize(eval_env, training=False, norm_reward=False,
                                 **{k: v for k, v in cfg["normalize"].items()
                                    if k not in ("norm_reward", "gamma")})
-    return venv, eval_env
+    return _stacked(venv, n_stack), _stacked(eval_env, n_stack)
 
 
 def _make_model(cfg: dict, venv, run: Path, tensorboard: bool):
@@ -192,6 +207,18 @@ def _finish(run: Path, meta: dict, status: str, model, envs, t0: float) -> None:
             env.close()
 
 
+def checked_block(config: dict) -> dict:
+    """A config given as a mapping (a resolved block, perhaps edited: ``frame_stack`` set
+    by a job) validated again as a file's block would be; errors name its source."""
+    if not isinstance(config.get("env_id"), str):
+        raise ConfigError(f"training config mapping: key 'env_id' = {config.get('env_id')!r}; "
+                          "expected an env id (load_train_config adds it)")
+    check_env_id(config["env_id"], "training config mapping")
+    source = str(config.get("config_file", "training config mapping"))
+    return resolve_block(dict(config), f"{source} [{config['env_id']}]", config["env_id"],
+                         source)
+
+
 def train(config: str | Path | dict, observation: str = "filtered", env_id: str | None = None,
           seed: int | None = None, runs_root: str | Path = "runs", timesteps: int | None = None,
           progress: bool = True, evaluate: bool = True, tensorboard: bool = True,
@@ -206,7 +233,8 @@ def train(config: str | Path | dict, observation: str = "filtered", env_id: str 
     require_rl("kambara train")
     set_threads()
     check_observation(observation)
-    cfg = load_train_config(config, env_id) if not isinstance(config, dict) else dict(config)
+    cfg = load_train_config(config, env_id) if not isinstance(config, dict) else \
+        checked_block(config)
     if seed is not None:
         cfg["seed"] = int(seed)
     if timesteps is not None:
@@ -216,7 +244,8 @@ def train(config: str | Path | dict, observation: str = "filtered", env_id: str 
     name = run_name or f"{cfg['env_id']}__{algo}__{observation}__{cfg['seed']}__{stamp}"
     meta = {"status": "running", "env_id": cfg["env_id"], "algo": algo,
             "observation": observation, "seed": cfg["seed"], "asymmetric": cfg["asymmetric"],
-            "n_timesteps": cfg["n_timesteps"], "started": stamp}
+            "frame_stack": cfg.get("frame_stack", 1), "n_timesteps": cfg["n_timesteps"],
+            "started": stamp}
     t0 = time.time()
     run, model, envs, status = None, None, (None, None), "failed"
     try:

@@ -162,7 +162,7 @@ def test_asymmetric_ppo_actor_ignores_truth(tmp_path):
 @pytest.mark.parametrize("edit, message", [
     ({"drop": "policy"}, "missing required key 'policy'"),
     ({"n_envs": "four"}, "key 'n_envs' = 'four'; expected a positive integer"),
-    ({"algo": "dqn"}, "unknown algorithm, valid: ['ppo', 'sac', 'td3']"),
+    ({"algo": "dqn"}, "unknown algorithm, valid: ['ppo', 'sac', 'td3', 'recurrent_ppo']"),
     ({"normalize": 3}, "key 'normalize' = 3"),
     ({"learning_rat": 0.1}, "unknown key(s) ['learning_rat'] for ppo"),
     ({"policy_kwargs": {"activation_fn": "sigmoid"}}, "activation_fn = 'sigmoid'"),
@@ -190,7 +190,7 @@ def test_unknown_env_id_lists_valid(tmp_path):
 def test_shipped_configs_are_valid():
     for path in sorted((REPO / "configs" / "train").glob("*.yaml")):
         cfg = load_train_config(path)
-        assert cfg["algo"] in ("ppo", "sac", "td3")
+        assert cfg["algo"] in ("ppo", "sac", "td3", "recurrent_ppo")
 
 
 def test_ctrl_c_during_a_save_is_held_until_the_file_is_complete(tmp_path):

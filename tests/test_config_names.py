@@ -29,8 +29,10 @@ def test_the_names_are_the_files_of_the_top_level_configs_folder():
     assert config_names("env") == ["depth_heading", "station_keeping_positioning"]
     assert config_names("vehicle") == ["kambara", "kambara_hydro"]  # + plant="hydrodynamic"
     assert config_names("sensors") == ["ideal", "motionpak", "positioning", "thesis"]
-    assert config_names("train") == ["ppo_compare", "ppo_depth_heading", "ppo_station_keeping",
-                                     "sac_depth_heading", "td3_depth_heading"]
+    assert config_names("train") == [
+        "ppo_compare", "ppo_depth_heading", "ppo_frame_stack_depth_heading",
+        "ppo_frame_stack_station_keeping", "ppo_station_keeping", "recurrent_ppo_depth_heading",
+        "recurrent_ppo_station_keeping", "sac_depth_heading", "td3_depth_heading"]
     assert not (REPO / "kambara_env" / "configs").exists()     # no second copy to drift
 
 
@@ -110,13 +112,13 @@ def test_missing_path_says_so():
 _PPO = {"algo": "ppo", "policy": "MlpPolicy", "n_envs": 4, "gamma": 0.98, "gae_lambda": 0.95,
         "ent_coef": 0.0, "n_steps": 512, "normalize": {"norm_obs": True, "norm_reward": True},
         "policy_kwargs": {"net_arch": [64, 64], "activation_fn": "tanh",
-                          "log_std_init": -1.0}, "seed": 0, "asymmetric": False}
+                          "log_std_init": -1.0}, "seed": 0, "asymmetric": False, "frame_stack": 1}
 _OFF = {"policy": "MlpPolicy", "n_envs": 1, "normalize": {"norm_obs": True,
                                                           "norm_reward": False},
         "buffer_size": 200000, "batch_size": 256, "learning_starts": 2000, "gamma": 0.98,
         "train_freq": 8, "gradient_steps": 8, "policy_kwargs": {"net_arch": [128, 128]},
         "eval_freq": 20000, "n_eval_episodes": 3, "checkpoint_freq": 20000, "env_kwargs": {},
-        "seed": 0, "asymmetric": False, "env_id": ENV}
+        "seed": 0, "asymmetric": False, "frame_stack": 1, "env_id": ENV}
 BEFORE = {
     "ppo_compare": {**_PPO, "n_timesteps": 600000, "batch_size": 256, "n_epochs": 5,
                     "learning_rate": 5e-4, "clip_range": 0.2, "env_kwargs": {"sensors": "thesis"},
@@ -175,8 +177,8 @@ def test_project_block_errors_name_the_file_and_key(tmp_path):
              ({ENV: block, "kambara": {"algo": "ppo", "gamma": 0.9}},
               r"\[kambara\]: unknown key\(s\) \['gamma'\]"),
              ({ENV: block, "kambara": ["ppo"]}, r"\[kambara\]: expected a mapping"),
-             ({ENV: {**block, "frame_stack": 4}, "kambara": {"algo": "ppo"}},
-              r"rl-zoo3 key\(s\) \['frame_stack'\] are not supported"),
+             ({ENV: {**block, "callback": "x"}, "kambara": {"algo": "ppo"}},
+              r"rl-zoo3 key\(s\) \['callback'\] are not supported"),
              ({ENV: {**block, "policy_kwargs": "dict(net_arch=[8], activation_fn=nn.Foo)"},
                "kambara": {"algo": "ppo"}}, r"key 'policy_kwargs' = ")]
     for data, message in cases:

@@ -40,9 +40,9 @@ def _parser() -> argparse.ArgumentParser:
 
 def _train_and_evaluate_parsers(sub, envs: list[str]) -> None:
     t = sub.add_parser("train", help="train an SB3 agent from a YAML config",
-                       description="Train PPO/SAC/TD3 from an rl-zoo3 style YAML; writes "
-                       "runs/<env>__<algo>__<observation>__<seed>__<time>/. Ctrl-C saves a "
-                       "loadable model.")
+                       description="Train PPO/SAC/TD3/RecurrentPPO from an rl-zoo3 style "
+                       "YAML; writes runs/<env>__<algo>__<observation>__<seed>__<time>/. "
+                       "Ctrl-C saves a loadable model.")
     t.add_argument("--config", required=True, help="YAML keyed by env id (configs/train/)")
     t.add_argument("--observation", default="filtered", choices=OBSERVATIONS,
                    help="what the agent observes (default: %(default)s)")

@@ -118,6 +118,9 @@ def read_run(run_dir: str | Path) -> dict:
     data = json.loads(meta.read_text())
     if data.get("algo") not in ALGOS:
         raise ConfigError(f"{meta}: key 'algo' = {data.get('algo')!r}; valid: {list(ALGOS)}")
+    k = data.get("frame_stack", 1)
+    if not isinstance(k, int) or isinstance(k, bool) or k < 1:
+        raise ConfigError(f"{meta}: key 'frame_stack' = {k!r}; expected a positive integer")
     return data
 
 

@@ -258,3 +258,10 @@ def test_train_checks_a_mapping_config_as_it_checks_a_file(tmp_path):
             train({**cfg, **over}, runs_root=tmp_path / "runs", progress=False)
         assert message in str(exc.value)
     assert not (tmp_path / "runs").exists()
+
+
+def test_a_run_with_a_bad_frame_stack_is_refused(tmp_path):
+    (tmp_path / "run.json").write_text(json.dumps({"algo": "ppo", "frame_stack": 0}))
+    with pytest.raises(ConfigError, match=r"run.json: key 'frame_stack' = 0; expected a "
+                                          "positive integer"):
+        SB3Controller(tmp_path)

@@ -1,7 +1,8 @@
 """`kambara train`: SB3 training with a run directory, VecNormalize, EvalCallback,
 TensorBoard logs, atomic checkpoints and a loadable model after Ctrl-C.
 
-Run directory ``runs/<env>__<algo>__<observation>__<seed>__<time>/``::
+Run directory ``runs/<env>__<algo>__<observation>__<seed>__<time>/`` (``<algo>+stack<k>``
+when it stacks k > 1 observations)::
 
     run.json            status (running | finished | interrupted), timesteps, wall time
     config.yaml         the resolved config (defaults filled in) and the observation
@@ -241,10 +242,11 @@ def train(config: str | Path | dict, observation: str = "filtered", env_id: str 
         cfg["n_timesteps"] = int(timesteps)
     algo = cfg["algo"]
     stamp = time.strftime("%Y%m%d-%H%M%S")
-    name = run_name or f"{cfg['env_id']}__{algo}__{observation}__{cfg['seed']}__{stamp}"
+    kind = algo if cfg["frame_stack"] == 1 else f"{algo}+stack{cfg['frame_stack']}"
+    name = run_name or f"{cfg['env_id']}__{kind}__{observation}__{cfg['seed']}__{stamp}"
     meta = {"status": "running", "env_id": cfg["env_id"], "algo": algo,
             "observation": observation, "seed": cfg["seed"], "asymmetric": cfg["asymmetric"],
-            "frame_stack": cfg.get("frame_stack", 1), "n_timesteps": cfg["n_timesteps"],
+            "frame_stack": cfg["frame_stack"], "n_timesteps": cfg["n_timesteps"],
             "started": stamp}
     t0 = time.time()
     run, model, envs, status = None, None, (None, None), "failed"

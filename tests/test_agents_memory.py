@@ -141,6 +141,8 @@ def test_save_load_gives_the_trained_models_actions(lstm_run, stack_run, which):
     norm = trained.get_vec_normalize_env()
     a, b = SB3Controller(run), SB3Controller(run)
     k = a.frame_stack
+    kind = "recurrent_ppo" if which == "lstm" else "ppo+stack3"
+    assert run.name.startswith(f"{ENV}__{kind}__{observation}__0__")
     assert k == (1 if which == "lstm" else 3) == json.loads(
         (run / "run.json").read_text())["frame_stack"]
     state, hist = None, []

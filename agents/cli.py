@@ -1,5 +1,5 @@
-"""The ``kambara`` command: train, evaluate, sweep, compare, record, replay (``--help``
-on each)."""
+"""The ``kambara`` command: train, evaluate, sweep, compare, record, replay, benchmark
+(``--help`` on each)."""
 
 from __future__ import annotations
 
@@ -31,11 +31,47 @@ def _parser() -> argparse.ArgumentParser:
         "evaluate controllers on paired seeds, sweep sensor/vehicle degradations, and the "
         "main comparison job."))
     sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND",
-                         help="one of train, evaluate, sweep, compare, record, replay")
+                         help="one of train, evaluate, sweep, compare, record, replay, benchmark")
     _train_and_evaluate_parsers(sub, envs)
     _sweep_and_compare_parsers(sub, envs, METRICS)
     _record_and_replay_parsers(sub, envs)
+    _benchmark_parser(sub)
     return p
+
+
+def _benchmark_parser(sub) -> None:
+    from agents.benchmark import METHODS, TASKS
+
+    b = sub.add_parser("benchmark", help="learned memory vs the Kalman filter: the grid of "
+                       "learners x observations with reliable statistics",
+                       description="Trains MLP, frame-stacked and LSTM PPO on sensors, "
+                       "filtered, filtered_uncertainty and truth (and the asymmetric critic), "
+                       "evaluates them with PID/LQG on paired seeds on DepthHeading (thesis "
+                       "suite) and StationKeeping (positioning suite), and writes IQM tables "
+                       "with stratified bootstrap CIs, probabilities of improvement over "
+                       "KF + MLP, performance profiles and learning curves (rliable).")
+    b.add_argument("--quick", action="store_true",
+                   help="2 training seeds, 8192 env steps per run, 4 evaluation seeds")
+    b.add_argument("--seeds", type=int, default=None,
+                   help="training seeds per learner (default: 10, --quick 2)")
+    b.add_argument("--timesteps", type=int, default=None,
+                   help="env steps per training run (default: 200000, --quick 8192)")
+    b.add_argument("--eval-seeds", type=int, default=None,
+                   help="paired evaluation episodes per run (default: 10, --quick 4)")
+    b.add_argument("--methods", nargs="+", default=None, metavar="METHOD",
+                   help=f"methods of the grid (default: every one whose train configs are "
+                   f"shipped): {' '.join(METHODS)}")
+    b.add_argument("--tasks", nargs="+", default=None, metavar="TASK",
+                   help=f"tasks (default: all): {' '.join(TASKS)}")
+    b.add_argument("--workers", type=int, default=2, help=_WORKERS_HELP)
+    b.add_argument("--backend", default="local", choices=("local", "ray"),
+                   help="local processes or a Ray cluster (default: %(default)s)")
+    b.add_argument("--address", default=None, help="Ray cluster address (backend ray)")
+    b.add_argument("--out", default="results/benchmark", help=_OUT_HELP)
+    b.add_argument("--resume", default=None, metavar="PARTIAL",
+                   help="the <out>.partial-<pid> folder of an interrupted benchmark: its "
+                   "complete runs are reused, the others are trained")
+    b.add_argument("--no-progress", action="store_true", help="no progress bar")
 
 
 def _train_and_evaluate_parsers(sub, envs: list[str]) -> None:
@@ -232,6 +268,13 @@ def main(argv: list[str] | None = None) -> int:
             _record(sub, args, check_env_id)
         elif args.command == "replay":
             _replay(args)
+        elif args.command == "benchmark":
+            from agents.benchmark import benchmark
+
+            benchmark(args.out, quick=args.quick, seeds=args.seeds, timesteps=args.timesteps,
+                      eval_seeds=args.eval_seeds, methods=args.methods, tasks=args.tasks,
+                      workers=args.workers, backend=args.backend, address=args.address,
+                      resume=args.resume, progress=not args.no_progress)
         elif args.command == "compare":
             from agents.compare import DEFAULT_CONFIG, compare
 

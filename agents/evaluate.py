@@ -205,22 +205,9 @@ def _progress(it, enabled: bool, total: int | None = None):
 
 
 def _run_ray(jobs: list[Job], address: str | None) -> list[dict]:
-    try:
-        import ray
-    except ImportError:
-        raise RuntimeError("--backend ray needs the optional dependency 'ray' "
-                           "(pip install 'ray[default]'); the local backend runs the same "
-                           "jobs") from None
-    if not ray.is_initialized():
-        ray.init(address=address, include_dashboard=False,
-                 runtime_env={"env_vars": {"OPENBLAS_NUM_THREADS": "1"}})
-    remote = ray.remote(num_cpus=1)(_ray_job)
-    return ray.get([remote.remote(j) for j in jobs])
+    from agents.workers import ray_map
 
-
-def _ray_job(job: Job) -> dict:
-    one_thread()
-    return run_job(job)
+    return ray_map(run_job, jobs, address)
 
 
 def make_jobs(controllers, observations, estimators, seeds, env_id, env_kwargs=None,

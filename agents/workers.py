@@ -81,3 +81,31 @@ def process_pool(workers: int):
     with ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn"),
                              initializer=init_worker, initargs=(os.getpid(),)) as pool:
         yield pool
+
+
+def _ray_call(fn, arg):
+    one_thread()
+    return fn(arg)
+
+
+def ray_map(fn, items, address: str | None = None, on_done=None) -> list:
+    """``[fn(item) for item in items]`` on a Ray cluster (a local one without
+    ``address``), one CPU each, one BLAS/torch thread; results in order. ``on_done()``
+    is called as each one finishes (a progress bar)."""
+    try:
+        import ray
+    except ImportError:
+        raise RuntimeError("--backend ray needs the optional dependency 'ray' "
+                           "(pip install 'ray[default]'); the local backend runs the same "
+                           "jobs") from None
+    if not ray.is_initialized():
+        ray.init(address=address, include_dashboard=False,
+                 runtime_env={"env_vars": {"OPENBLAS_NUM_THREADS": "1"}})
+    remote = ray.remote(num_cpus=1)(_ray_call)
+    refs = [remote.remote(fn, item) for item in items]
+    pending = list(refs)
+    while pending:
+        done, pending = ray.wait(pending, num_returns=1)
+        if on_done is not None:
+            on_done()
+    return ray.get(refs)

@@ -159,7 +159,8 @@ def plot_profiles(runs: list[dict], labels: dict[str, str], task: str, path: Pat
 
 def plot_curves(results: list[dict], labels: dict[str, str], task: str, path: Path,
                 seed: int = 0, reps: int = bs.N_REPS) -> Path | None:
-    """IQM over runs of the EvalCallback return vs env steps, 95 % CI bands."""
+    """IQM over runs of the EvalCallback return vs env steps, 95 % CI bands (a picture:
+    a quarter of the table's resamples)."""
     per: dict[str, list[dict]] = defaultdict(list)
     for r in results:
         if r["task"] == task and r["curve_returns"]:
@@ -171,7 +172,8 @@ def plot_curves(results: list[dict], labels: dict[str, str], task: str, path: Pa
     for k, (m, v) in enumerate(per.items()):
         n = min(len(r["curve_returns"]) for r in v)
         steps = np.median([r["curve_steps"][:n] for r in v], axis=0)
-        iqm, lo, hi = bs.iqm_curve([r["curve_returns"][:n] for r in v], seed + k, reps)
+        iqm, lo, hi = bs.iqm_curve([r["curve_returns"][:n] for r in v], seed + k,
+                                   max(1, reps // 4))
         col = f"C{k % 10}"
         ax.plot(steps, iqm, marker="o", ms=3, color=col, label=f"{labels.get(m, m)} ({len(v)})")
         ax.fill_between(steps, lo, hi, color=col, alpha=0.15)

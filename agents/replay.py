@@ -94,7 +94,14 @@ def load_log(folder: str | Path) -> Log:
 
 
 def build_estimator(log: Log, spec):
-    """The estimator ``spec`` as the env would build it for the recorded settings."""
+    """The estimator ``spec`` as the env would build it for the recorded settings:
+    (estimator, sensor names, sensor dims)."""
+    return build_replay(log, spec)[:3]
+
+
+def build_replay(log: Log, spec):
+    """:func:`build_estimator` plus the env's health monitor
+    (:mod:`kambara_env.fusion.health`), which isolates sensors exactly as online."""
     from kambara_env.envs.env import KambaraEnv
     from kambara_env.fusion.hosted import check_spec
 
@@ -109,7 +116,7 @@ def build_estimator(log: Log, spec):
     if names != recorded:
         raise LogError(f"{log.path}: the recorded sensors {recorded} differ from the "
                        f"suite its settings build now {names}")
-    return env.estimator, names, [s.dim for s in env.suite.sensors]
+    return env.estimator, names, [s.dim for s in env.suite.sensors], env.health
 
 
 class EstimateScore:
@@ -148,8 +155,10 @@ class EstimateScore:
                 "nis": self.nis / self.n_nis if self.n_nis else float("nan")}
 
 
-def replay_episode(log: Log, ep: int, est, names, dims) -> tuple[dict, np.ndarray]:
-    """Run ``est`` over episode ``ep``; returns (scores, estimate per step (steps, 12))."""
+def replay_episode(log: Log, ep: int, est, names, dims,
+                   health=None) -> tuple[dict, np.ndarray]:
+    """Run ``est`` over episode ``ep``; returns (scores, estimate per step (steps, 12)).
+    ``health`` (the env's monitor, :func:`build_replay`) isolates sensors as online."""
     from kambara_env.envs.observation import estimate_info_kernel
     from kambara_env.fusion.hosted import fuse_step
 
@@ -169,11 +178,13 @@ def replay_episode(log: Log, ep: int, est, names, dims) -> tuple[dict, np.ndarra
     state = np.column_stack([S[s][rows] for s in STATE_NAMES])
     dt = float(log.meta["dt"])
     est.reset(x0, np.diag(std0**2))
+    if health is not None:
+        health.reset()
     score, out = EstimateScore(), np.empty((len(rows), len(STATE_NAMES)))
     for k, r in enumerate(rows):
         a, b = bounds[k], bounds[k + 1]
         fuse_step(est, k + 1, float(S["t_start"][r]), dt, thrust[k], b - a, idx_all[a:b],
-                  t_all[a:b], values_all[a:b], valid_all[a:b], names, dims)
+                  t_all[a:b], values_all[a:b], valid_all[a:b], names, dims, health=health)
         f = est.filter
         x, _, e = estimate_info_kernel(f.x, f.P, state[k])
         out[k] = x
@@ -195,10 +206,10 @@ def replay(path: str | Path, estimators: list[str]) -> list[dict]:
     for folder in find_logs(path):
         log = load_log(folder)
         for spec in estimators:
-            est, names, dims = build_estimator(log, spec)
+            est, names, dims, health = build_replay(log, spec)
             same = spec == log.meta["settings"]["estimator"]
             for ep, seed in zip(log.episodes["episode"], log.episodes["seed"]):
-                scores, x = replay_episode(log, int(ep), est, names, dims)
+                scores, x = replay_episode(log, int(ep), est, names, dims, health)
                 dev = (float(np.max(np.abs(x - online_estimate(log, int(ep)))))
                        if same else float("nan"))
                 rows.append({"scenario": folder.name, "estimator": spec, "episode": int(ep),

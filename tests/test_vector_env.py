@@ -10,10 +10,8 @@ from kambara_env.envs.vector_env import KambaraVectorEnv
 def _same_infos(ia, ib, k):
     assert ia.keys() == ib.keys()
     for key in ia:
-        if key == "counters":
-            assert ia[key].keys() == ib[key].keys()
-            for ck in ib[key]:
-                np.testing.assert_array_equal(ia[key][ck], ib[key][ck], err_msg=f"{k} {ck}")
+        if isinstance(ia[key], dict):  # counters, health (and its levels): recursively
+            _same_infos(ia[key], ib[key], f"{k} {key}")
         else:
             assert ia[key].dtype == ib[key].dtype, key
             np.testing.assert_array_equal(ia[key], ib[key], err_msg=f"{k} {key}")

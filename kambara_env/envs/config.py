@@ -19,6 +19,7 @@ from kambara_env._config import is_real, load_yaml_mapping, resolve_config
 from kambara_env.envs.tasks import TASKS
 from kambara_env.fusion import hosted
 from kambara_env.fusion.estimation import ESTIMATORS, EstimatorSettings
+from kambara_env.fusion.health import HEALTH_KEY, HealthSettings
 from kambara_env.vehicle.dynamics import STATE_NAMES
 from kambara_env.vehicle.hydro_params import CurrentParams
 from kambara_env.vehicle.params import VehicleParams
@@ -230,12 +231,17 @@ def _estimator_config(s, source) -> None:
     if not isinstance(cfg, dict):
         raise ValueError(f"{source}: 'estimator_config' = {cfg!r}; expected a mapping of "
                          "EstimatorSettings fields")
+    try:  # the health monitor's block, for every estimator
+        HealthSettings.from_config(cfg.get(HEALTH_KEY))
+    except (TypeError, ValueError) as exc:
+        raise ValueError(f"{source}: {exc}") from None
     if s["estimator"] not in ESTIMATORS:
-        # any other estimator gets its config unchanged; only the initial std is the env's
+        # any other estimator gets its config unchanged (the health block apart); only
+        # the initial std is the env's
         if "initial_std" in cfg:
             check_std(cfg["initial_std"], f"{source}: 'estimator_config.initial_std'")
         return
-    fields = [f.name for f in dataclasses.fields(EstimatorSettings)]
+    fields = [f.name for f in dataclasses.fields(EstimatorSettings)] + [HEALTH_KEY]
     bad = sorted(set(cfg) - set(fields), key=str)
     if bad:
         raise ValueError(f"{source}: 'estimator_config' has unknown key(s) {bad}; valid: "

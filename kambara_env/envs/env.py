@@ -16,6 +16,8 @@ from kambara_env.envs import step_buffers
 from kambara_env.envs.observation import estimate_info_kernel, task_bounds, task_observation
 from kambara_env.envs.step_kernel import step_serial
 from kambara_env.envs.tasks import make_task, out_of_bounds
+from kambara_env.fusion.estimation import StateEstimator
+from kambara_env.fusion.health import HealthMonitor, split_config
 from kambara_env.fusion.hosted import build_estimator, fuse_step
 from kambara_env.sensors._kernels import K_DROPOUTS as _K_DROPOUTS
 from kambara_env.sensors._kernels import K_INVALID as _K_INVALID
@@ -147,8 +149,12 @@ class KambaraEnv(gym.Env):
         mm = s["estimator_mismatch"]
         believed = dataclasses.replace(self.params, mass_scale=float(mm.get("mass_scale", 1.0)),
                                        inertia_scale=float(mm.get("inertia_scale", 1.0)))
-        self.estimator = build_estimator(s["estimator"], self.suite, believed,
-                                         s["estimator_config"], mm.get("noise_scale"))
+        est_config, health = split_config(s["estimator_config"])
+        self.estimator = build_estimator(s["estimator"], self.suite, believed, est_config,
+                                         mm.get("noise_scale"))
+        gate = (self.estimator.settings.gate_probability
+                if isinstance(self.estimator, StateEstimator) else None)
+        self.health = HealthMonitor(health, self.suite, self.dt, gate)
         self._suite_noise_scale = self.suite.noise_scale
         self.plant_thrusters = Thrusters(self.params)
         self.filter_thrusters = Thrusters(self.params)
@@ -241,6 +247,7 @@ class KambaraEnv(gym.Env):
         self._last_samples = (np.zeros(0, np.int32), np.zeros(0), np.zeros((0, 6)),
                               np.zeros(0, bool))
         self._nis = (float("nan"), 0)
+        self.health.reset()
         self._episode_over = False
         if self._rows is not None and not self._rows.load(self._row):
             self._rows = None  # more waypoints than the records hold: new ones next step
@@ -284,16 +291,17 @@ class KambaraEnv(gym.Env):
         v = self._views
         rows.refill_one(self._row)
         self._cmd1[0] = command
-        step_serial(self._rec1, rows.setup, rows.tables, self._fst1, self._cmd1, _ONE)
+        step_serial(self._rec1, rows.setup, rows.tables, self._fst1, rows.htables,
+                    self.health.state, self._cmd1, _ONE)
         if v.code[0]:
             self._raise_code(int(v.code[0]))
         rows.account(self._row)
+        self._nis = self.estimator.step_nis()
         self.n_steps += 1
         self.t = float(v.t[0])
         self._last_samples, self._last_n = None, int(v.n_out[0])
         self.counters = rows.counters(self._row)
         rows.sync_task(self._row)
-        self._nis = (float(v.nis[0]), int(v.nis_dof[0]))
         terminated = bool(v.terminated[0])
         self._note_terminated(terminated)
         self._render_step()
@@ -356,14 +364,14 @@ class KambaraEnv(gym.Env):
         t_filter, hold = self.t, self.settings["observation"] == "sensors"
         if not est.fuse_compiled(t_filter, self.dt, thrust, n, suite.out_sensor, suite.out_t,
                                  suite.out_value, suite.out_valid,
-                                 self._held if hold else None):
+                                 self._held if hold else None, self.health):
             names = self.__dict__.get("_sensor_names")
             if names is None:
                 names = self._sensor_names = ([s.name for s in suite.sensors],
                                               [s.dim for s in suite.sensors])
             fuse_step(est, self.n_steps + 1, t_filter, self.dt, thrust, n, idx, times, values,
                       valid, *names, self._held if hold else None,
-                      self._sensor_slices if hold else None)
+                      self._sensor_slices if hold else None, self.health)
         counters["gated_updates"] += est.n_gated - gated_before
         counters["divergence_resets"] += est.n_resets - resets_before
         self._nis = est.step_nis()
@@ -402,6 +410,8 @@ class KambaraEnv(gym.Env):
             estimate = estimate_info_kernel(f.x, f.P, self.state)
             within = self.task.within_tolerance(self.state)
         nis_sum, dof = self._nis
+        h = self.health.state[0]
+        all_dof = int(h["step_dof"])
         return {
             "state": self.state.copy(),
             "estimate": estimate[0],
@@ -409,6 +419,9 @@ class KambaraEnv(gym.Env):
             "estimation_error": estimate[2],
             "nis": nis_sum if dof else float("nan"),
             "nis_dof": dof,
+            "nis_all": float(h["step_nis"]) if all_dof else float("nan"),
+            "nis_all_dof": all_dof,
+            "health": self.health.info(),
             "thrust": self.plant_thrusters.thrust.copy(),
             "time": self.t,
             "within_tolerance": bool(within),

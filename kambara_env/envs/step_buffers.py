@@ -20,19 +20,17 @@ from types import SimpleNamespace
 
 import numpy as np
 
-from estimators import kernels as _k
-from estimators._common import ResetEvent
 from kambara_env.envs import step_kernel as SK_
 from kambara_env.fusion.compiled import (
     ERR_U_NONFINITE,
     ERR_Z_NONFINITE,
     NIS_LAST,
+    NIS_SUM,
     O_EVENTS,
-    O_GATED,
-    O_RESETS,
+    O_ROW,
     O_STEPS,
-    O_UPDATES,
     CompiledFusion,
+    account,
     new_state,
     time_grid,
 )
@@ -130,15 +128,23 @@ class StepRows:
         fusions = [_fusion(env) for env in self.envs]
         self.tables = CompiledFusion.shared_tables(fusions)  # one table set for all
         cap = max([2 * len(e0.suite.out_t) + 2] + [f.cap for f in fusions])
-        self.fstate = new_state(len(self.envs), e0.estimator.n, cap)
+        self.fstate = new_state(len(self.envs), e0.estimator.n, cap, len(e0.suite.sensors))
+        self.htables = e0.health.tables
+        for i, env in enumerate(self.envs[1:], start=1):
+            for name in self.htables.dtype.names:
+                if not np.array_equal(self.htables[name], env.health.tables[name]):
+                    raise ValueError(f"health table '{name}' of vehicle {i} differs from "
+                                     "vehicle 0's; expected one monitor setting for all")
+        self.hstate = np.concatenate([env.health.state for env in self.envs])
         nwp = max([n_waypoints] + [len(getattr(e.task, "waypoints", ())) for e in self.envs])
         self.rec = np.zeros(len(self.envs), vehicle_dtype(e0, nwp, len_n, len_u))
         self.setup = self._setup(e0)
         self.refill = np.zeros(len(self.envs), np.int64)
-        # filter-object counts not yet written to the objects (account_all): steps,
-        # gated, updates; the last NIS and whether there is one (the step's NIS sum is
-        # the env's, not accumulated on the estimator: the kernel hands it over)
-        self.pending = np.zeros((len(self.envs), 3), np.int64)
+        # filter-object counts not yet written to the objects (account_all): the summed
+        # O_* columns of steps without reset events, their NIS sum, the last NIS and
+        # whether there is one
+        self.pending = np.zeros_like(self.fstate["out"])
+        self.pending_nis = np.zeros(len(self.envs))
         self.last_nis = np.full(len(self.envs), np.nan)
         self.has_nis = np.zeros(len(self.envs), np.bool_)
         offs = e0.suite._I[2:]
@@ -146,7 +152,7 @@ class StepRows:
         for i, (env, f) in enumerate(zip(self.envs, fusions, strict=True)):
             own = f.state[f.row]  # what the fusion carries between steps (its last good x)
             for name in own.dtype.names:
-                if name != "events":
+                if name not in ("events", "snis", "scode"):
                     self.fstate[name][i] = own[name]
             self._bind(i, env, f)
             if "_c" in env.__dict__:  # reset already: its episode goes on in the record
@@ -214,6 +220,7 @@ class StepRows:
         if "_c" in env.__dict__:
             env.state = r["state"][i]
         fusion.use_state(self.fstate, i)
+        env.health.state = self.hstate[i:i + 1]
         f = env.estimator.__dict__.get("filter")
         if f is not None and "_c" in env.__dict__:
             fusion.bind(f)  # f.x, f.P become views of the row (their values are the row's)
@@ -236,6 +243,7 @@ class StepRows:
         r["noise"][i] = env.suite.noise_scale
         r["t"][i] = env.t
         env.estimator._fusion[1].bind(env.estimator.filter)  # its x, P: views of row i
+        self.fstate["iso"][i] = env.health.isolated  # the monitor was reset too
         task, kind = env.task, TASK_KIND[env.task.name]
         if kind == SK_.TASK_SK:
             r["tpar"][i] = (*task.position, task.heading)
@@ -271,26 +279,11 @@ class StepRows:
                 si[self._pos_off + 1] = 0
 
     def account(self, i: int) -> None:
-        """What :meth:`CompiledFusion.fuse` does after its kernel, for vehicle ``i``: the
-        filter object's step, gate, reset and NIS bookkeeping."""
-        env = self.envs[i]
-        est, f = env.estimator, env.estimator.filter
-        out = self.fu_out[i].tolist()
-        gated, resets, steps = out[O_GATED], out[O_RESETS], out[O_STEPS]
-        n_events, updates = out[O_EVENTS], out[O_UPDATES]
-        if steps:
-            f.nis = float(self.fu_nis[i, NIS_LAST])
-        if n_events:
-            events = self.fstate["events"][i]
-            for count, step, status in events[:n_events].tolist():
-                f.resets.append(ResetEvent(f.n_steps + count, "update" if step else "predict",
-                                           _k.STATUS_TEXT[status]))
-            f.n_resets += resets
-        f.n_steps += steps
-        if gated:
-            f.n_gated += gated
-        if updates:
-            est.n_updates += updates
+        """The filter object's step, gate, reset and NIS bookkeeping of vehicle ``i``'s
+        step (:func:`kambara_env.fusion.compiled.account`, as the fusion's own step)."""
+        st = self.fstate[i]
+        account(self.envs[i].estimator, st["out"].tolist(), float(st["nis"][NIS_SUM]),
+                float(st["nis"][NIS_LAST]), st["events"])
 
     def refill_one(self, i: int) -> None:
         """:meth:`refill_rng` for vehicle ``i`` alone (the single env)."""
@@ -317,23 +310,21 @@ class StepRows:
             self.flush(i)
             self.account(i)
         act = active & ~events
-        self.pending += np.where(act[:, None], out[:, [O_STEPS, O_GATED, O_UPDATES]], 0)
+        self.pending += np.where(act[:, None], out, 0)
         nis = self.fu_nis
+        self.pending_nis += np.where(act, nis[:, NIS_SUM], 0.0)
         stepped = act & (out[:, O_STEPS] > 0)
         self.last_nis[stepped] = nis[stepped, NIS_LAST]
         self.has_nis |= stepped
 
     def flush(self, i: int) -> None:
         """Write vehicle ``i``'s pending counts (:meth:`account_all`) to its objects."""
-        est = self.envs[i].estimator
-        f = est.filter
-        steps, gated, updates = self.pending[i].tolist()
-        f.n_steps += steps
-        f.n_gated += gated
-        est.n_updates += updates
-        if self.has_nis[i]:
-            f.nis = float(self.last_nis[i])
+        out = self.pending[i].tolist()
+        out[O_ROW] = 0  # (a sample row, not a count)
+        account(self.envs[i].estimator, out, float(self.pending_nis[i]),
+                float(self.last_nis[i]))  # O_STEPS > 0 exactly when has_nis
         self.pending[i] = 0
+        self.pending_nis[i] = 0.0
         self.has_nis[i] = False
 
     def sync(self, i: int) -> None:

@@ -16,7 +16,8 @@ seed, whatever the number of threads. One step of one vehicle is, in order:
    from the vehicle's own Generator, exactly where the single env refills them);
 4. the ``kf`` fusion (:func:`~kambara_env.fusion.kernels.fuse_kernel`) into the vehicle's
    row of the fusion states, with the tables all vehicles share
-   (:mod:`kambara_env.fusion.records`);
+   (:mod:`kambara_env.fusion.records`), and the health monitor on its samples
+   (:func:`~kambara_env.fusion.health.health_update`: the next step's isolation mask);
 5. the task score and the episode end (:mod:`kambara_env.envs.tasks`' compiled scores);
 6. the observation, the estimate info and the counters.
 
@@ -43,6 +44,7 @@ from kambara_env.envs.tasks import (
     station_keeping_score,
     waypoint_score,
 )
+from kambara_env.fusion.health import health_update
 from kambara_env.fusion.kernels import fuse_kernel
 from kambara_env.fusion.records import NIS_SUM, O_DOF, O_GATED, O_RESETS
 from kambara_env.sensors._kernels import K_DROPOUTS, K_INVALID, K_SPIKES, N_COUNTERS, suite_kernel
@@ -175,44 +177,49 @@ def _counters(v, fs, c, n_clip):
 
 
 @numba.njit(cache=True)
-def vehicle_step(vehicles, i, setup, tables, fstates, cmd, empty):
+def vehicle_step(vehicles, i, setup, tables, fstates, htables, hstates, cmd, empty):
     """One control step of vehicle ``i`` (module docstring) with the command ``cmd`` (5,):
-    its record ``vehicles[i]`` and fusion state ``fstates[i]``; ``setup[0]`` is the shared
-    :data:`SETUP_DTYPE` record, ``tables`` the shared fusion tables (one record)."""
+    its record ``vehicles[i]``, fusion state ``fstates[i]`` and health state
+    ``hstates[i]``; ``setup[0]`` is the shared :data:`SETUP_DTYPE` record, ``tables`` the
+    shared fusion tables and ``htables`` the shared health tables (one record each)."""
     c, v = setup[0], vehicles[i]
     n_clip = _thrusters(v, cmd)
     code = _plant_sensors_fusion(v, c, tables, fstates, i, empty)
     v.code = code
     if code != V_OK:
         return
+    fs = fstates[i]
+    health_update(htables[0], hstates[i], v.n_out, v.out_sensor, v.out_value, fs.snis,
+                  fs.scode, fs.out[O_RESETS], fs.P, fs.iso)
     v.t += c.dt
     ref = np.empty(3)
     heading, horizontal, done = _task(v, c, cmd, ref)
     v.terminated = out_of_bounds(v.state, c.max_depth, c.attitude_limit) or done
-    fs = fstates[i]
     _outputs(v, fs, c, ref, heading, horizontal, empty)
     _counters(v, fs, c, n_clip)
 
 
 @numba.njit(cache=True)
-def step_serial(vehicles, setup, tables, fstates, actions, active):
+def step_serial(vehicles, setup, tables, fstates, htables, hstates, actions, active):
     """:func:`vehicle_step` of every vehicle ``i`` with ``active[i]``, one after the other
     (the single env, or one thread)."""
     empty = np.zeros(0)
     for i in range(vehicles.shape[0]):
         if active[i]:
-            vehicle_step(vehicles, i, setup, tables, fstates, actions[i], empty)
+            vehicle_step(vehicles, i, setup, tables, fstates, htables, hstates, actions[i],
+                         empty)
 
 
 @numba.njit(cache=True, parallel=True)
-def step_parallel(vehicles, setup, tables, fstates, actions, active):
+def step_parallel(vehicles, setup, tables, fstates, htables, hstates, actions, active):
     """:func:`step_serial` with the vehicles split across ``numba.get_num_threads()``
     threads. (A function of its own: numba's cache is keyed by the function's name, so
     one Python function compiled twice would share one cache entry.)"""
     empty = np.zeros(0)
     for i in numba.prange(vehicles.shape[0]):
         if active[i]:
-            vehicle_step(vehicles, i, setup, tables, fstates, actions[i], empty)
+            vehicle_step(vehicles, i, setup, tables, fstates, htables, hstates, actions[i],
+                         empty)
 
 
 @numba.njit(cache=True)

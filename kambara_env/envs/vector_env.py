@@ -44,6 +44,7 @@ from kambara_env._config import is_integer
 from kambara_env.envs import step_buffers
 from kambara_env.envs.env import KambaraEnv
 from kambara_env.envs.step_kernel import COUNTER_NAMES, V_OK, step_parallel, step_serial
+from kambara_env.fusion.health import health_batch
 from kambara_env.vehicle.thrusters import check_command
 
 
@@ -203,7 +204,8 @@ class KambaraVectorEnv(VectorEnv):
         before = numba.get_num_threads()
         numba.set_num_threads(self.num_threads)
         try:
-            kernel(rows.rec, rows.setup, rows.tables, rows.fstate, cmds, active)
+            kernel(rows.rec, rows.setup, rows.tables, rows.fstate, rows.htables, rows.hstate,
+                   cmds, active)
         finally:
             numba.set_num_threads(before)
         r = rows.rec
@@ -224,7 +226,7 @@ class KambaraVectorEnv(VectorEnv):
             obs[i], info = self.envs[i].reset()
             self._load(i)
             self._elapsed[i] = 0
-            self._put_info(infos, i, info)
+            self._add_info(infos, info, i)
         self._autoreset = terminated | truncated
         return obs, rewards, terminated, truncated, infos
 
@@ -232,10 +234,14 @@ class KambaraVectorEnv(VectorEnv):
         r = self._rows.rec
         nis = np.where(active & (r["nis_dof"] > 0), r["nis"], np.nan)
         counters = r["counters"]
+        h = self._rows.hstate
+        e0 = self.envs[0]
         info = {
             "state": r["state"].copy(), "estimate": r["est_x"].copy(),
             "estimate_std": r["est_std"].copy(), "estimation_error": r["est_err"].copy(),
             "nis": nis, "nis_dof": np.where(active, r["nis_dof"], 0),
+            "nis_all": np.where(active & (h["step_dof"] > 0), h["step_nis"], np.nan),
+            "nis_all_dof": np.where(active, h["step_dof"], 0),
             "thrust": r["thrust_p"].copy(), "time": r["t"].copy(),
             "within_tolerance": r["within"] & active,
             "counters": {k: np.where(active, counters[:, j], 0)
@@ -247,17 +253,9 @@ class KambaraVectorEnv(VectorEnv):
             out["_" + k] = active.copy()
         for k in COUNTER_NAMES:
             out["counters"]["_" + k] = active.copy()
+        out["health"] = health_batch(h, e0.health.names, active, e0.health.settings.lower_tail)
+        out["_health"] = active.copy()
         return out
-
-    def _put_info(self, infos, i: int, info) -> None:
-        for k, v in info.items():
-            if k == "counters":
-                for ck, cv in v.items():
-                    infos["counters"][ck][i] = cv
-                    infos["counters"]["_" + ck][i] = True
-            else:
-                infos[k][i] = v
-            infos["_" + k][i] = True
 
     def _raise(self, i: int) -> None:
         """The single env's error for vehicle ``i``'s failed step."""

@@ -75,10 +75,11 @@ from kambara_env.vehicle.dynamics import DDX_ROWS, N_STATE, N_THRUST
 _EMPTY = np.zeros(0)
 
 
-def new_state(N: int, n: int, cap: int) -> np.ndarray:
+def new_state(N: int, n: int, cap: int, n_sensors: int = 16) -> np.ndarray:
     """Zeroed states (:func:`~kambara_env.fusion.records.state_dtype`) for ``N`` vehicles of
-    ``n`` states with room for ``cap`` reset events per step."""
-    st = np.zeros(N, state_dtype(n, cap))
+    ``n`` states with room for ``cap`` reset events and samples per step and
+    ``n_sensors`` sensors (no sensor isolated)."""
+    st = np.zeros(N, state_dtype(n, cap, n_sensors))
     st["rot_at"] = np.nan  # no rotation computed yet
     return st
 
@@ -173,6 +174,30 @@ def time_grid(periods, control_period: float, latencies=()) -> tuple[float, int]
     return float(delta), k
 
 
+def account(est, out, nis_sum: float, nis_last: float, events=None) -> None:
+    """The filter bookkeeping of fused steps, written to ``est`` and its filter (the one
+    place for it: :meth:`CompiledFusion.fuse` after its kernel, and the compiled env step
+    through :mod:`kambara_env.envs.step_buffers`): ``out`` the ``O_*`` counts (of one step,
+    or summed over several without reset events), ``nis_sum`` the accepted updates' NIS
+    sum, ``nis_last`` the last update's NIS (used when ``out[O_STEPS]`` > 0), ``events``
+    the step's reset events (``out[O_EVENTS]`` rows)."""
+    f = est.filter
+    steps, n_events = out[O_STEPS], out[O_EVENTS]
+    if steps:
+        f.nis = nis_last
+    if n_events:
+        for count, step, status in events[:n_events].tolist():
+            f.resets.append(ResetEvent(f.n_steps + count, "update" if step else "predict",
+                                       _k.STATUS_TEXT[status]))
+    f.n_resets += out[O_RESETS]
+    f.n_steps += steps
+    f.n_gated += out[O_GATED]
+    if out[O_UPDATES]:
+        est.nis_sum += nis_sum
+        est.nis_dof += out[O_DOF]
+        est.n_updates += out[O_UPDATES]
+
+
 class CompiledFusion:
     """The tables of one :class:`~kambara_env.fusion.estimation.StateEstimator` (``kf``) for
     one control period and the state row it fuses into; :meth:`fuse` runs one step.
@@ -180,9 +205,10 @@ class CompiledFusion:
 
     def __init__(self, est, dt: float, delta: float, k: int):
         self.dt, self.delta, self.K = float(dt), float(delta), int(k)
-        self.n = est.n
+        self.n, self.n_sensors = est.n, len(est.suite.sensors)
         self.tables = build_tables(est, self.delta, self.K)
-        self.state, self.row = new_state(1, self.n, max(64, 2 * len(est.suite.out_t) + 2)), 0
+        self.state, self.row = new_state(1, self.n, max(64, 2 * len(est.suite.out_t) + 2),
+                                         self.n_sensors), 0
         self._bound = None  # the filter whose x, P are views of the row
         self._gate_p = object()  # the gate probability the thresholds were made for
 
@@ -223,9 +249,9 @@ class CompiledFusion:
     def grow(self, cap: int) -> None:
         """A one-row state with room for ``cap`` reset events, keeping the row's contents."""
         old, v = self.state, self.row
-        new = new_state(1, self.n, cap)
+        new = new_state(1, self.n, cap, self.n_sensors)
         for name in old.dtype.names:
-            if name != "events":
+            if name not in ("events", "snis", "scode"):
                 new[name][0] = old[name][v]
         self.state, self.row = new, 0
         if self._bound is not None:
@@ -246,41 +272,37 @@ class CompiledFusion:
         self._bound = f
 
     def fuse(self, est, t: float, thrust: np.ndarray, n: int, sensor_idx, times, values,
-             valid, held=None) -> bool:
+             valid, held=None, health=None) -> bool:
         """One control step [t, t + dt) on ``est.filter``; False (nothing changed) when a
         step falls off the grid. ``held`` (optional) receives every valid sample at the
-        sensor's offset in the concatenated outputs (zero-order hold)."""
+        sensor's offset in the concatenated outputs (zero-order hold). ``health``
+        (optional, :class:`~kambara_env.fusion.health.HealthMonitor`) sets which sensors
+        are isolated and takes the step's per-sample NIS afterwards."""
         f = est.filter
         if f is not self._bound or f.gate_probability != self._gate_p:
             self.bind(f)
         if 2 * n + 2 > self.cap:
             self.grow(2 * n + 2)
         st, v = self.state, self.row
+        if health is not None:
+            st["iso"][v] = health.isolated
         code = fuse_kernel(self.tables, st, v, t, self.dt, thrust, n, sensor_idx, times,
                            values, valid, _EMPTY if held is None else held)
         if code == ERR_OFF_GRID:
             return False
         rec = st[v]
-        gated, resets, steps, n_events, updates, dof, row, _ = rec["out"].tolist()
         if code == ERR_U_NONFINITE:
             raise ValueError(f"u has non-finite entries: {thrust!r}")
         if code == ERR_Z_NONFINITE:
+            row = int(rec["out"][O_ROW])
             raise ValueError(f"z has non-finite entries: sample {row} of sensor "
                              f"{int(sensor_idx[row])}: {values[row]!r}")
-        if steps:
-            f.nis = float(rec["nis"][NIS_LAST])
-        if n_events:
-            for count, step, status in rec["events"][:n_events].tolist():
-                f.resets.append(ResetEvent(f.n_steps + count, "update" if step else "predict",
-                                           _k.STATUS_TEXT[status]))
-            f.n_resets += resets
-        f.n_steps += steps
-        if gated:
-            f.n_gated += gated
-        if updates:
-            est.nis_sum += float(rec["nis"][NIS_SUM])
-            est.nis_dof += dof
-            est.n_updates += updates
+        out = rec["out"].tolist()
+        account(est, out, float(rec["nis"][NIS_SUM]), float(rec["nis"][NIS_LAST]),
+                rec["events"])
+        if health is not None:
+            health.step(n, sensor_idx, values, st["snis"][v], st["scode"][v], out[O_RESETS],
+                        st["P"][v], st["iso"][v])
         return True
 
     def __getstate__(self):

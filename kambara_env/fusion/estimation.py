@@ -32,6 +32,7 @@ Every sample is fused at its own time stamp (predict to it, then update).
 
 from __future__ import annotations
 
+import copy
 import math
 from dataclasses import dataclass
 
@@ -307,6 +308,31 @@ class StateEstimator:
         f = self.filter
         return UpdateResult(ok, np.array(f.y), np.array(f.S), float(f.nis))
 
+    def probe(self, sensor: str, z: np.ndarray, t) -> UpdateResult:
+        """:meth:`update` without its effect: the innovation statistics of the sample at
+        the current estimate (an isolated sensor, :mod:`kambara_env.fusion.health`),
+        with the filter, its counters and the NIS sums restored afterwards (arrays in
+        place, so views of them stay valid)."""
+        f = self.filter
+        saved = dict(f.__dict__)
+        values = {k: v.copy() if isinstance(v, np.ndarray) else copy.copy(v)
+                  for k, v in saved.items()}
+        sums = (self.nis_sum, self.nis_dof, self.n_updates)
+        try:
+            res = self.update(sensor, z, t)
+        finally:
+            for k in list(f.__dict__):
+                if k not in saved:
+                    del f.__dict__[k]
+            for k, ref in saved.items():
+                if isinstance(ref, np.ndarray):
+                    np.copyto(ref, values[k])
+                    f.__dict__[k] = ref
+                else:
+                    f.__dict__[k] = values[k]
+            self.nis_sum, self.nis_dof, self.n_updates = sums
+        return res
+
     def update_index(self, index: int, z: np.ndarray, thrust: np.ndarray) -> bool:
         """Fuse one sample ``z`` of sensor ``index``; False if it was gated."""
         R = self._R[index]
@@ -391,7 +417,7 @@ class StateEstimator:
     """Let :meth:`fuse_compiled` run (set False to force the Python path)."""
 
     def fuse_compiled(self, t: float, dt: float, thrust: np.ndarray, n: int, sensor_idx,
-                      times, values, valid, held=None) -> bool:
+                      times, values, valid, held=None, health=None) -> bool:
         """One control step [t, t + dt) of :meth:`predict`/:meth:`update` calls in one
         compiled kernel (:mod:`kambara_env.fusion.compiled`): every valid sample of the rows
         ``[:n]`` (sorted by time) fused at its own time, then a predict to ``t + dt``;
@@ -399,7 +425,9 @@ class StateEstimator:
         concatenated outputs. Same estimate, covariance, gating, NIS sums and
         divergence resets as the Python calls. Returns False, having changed nothing,
         where it does not apply (not ``kf``, no common time grid of the sensor clocks,
-        a step off that grid, ``on_divergence='raise'``): then make the Python calls."""
+        a step off that grid, ``on_divergence='raise'``): then make the Python calls.
+        ``health`` (optional, :class:`~kambara_env.fusion.health.HealthMonitor`): its
+        isolated sensors are only tested, and it takes the step's samples at the end."""
         if self.kind != "kf" or not self.use_compiled or self.filter.on_divergence != "reset":
             return False
         cached = self.__dict__.get("_fusion")
@@ -410,7 +438,8 @@ class StateEstimator:
         fusion = cached[1]
         if fusion is None:
             return False
-        return fusion.fuse(self, t, thrust, n, sensor_idx, times, values, valid, held)
+        return fusion.fuse(self, t, thrust, n, sensor_idx, times, values, valid, held,
+                           health)
 
     def step_nis(self) -> tuple[float, int]:
         """(sum of NIS, sum of degrees of freedom) since the last call; resets both."""

@@ -13,12 +13,14 @@ reports in ``info``.
 
 from __future__ import annotations
 
+import copy
 import importlib
 import math
 
 import numpy as np
 
 from kambara_env.fusion.estimation import ESTIMATORS, EstimatorSettings, StateEstimator
+from kambara_env.fusion.health import HEALTH_KEY, S_FUSED, S_REJECTED
 from kambara_env.fusion.protocol import (
     N_VEHICLE_STATES,
     UpdateResult,
@@ -101,22 +103,25 @@ def build_estimator(spec, suite, params, config: dict, noise_scale: float | None
     factory = resolve_factory(spec)
     if isinstance(factory, type):
         _check_members(factory, label, methods_only=True)
+    sensors = describe_sensors(suite, 1.0 if noise_scale is None else noise_scale)
     try:
-        impl = factory(describe_sensors(suite, 1.0 if noise_scale is None else noise_scale),
-                       params, dict(config))
+        impl = factory(sensors, params, {k: v for k, v in config.items() if k != HEALTH_KEY})
     except (ValueError, TypeError) as exc:  # bad config: a ValueError, as every kwarg's
         raise ValueError(f"estimator {label!r} could not be built: {exc}") from exc
     except Exception as exc:
         raise EstimatorError(f"estimator {label!r} could not be built: "
                              f"{type(exc).__name__}: {exc}") from exc
     _check_members(impl, label, methods_only=True)
-    return HostedEstimator(impl, label, [s.name for s in suite.sensors])
+    host = HostedEstimator(impl, label, [s.name for s in suite.sensors])
+    host.shared = (sensors, params)  # what a probe's copy of impl shares with impl
+    return host
 
 
 def estimator_settings(config: dict, noise_scale: float | None = None) -> EstimatorSettings:
     """:class:`EstimatorSettings` of the built-in Kalman filters from ``estimator_config``
     (the mismatch ``noise_scale``, if given, wins over a ``noise_scale`` key)."""
-    cfg = {k: v if v is None or k == "initial_std" else float(v) for k, v in config.items()}
+    cfg = {k: v if v is None or k == "initial_std" else float(v) for k, v in config.items()
+           if k != HEALTH_KEY}
     if "initial_std" in cfg:  # numbers of any real type (numpy scalars, a 1-D array)
         cfg["initial_std"] = tuple(float(v) for v in np.ravel(cfg["initial_std"]))
     if noise_scale is not None:
@@ -150,6 +155,7 @@ class HostedEstimator:
         self.n_updates = 0
         self.nis_sum, self.nis_dof = 0.0, 0
         self.step = 0
+        self.shared = ()
         self.filter = HostedState(np.zeros(N_VEHICLE_STATES),
                                   np.eye(N_VEHICLE_STATES))
 
@@ -205,6 +211,25 @@ class HostedEstimator:
             self.n_gated += 1
         return res
 
+    def probe(self, sensor: str, z, t: float) -> UpdateResult:
+        """The innovation statistics of a sample without fusing it (an isolated sensor,
+        :mod:`kambara_env.fusion.health`): ``impl.probe(sensor, z, t)`` if the estimator
+        has one, else ``update`` on a deep copy of it (sharing the sensor descriptions
+        and the vehicle parameters), which is then dropped. Counts nothing."""
+        what = f"probe({sensor!r}, t = {t:.3f} s)"
+        z = np.array(z, dtype=np.float64)
+        own = getattr(self.impl, "probe", None)
+        if callable(own):
+            res = self._call(what, own, sensor, z, float(t))
+        else:
+            memo = {id(o): o for o in _flatten(self.shared)}
+            twin = copy.deepcopy(self.impl, memo)
+            res = self._call(what, twin.update, sensor, z, float(t))
+        if not isinstance(res, UpdateResult):
+            raise self._error(what, f"returned {type(res).__name__}, expected an "
+                              "UpdateResult(accepted, innovation, S, nis)")
+        return res
+
     def _call(self, what: str, fn, *args):
         try:
             return fn(*args)
@@ -246,6 +271,15 @@ class HostedEstimator:
         self._read("end of step", full=True)
 
 
+def _flatten(objs):
+    for o in objs:
+        if isinstance(o, list):
+            yield o
+            yield from o
+        else:
+            yield o
+
+
 def covariance_problem(P: np.ndarray) -> str | None:
     """Why ``P`` is not a covariance (asymmetric, or an eigenvalue below rounding), or
     None. Tolerances are relative to the largest entry, so states of any scale pass."""
@@ -261,14 +295,21 @@ def covariance_problem(P: np.ndarray) -> str | None:
 
 
 def fuse_step(est, step: int, t: float, dt: float, thrust, n: int, sensor_idx, times,
-              values, valid, names, dims, held=None, slices=None) -> None:
+              values, valid, names, dims, held=None, slices=None, health=None) -> None:
     """One control step [t, t + dt) of protocol calls on ``est`` (the env's Python path
     for every estimator): ``predict(thrust, 0)``, then every valid sample of rows
     ``[:n]`` fused at its own time (``names``/``dims``: each sensor's name and
     dimension), then a predict to ``t + dt``. ``held`` (optional) receives each valid
-    sample at ``slices[sensor]`` (the ``sensors`` observation)."""
+    sample at ``slices[sensor]`` (the ``sensors`` observation). ``health`` (optional, a
+    :class:`~kambara_env.fusion.health.HealthMonitor`): a sensor it isolates is only
+    tested (``est.probe``: the NIS at the current estimate, nothing fused), and the
+    monitor takes every sample's NIS at the end of the step."""
     if isinstance(est, HostedEstimator):
         est.step = step
+    resets = est.n_resets
+    iso = None if health is None else health.isolated
+    if health is not None:
+        snis, scode = health.scratch(n)
     t_filter = t
     est.predict(thrust, 0.0)
     for r in range(n):
@@ -280,9 +321,18 @@ def fuse_step(est, step: int, t: float, dt: float, thrust, n: int, sensor_idx, t
             t_filter = tr
         i = int(sensor_idx[r])
         z = values[r, :dims[i]]
-        est.update(names[i], z, tr)
+        if iso is not None and iso[i]:
+            res = est.probe(names[i], z, tr)
+            scode[r], snis[r] = S_REJECTED, res.nis
+        else:
+            res = est.update(names[i], z, tr)
+            if health is not None:
+                scode[r], snis[r] = S_FUSED if res.accepted else S_REJECTED, res.nis
         if held is not None:
             held[slices[i]] = z
     est.predict(thrust, t + dt - t_filter)
     if isinstance(est, HostedEstimator):
         est.end_step()
+    if health is not None:
+        health.step(n, sensor_idx, values, snis, scode, est.n_resets - resets,
+                    est.filter.P)

@@ -158,19 +158,11 @@ def _joseph_terms(st, l):
 
 
 @numba.njit(cache=True, fastmath=FASTMATH, error_model="numpy")
-def kalman_update(st, l, thrust, gate, joseph):
-    """The update of the module docstring on vehicle ``v``'s z, H, R, D (``l`` rows);
-    returns (nis, status) with :func:`estimators.kernels.kf_update`'s codes (without its
-    final health check)."""
-    x = st.x
+def innovation_nis(st, l, thrust):
+    """y, S, its Cholesky factor, w and G of the loaded z, H, R, D (``l`` rows), nothing
+    fused: (nis, status) with :func:`estimators.kernels.kf_update`'s codes (the test of
+    an isolated sensor, and the first half of :func:`kalman_update`)."""
     z = st.z
-    cols = st.cols
-    G = st.G
-    y = st.y
-    P = st.P
-    HP = st.HP
-    Kt = st.Kt
-    n = x.shape[0]
     for p in range(l):
         if not math.isfinite(z[p]):
             return np.nan, _k.STATUS_Z_NONFINITE
@@ -180,7 +172,25 @@ def kalman_update(st, l, thrust, gate, joseph):
     _innovation(st, l, thrust)
     if not _cholesky(st, l):
         return np.nan, _k.STATUS_S_NOT_PD
-    nis = _whiten(st, l)
+    return _whiten(st, l), _k.STATUS_OK
+
+
+@numba.njit(cache=True, fastmath=FASTMATH, error_model="numpy")
+def kalman_update(st, l, thrust, gate, joseph):
+    """The update of the module docstring on vehicle ``v``'s z, H, R, D (``l`` rows);
+    returns (nis, status) with :func:`estimators.kernels.kf_update`'s codes (without its
+    final health check)."""
+    x = st.x
+    cols = st.cols
+    G = st.G
+    y = st.y
+    P = st.P
+    HP = st.HP
+    Kt = st.Kt
+    n = x.shape[0]
+    nis, status = innovation_nis(st, l, thrust)
+    if status != _k.STATUS_OK:
+        return nis, status
     if nis > gate:
         return nis, _k.STATUS_GATED
     m = cols[n]

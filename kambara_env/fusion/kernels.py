@@ -17,6 +17,7 @@ import numba
 
 from estimators import kernels as _k
 from estimators.angles import wrap_angle
+from kambara_env.fusion.health import S_NONE
 from kambara_env.fusion.linear_kf import body_thrust_gain
 from kambara_env.fusion.records import (
     C_DELTA,
@@ -213,6 +214,9 @@ def _run(tab, st, t, dt, thrust, n_samples, sensor_idx, times, values, valid, he
     for j in range(N_OUT):
         out[j] = 0
     nis[NIS_SUM] = 0.0
+    for r in range(n_samples):
+        st.scode[r] = S_NONE
+        st.snis[r] = math.nan
     delta, kmax = consts[C_DELTA], ftab.shape[0] - 1
     tf = t
     for r in range(n_samples):

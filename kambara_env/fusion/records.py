@@ -65,8 +65,9 @@ def tables_dtype(n: int, n_sensors: int, k1: int) -> np.dtype:
     ], align=True)
 
 
-def state_dtype(n: int, cap: int) -> np.dtype:
-    """The record of one filter's state and scratch (``cap`` reset events per step)."""
+def state_dtype(n: int, cap: int, n_sensors: int) -> np.dtype:
+    """The record of one filter's state and scratch (``cap`` reset events and samples per
+    step, ``n_sensors`` sensors)."""
     d, f8, i8 = MAX_DIM, np.float64, np.int64
     return np.dtype([
         ("x", f8, (n,)), ("P", f8, (n, n)),  # the filter's estimate and covariance
@@ -80,6 +81,9 @@ def state_dtype(n: int, cap: int) -> np.dtype:
         ("S", f8, (d, d)), ("L", f8, (d, d)),
         ("hnz", i8, (d, n)), ("hcnt", i8, (d,)), ("cols", i8, (n + 1,)),  # nonzeros of H, G
         ("W", f8, (n, n)),  # dense predict, Cholesky test and small scratch
+        # health (kambara_env.fusion.health): the isolation mask of the step (in), each
+        # sample row's NIS and code S_* (out)
+        ("iso", i8, (n_sensors,)), ("snis", f8, (cap,)), ("scode", i8, (cap,)),
     ], align=True)
 
 

@@ -15,7 +15,8 @@ import numba
 
 from estimators import kernels as _k
 from estimators.angles import wrap_angle
-from kambara_env.fusion.kalman_kernels import kalman_update
+from kambara_env.fusion.health import S_FUSED, S_REJECTED
+from kambara_env.fusion.kalman_kernels import innovation_nis, kalman_update
 from kambara_env.fusion.linear_kf import body_thrust_gain
 from kambara_env.fusion.records import (
     C_G,
@@ -213,7 +214,10 @@ def compensate(tab, st, i, values, r, thrust):
 @numba.njit(cache=True, fastmath=FASTMATH, error_model="numpy")
 def update(tab, st, i, values, r, thrust, checked):
     """StateEstimator.update (kf) of sample row ``r`` of sensor ``i``: the kf_update
-    status, or (unchecked) ``TROUBLE`` where the checked update could differ."""
+    status, or (unchecked) ``TROUBLE`` where the checked update could differ. The
+    sample's NIS and health code go to ``st.snis[r]``, ``st.scode[r]``
+    (:mod:`kambara_env.fusion.health`); a sensor isolated by ``st.iso`` is only tested
+    (its NIS at the current estimate), never fused, and changes no filter counter."""
     dims = tab.dims
     x = st.x
     xgood = st.xgood
@@ -223,6 +227,13 @@ def update(tab, st, i, values, r, thrust, checked):
     step_nis = st.nis
     l = dims[i]
     compensate(tab, st, i, values, r, thrust)
+    if st.iso[i] != 0:  # tested, not fused
+        nis, status = innovation_nis(st, l, thrust)
+        if status == _k.STATUS_Z_NONFINITE or status == _k.STATUS_U_NONFINITE:
+            return status
+        st.snis[r] = nis
+        st.scode[r] = S_REJECTED
+        return _k.STATUS_GATED
     for c in range(x.shape[0]):
         xgood[c] = x[c]
     nis, status = kalman_update(st, l, thrust, gates[l], flags[FLAG_JOSEPH] != 0)
@@ -234,6 +245,8 @@ def update(tab, st, i, values, r, thrust, checked):
         return TROUBLE
     out[O_STEPS] += 1
     step_nis[NIS_LAST] = nis
+    st.snis[r] = nis
+    st.scode[r] = S_FUSED if status == _k.STATUS_OK else S_REJECTED
     if status == _k.STATUS_OK:
         if math.isfinite(nis):
             step_nis[NIS_SUM] += nis

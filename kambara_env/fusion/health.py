@@ -1,0 +1,443 @@
+"""Fault detection and isolation from the filter's own signals (no truth).
+
+The monitor watches every sample the estimator is given, accepted or not, and answers
+two questions after every control step: is a sensor lying, and has the filter lost its
+way? It works the same for every estimator: the ``kf``'s compiled step calls
+:func:`health_update` inside the step kernel, every other path (``kf``/``ekf``/``ukf`` in
+Python, ``complementary``, user estimators) calls it through :meth:`HealthMonitor.step`
+with the NIS each ``update`` reported (:class:`~kambara_env.fusion.protocol.UpdateResult`).
+
+Per sensor, over a sliding window of the last ``K = round(window_s / dt)`` control
+steps (a time window of ``window_s`` seconds at step granularity):
+
+* ``nis_window``: the sum of the NIS of ALL its samples in the window (fused, gated by the
+  filter, or only tested while isolated); ``window_dof``: their degrees of freedom. For a
+  consistent filter the innovations are white, so the sum is chi-square with
+  ``window_dof`` degrees of freedom.
+* the test: ``p_value = 1 - F(s)`` (F: the chi-square CDF of ``window_dof``, scipy);
+  it fails when ``p_value < false_alarm``, i.e. the sum is above the upper
+  ``false_alarm`` quantile. With ``lower_tail`` it is two-sided,
+  ``p_value = 2 min(F(s), 1 - F(s))`` (a sum below the lower ``false_alarm / 2``
+  quantile fails too: a stuck sensor's innovations shrink while the filter believes R).
+* ``consecutive_rejections``: samples in a row whose NIS exceeded the per-sample gate
+  (``chi2.ppf(gate_probability, dim)``; the filter's ``gate_probability``, 0.9999 where it
+  has none), whether the filter rejected them or they were only tested.
+* ``fault``: the test failed, or ``consecutive_rejections >= max_rejections``. A window
+  with no sample (dropout) keeps the previous flag: no evidence, no change. No flag is
+  raised in the first ``settle_s`` seconds after a reset (the filter's start-up
+  transient, :class:`HealthSettings`).
+
+Isolation (``isolate``, default on), at step granularity: the flags decided at the end
+of step k apply from step k + 1. A flagged sensor's samples are still given to the
+filter's test (the innovation and NIS at the current estimate) but not fused; it is
+re-admitted at the end of the first step whose window passes. Every change of a flag
+is counted in ``transitions``.
+
+Filter level, ``diverged`` with a ``reason`` (the reasons that hold, joined by "; "):
+every sensor is flagged; the covariance has a non-finite or negative diagonal; a
+divergence reset happened within the window; the window NIS of the sensors not flagged,
+summed, is above its upper chi-square quantile (after ``settle_s``).
+
+Settings: ``estimator_config={"health": {...}}`` with the fields of
+:class:`HealthSettings` (the ``health`` key is the env's, never passed to the estimator).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, fields
+
+import numba
+import numpy as np
+from scipy import special, stats
+
+from kambara_env.sensors._kernels import MAX_DIM
+
+HEALTH_KEY = "health"
+"""The ``estimator_config`` key of the monitor's settings."""
+DEFAULT_GATE = 0.9999
+"""Per-sample gate probability of ``consecutive_rejections`` when the filter has none."""
+
+# per-sample codes (what the fusion reports for sample row r)
+S_NONE, S_REJECTED, S_FUSED = -1, 0, 1
+"""No sample (invalid row), a sample not fused (gated, isolated, or a reset), a sample
+fused into the estimate."""
+
+R_ALL_FLAGGED, R_COVARIANCE, R_RESET, R_NIS = 1, 2, 4, 8
+REASONS = ((R_ALL_FLAGGED, "every sensor is flagged"),
+           (R_COVARIANCE, "covariance has a non-finite or negative diagonal"),
+           (R_RESET, "divergence reset within the window"),
+           (R_NIS, "window NIS of the fused sensors above its chi-square quantile"))
+SENSOR_KEYS = ("accepted", "rejected", "nis_window", "window_dof", "p_value",
+               "consecutive_rejections", "fault", "isolated", "transitions")
+"""The keys of ``info["health"]["sensors"][name]``."""
+
+
+@dataclass(frozen=True)
+class HealthSettings:
+    """The monitor's settings (``estimator_config["health"]``)."""
+
+    window_s: float = 1.0
+    """Length of the NIS window [s] (rounded to whole control steps, at least one)."""
+    false_alarm: float = 1e-5
+    """Two-sided false-alarm probability of each window test."""
+    max_rejections: int = 25
+    """Consecutive per-sample gate failures that flag a sensor on their own."""
+    isolate: bool = True
+    """Stop fusing a flagged sensor (False: flag only)."""
+    lower_tail: bool = False
+    """Also flag a window NIS below its lower quantile (two-sided test). Off by default:
+    a quantised sensor at rest (the TCM2's 0.2 deg steps) reads nearly constant, so its
+    NIS falls far below what its R predicts without any fault."""
+    max_frozen_s: float | None = 1.5
+    """Flag a sensor whose every output has stayed bit for bit the same for this long
+    (a stuck output; None or 0: off). A stuck compass on a vehicle at rest leaves no
+    mark on the NIS (the filter follows it, the truth drifts slowly), but a live
+    sensor's noise and quantisation change its reading within a few samples."""
+    settle_s: float = 2.0
+    """No flag in the first ``settle_s`` seconds after a reset: the filter's start-up
+    transient from the initial estimate error (drawn from P0) makes the first second's
+    accelerometer and compass NIS several times its expectation (measured on the thesis
+    suite). The counts and the window still run."""
+
+    @classmethod
+    def from_config(cls, value) -> HealthSettings:
+        """From the ``health`` mapping (None: defaults); errors name the key, the value
+        and what was expected."""
+        if value is None:
+            return cls()
+        if not isinstance(value, dict):
+            raise ValueError(f"estimator_config.health = {value!r}; expected a mapping "
+                             f"with keys {[f.name for f in fields(cls)]}")
+        bad = sorted(set(value) - {f.name for f in fields(cls)}, key=str)
+        if bad:
+            raise ValueError(f"estimator_config.health has unknown key(s) {bad}; valid: "
+                             f"{[f.name for f in fields(cls)]}")
+        out = cls(**value)
+        out.check()
+        return out
+
+    def check(self) -> None:
+        w, p, m = self.window_s, self.false_alarm, self.max_rejections
+        if not (_real(w) and 0.0 < w <= 600.0):
+            raise ValueError(f"estimator_config.health.window_s = {w!r}; expected a number "
+                             "of seconds in (0, 600]")
+        if not (_real(p) and 0.0 < p < 1.0):
+            raise ValueError(f"estimator_config.health.false_alarm = {p!r}; expected a "
+                             "probability in (0, 1)")
+        if isinstance(m, bool) or not isinstance(m, (int, np.integer)) or m < 1:
+            raise ValueError(f"estimator_config.health.max_rejections = {m!r}; expected an "
+                             "integer >= 1")
+        for name in ("isolate", "lower_tail"):
+            if not isinstance(getattr(self, name), (bool, np.bool_)):
+                raise ValueError(f"estimator_config.health.{name} = "
+                                 f"{getattr(self, name)!r}; expected true or false")
+        f = self.max_frozen_s
+        if f is not None and not (_real(f) and 0.0 <= f <= 3600.0):
+            raise ValueError(f"estimator_config.health.max_frozen_s = {f!r}; expected a "
+                             "number of seconds in [0, 3600] or null (off)")
+        if not (_real(self.settle_s) and 0.0 <= self.settle_s <= 3600.0):
+            raise ValueError(f"estimator_config.health.settle_s = {self.settle_s!r}; "
+                             "expected a number of seconds in [0, 3600]")
+
+
+def _real(v) -> bool:
+    return (isinstance(v, (int, float, np.integer, np.floating)) and not isinstance(v, bool)
+            and math.isfinite(float(v)))
+
+
+def split_config(config: dict) -> tuple[dict, HealthSettings]:
+    """``estimator_config`` without its ``health`` key, and the monitor's settings."""
+    cfg = dict(config)
+    return cfg, HealthSettings.from_config(cfg.pop(HEALTH_KEY, None))
+
+
+def tables_dtype(n_sensors: int, n_dof: int) -> np.dtype:
+    """The monitor's constants: per-sensor dims and frozen-output limits, the window
+    length, the chi-square quantiles of every window dof ``0..n_dof``, the per-sample
+    gates."""
+    s, i8, f8 = n_sensors, np.int64, np.float64
+    return np.dtype([
+        ("n_sensors", i8), ("K", i8), ("max_run", i8), ("isolate", i8), ("settle", i8),
+        ("dims", i8, (s,)), ("max_frozen", i8, (s,)),
+        ("hi", f8, (n_dof + 1,)), ("lo", f8, (n_dof + 1,)),  # upper, lower quantiles
+        ("gate", f8, (MAX_DIM + 1,)),  # per-sample gate by dim
+    ], align=True)
+
+
+def state_dtype(n_sensors: int, k: int) -> np.dtype:
+    """One vehicle's monitor state (counts since reset, the window rings of all samples
+    and of the in-gate ones, the flags)."""
+    s, i8, f8 = n_sensors, np.int64, np.float64
+    return np.dtype([
+        ("accepted", i8, (s,)), ("rejected", i8, (s,)), ("run", i8, (s,)),
+        ("transitions", i8, (s,)), ("fault", i8, (s,)), ("isolated", i8, (s,)),
+        ("ring_nis", f8, (k, s)), ("ring_dof", i8, (k, s)), ("ring_res", i8, (k,)),
+        ("ring_in", f8, (k, s)), ("ring_in_dof", i8, (k, s)),
+        ("pos", i8), ("win_nis", f8, (s,)), ("win_dof", i8, (s,)),
+        ("step_nis", f8), ("step_dof", i8), ("diverged", i8), ("reason", i8),
+        ("steps", i8), ("frozen", i8, (s,)), ("last", f8, (s, MAX_DIM)),
+    ], align=True)
+
+
+def build_tables(settings: HealthSettings, dims, rates_hz, dt: float,
+                 gate_probability: float | None) -> np.ndarray:
+    """The one-record tables for sensors of ``dims`` sampled at ``rates_hz`` with control
+    period ``dt`` (quantiles from scipy's chi-square, up to the most dof a window of
+    every sensor can hold)."""
+    k = max(1, int(round(settings.window_s / dt)))
+    per_step = [int(d) * (int(math.ceil(r * dt)) + 2) for d, r in zip(dims, rates_hz,
+                                                                      strict=True)]
+    n_dof = k * max(1, sum(per_step))
+    tab = np.zeros(1, tables_dtype(len(dims), n_dof))
+    t = tab[0]
+    t["n_sensors"], t["K"] = len(dims), k
+    t["max_run"], t["isolate"] = int(settings.max_rejections), int(bool(settings.isolate))
+    t["settle"] = int(math.ceil(settings.settle_s / dt - 1e-9))
+    t["dims"] = np.asarray(dims, np.int64)
+    frozen = settings.max_frozen_s
+    t["max_frozen"] = [0 if not frozen else max(2, int(math.ceil(frozen * r)))
+                       for r in rates_hz]
+    d = np.arange(1, n_dof + 1)
+    t["hi"][0], t["lo"] = math.inf, -math.inf
+    if settings.lower_tail:
+        a = settings.false_alarm / 2
+        t["hi"][1:], t["lo"][1:] = stats.chi2.isf(a, d), stats.chi2.ppf(a, d)
+    else:
+        t["hi"][1:] = stats.chi2.isf(settings.false_alarm, d)
+    g = DEFAULT_GATE if gate_probability is None else gate_probability
+    t["gate"][0] = math.inf
+    t["gate"][1:] = stats.chi2.ppf(g, np.arange(1, MAX_DIM + 1))
+    return tab
+
+
+@numba.njit(cache=True)
+def _frozen(tab, st, i, values, r):
+    """Count a sample equal (every output, bit for bit) to the sensor's previous one."""
+    same = True
+    for j in range(tab.dims[i]):
+        if values[r, j] != st.last[i, j]:
+            same = False
+        st.last[i, j] = values[r, j]
+    st.frozen[i] = st.frozen[i] + 1 if same else 0
+
+
+@numba.njit(cache=True)
+def _record_samples(tab, st, n, sensor_idx, values, snis, scode, resets):
+    """Counts and this step's slot of the window rings from the step's samples."""
+    s, pos = tab.n_sensors, st.pos
+    for i in range(s):
+        st.ring_nis[pos, i], st.ring_dof[pos, i] = 0.0, 0
+        st.ring_in[pos, i], st.ring_in_dof[pos, i] = 0.0, 0
+    st.ring_res[pos] = resets
+    st.step_nis, st.step_dof = 0.0, 0
+    for r in range(n):
+        c = scode[r]
+        if c == S_NONE:
+            continue
+        i = sensor_idx[r]
+        d, v = tab.dims[i], snis[r]
+        _frozen(tab, st, i, values, r)
+        if c == S_FUSED:
+            st.accepted[i] += 1
+        else:
+            st.rejected[i] += 1
+        if not math.isfinite(v):
+            continue  # no innovation statistic: no evidence either way
+        if v > tab.gate[d]:
+            st.run[i] += 1
+        else:
+            st.run[i] = 0
+            st.ring_in[pos, i] += v
+            st.ring_in_dof[pos, i] += d
+        st.ring_nis[pos, i] += v
+        st.ring_dof[pos, i] += d
+        st.step_nis += v
+        st.step_dof += d
+    st.pos = (pos + 1) % tab.K
+
+
+@numba.njit(cache=True)
+def _window_test(tab, nis, dof):
+    """True if a window sum ``nis`` over ``dof`` dof fails the test (``hi``/``lo``)."""
+    if dof <= 0:
+        return False
+    d = min(dof, tab.hi.shape[0] - 1)
+    return nis > tab.hi[d] or nis < tab.lo[d]
+
+
+@numba.njit(cache=True)
+def _sensor_flags(tab, st, i, settled):
+    """(fault, isolate) of sensor ``i`` from its windows, rejection run and frozen count;
+    returns the window NIS and dof of all its samples too."""
+    K = tab.K
+    w = win = 0.0
+    wd = wind = 0
+    for k in range(K):
+        w += st.ring_nis[k, i]
+        wd += st.ring_dof[k, i]
+        win += st.ring_in[k, i]
+        wind += st.ring_in_dof[k, i]
+    if not settled:
+        return 0, 0, w, wd
+    stuck = tab.max_frozen[i] > 0 and st.frozen[i] >= tab.max_frozen[i]
+    hard = stuck or st.run[i] >= tab.max_run
+    if wd == 0 and not hard:  # no evidence: keep the flags
+        return st.fault[i], st.isolated[i], w, wd
+    suspect = hard or _window_test(tab, win, wind)  # not only outliers the gate removes
+    fault = suspect or _window_test(tab, w, wd)
+    return (1 if fault else 0), (1 if suspect and tab.isolate else 0), w, wd
+
+
+@numba.njit(cache=True)
+def health_update(tab, st, n, sensor_idx, values, snis, scode, resets, P, iso_out):
+    """The monitor after one control step (module docstring): the step's ``n`` sample
+    rows (``sensor_idx``, ``values``, NIS ``snis``, code ``scode``: ``S_*``), the
+    divergence resets of the step and the covariance ``P`` at its end. Writes the
+    isolation mask of the next step into ``iso_out`` (n_sensors,)."""
+    _record_samples(tab, st, n, sensor_idx, values, snis, scode, resets)
+    s, K = tab.n_sensors, tab.K
+    st.steps += 1
+    settled = st.steps > tab.settle
+    n_flagged, tot, tot_dof, res = 0, 0.0, 0, 0
+    for k in range(K):
+        res += st.ring_res[k]
+    for i in range(s):
+        fault, iso, w, wd = _sensor_flags(tab, st, i, settled)
+        st.win_nis[i], st.win_dof[i] = w, wd
+        st.transitions[i] += (fault != st.fault[i]) + (iso != st.isolated[i])
+        st.fault[i], st.isolated[i] = fault, iso
+        iso_out[i] = iso
+        if fault:
+            n_flagged += 1
+        else:
+            tot += w
+            tot_dof += wd
+    reason = 0
+    if s > 0 and n_flagged == s:
+        reason |= R_ALL_FLAGGED
+    for j in range(P.shape[0]):
+        if not (P[j, j] >= 0.0 and math.isfinite(P[j, j])):
+            reason |= R_COVARIANCE
+            break
+    if res > 0:
+        reason |= R_RESET
+    if settled and tot_dof > 0 and tot > tab.hi[min(tot_dof, tab.hi.shape[0] - 1)]:
+        reason |= R_NIS
+    st.reason = reason
+    st.diverged = 1 if reason else 0
+
+
+def reason_text(code: int) -> str:
+    """The ``reason`` string of a reason bit set ("" when the filter is healthy)."""
+    return "; ".join(text for bit, text in REASONS if code & bit)
+
+
+def p_values(nis, dof, lower_tail: bool = False) -> np.ndarray:
+    """Chi-square p-values of window sums ``nis`` with ``dof`` (NaN: no dof): the upper
+    tail, or with ``lower_tail`` the two-sided ``2 min(F, 1 - F)``."""
+    nis, dof = np.asarray(nis, np.float64), np.asarray(dof, np.float64)
+    with np.errstate(invalid="ignore"):
+        p = special.chdtrc(dof, nis)
+        if lower_tail:
+            p = np.minimum(1.0, 2.0 * np.minimum(special.chdtr(dof, nis), p))
+    return np.where(dof > 0, p, np.nan)
+
+
+class HealthMonitor:
+    """One vehicle's monitor: the tables (:func:`build_tables`) and a one-row state
+    (:func:`state_dtype`; the vector env re-binds ``state`` to its row of all vehicles')."""
+
+    def __init__(self, settings: HealthSettings, suite, dt: float,
+                 gate_probability: float | None):
+        sensors = suite.sensors
+        self.settings = settings
+        self.names = [s.name for s in sensors]
+        self.tables = build_tables(settings, [s.dim for s in sensors],
+                                   [s.rate_hz for s in sensors], dt, gate_probability)
+        self.state = np.zeros(1, state_dtype(len(sensors), int(self.tables[0]["K"])))
+        self._snis, self._scode = np.zeros(64), np.full(64, S_NONE, np.int64)
+        self._iso = np.zeros(len(sensors), np.int64)
+        self.reset()
+
+    @property
+    def isolated(self) -> np.ndarray:
+        """The isolation mask of the next step (n_sensors,), 1 = isolated."""
+        return self.state["isolated"][0]
+
+    def reset(self) -> None:
+        """Counts, windows and flags back to zero (in place: the vector env's row)."""
+        self.state[:] = np.zeros(1, self.state.dtype)
+        self.state["last"] = np.nan  # no previous sample: the first is never "frozen"
+
+    def scratch(self, n: int) -> tuple[np.ndarray, np.ndarray]:
+        """Per-sample NIS and code rows for ``n`` samples (the Python path fills them)."""
+        if len(self._snis) < n:
+            self._snis, self._scode = np.zeros(2 * n), np.zeros(2 * n, np.int64)
+        self._scode[:n] = S_NONE
+        return self._snis, self._scode
+
+    def step(self, n: int, sensor_idx, values, snis, scode, resets: int, P,
+             iso_out=None) -> None:
+        """:func:`health_update` on this monitor's state."""
+        health_update(self.tables[0], self.state[0], n, sensor_idx, values, snis, scode,
+                      int(resets), np.asarray(P, np.float64),
+                      self._iso if iso_out is None else iso_out)
+
+    def info(self) -> dict:
+        """``info["health"]`` (module docstring and the env docstring)."""
+        return health_info(self.state, self.names, self.settings.lower_tail)[0]
+
+
+def health_info(states: np.ndarray, names, lower_tail: bool = False) -> list[dict]:
+    """``info["health"]`` of every row of ``states`` (one per vehicle)."""
+    p = p_values(states["win_nis"], states["win_dof"], lower_tail)
+    out = []
+    for v, st in enumerate(states.tolist()):
+        (acc, rej, run, trans, fault, iso, _, _, _, _, _, _, win, wdof, _, _, div, reason,
+         *_) = st
+        sensors = {name: {"accepted": int(acc[i]), "rejected": int(rej[i]),
+                          "nis_window": float(win[i]), "window_dof": int(wdof[i]),
+                          "p_value": float(p[v, i]), "consecutive_rejections": int(run[i]),
+                          "fault": bool(fault[i]), "isolated": bool(iso[i]),
+                          "transitions": int(trans[i])}
+                   for i, name in enumerate(names)}
+        out.append({"sensors": sensors,
+                    "filter": {"diverged": bool(div), "reason": reason_text(int(reason))},
+                    "fault": bool(div) or any(bool(f) for f in fault)})
+    return out
+
+
+def health_batch(states: np.ndarray, names, active: np.ndarray,
+                 lower_tail: bool = False) -> dict:
+    """``info["health"]`` of N vehicles in Gymnasium's vector-info layout (what
+    ``VectorEnv._add_info`` builds from the single envs' dicts): every leaf an (N,)
+    array (int64, float64, bool; ``reason`` an object array of str), every key ``k``
+    with its ``_k`` mask (``active``) at every level."""
+    mask = np.asarray(active, np.bool_)
+
+    def masked(d: dict) -> dict:
+        out = {}
+        for k, v in d.items():
+            out[k], out["_" + k] = v, mask.copy()
+        return out
+
+    p = p_values(states["win_nis"], states["win_dof"], lower_tail)
+    sensors = {}
+    for i, name in enumerate(names):
+        sensors[name] = masked({
+            "accepted": states["accepted"][:, i].copy(),
+            "rejected": states["rejected"][:, i].copy(),
+            "nis_window": states["win_nis"][:, i].copy(),
+            "window_dof": states["win_dof"][:, i].copy(),
+            "p_value": p[:, i].copy(),
+            "consecutive_rejections": states["run"][:, i].copy(),
+            "fault": states["fault"][:, i] != 0,
+            "isolated": states["isolated"][:, i] != 0,
+            "transitions": states["transitions"][:, i].copy()})
+    diverged = states["diverged"] != 0
+    reason = np.array([reason_text(int(c)) for c in states["reason"].tolist()], object)
+    fault = diverged | (states["fault"] != 0).any(axis=1)
+    return masked({"sensors": masked(sensors),
+                   "filter": masked({"diverged": diverged, "reason": reason}),
+                   "fault": fault})

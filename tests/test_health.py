@@ -67,9 +67,7 @@ def test_window_test_matches_a_hand_computed_chi_square_window():
             run = run + 1 if v > gate1 else 0
         assert a["consecutive_rejections"] == run
         assert a["accepted"] + a["rejected"] == 2 * (k + 1)
-        in_gate = [v for v in window if v <= gate1]
-        suspect = stats.chi2.sf(sum(in_gate), len(in_gate)) < 0.01 if in_gate else False
-        assert a["isolated"] == (suspect or run >= 25)
+        assert a["isolated"] == (run >= 25)
     assert info["sensors"]["b"]["window_dof"] == 12 and not info["sensors"]["b"]["fault"]
 
 
@@ -83,7 +81,7 @@ def test_flags_isolation_readmission_and_transitions():
         states.append((a["fault"], a["isolated"]))
     # bad samples in steps 2-4: the window (4 steps) fails from step 2 until the last bad
     # step leaves it (step 8); the run of gate failures reaches 3 at step 4 (isolated),
-    # and the first good sample (step 5) re-admits it (its in-gate window passes)
+    # and the first good sample (step 5) ends the run and re-admits it
     assert [f for f, _ in states] == [False, False, True, True, True, True, True, True,
                                       False, False, False, False, False, False]
     assert [i for _, i in states] == [False, False, False, False, True, False, False, False,
@@ -93,8 +91,8 @@ def test_flags_isolation_readmission_and_transitions():
 
 
 def test_outliers_flag_but_do_not_isolate():
-    """Samples the gate rejects (spikes) flag the sensor; its in-gate samples are
-    consistent, so it keeps being fused."""
+    """Samples the gate rejects now and then (spikes) flag the sensor; no run of them,
+    so it keeps being fused."""
     mon = _monitor()
     for _ in range(6):
         info = _feed(mon, [(0, 900.0, False), (0, 0.7, True), (1, 2.5, True)])
@@ -150,11 +148,12 @@ def test_bad_health_settings_name_the_field(bad, what):
         KambaraEnv(task="DepthHeading", estimator_config={"health": bad})
 
 
-def _bias_env(estimator="kf", onset=1.0, **kw):
+def _bias_env(estimator="kf", onset=1.0, observation="filtered", **kw):
+    kw.setdefault("estimator_config", {"health": {"settle_s": 2.0}})
     sensors = {"sensors": {"depth": {"type": "depth", "rate_hz": 200, "noise_std": 0.002,
                                      "bias_step_time_s": onset, "bias_step": 0.8},
                            "compass": {"type": "tcm2", "rate_hz": 20}}}
-    return KambaraEnv(task="DepthHeading", observation="filtered", sensors=sensors,
+    return KambaraEnv(task="DepthHeading", observation=observation, sensors=sensors,
                       estimator=estimator, **kw)
 
 
@@ -168,13 +167,17 @@ def _run(env, steps, seed=3):
 
 
 def test_compiled_and_python_paths_isolate_alike():
-    """A 0.8 m depth bias step from t = 1 s (after the 2 s settle it is flagged at once):
+    """A 0.8 m depth bias step from t = 1 s (settle 2 s: flagged at the first settled step):
     both kf paths isolate depth at the same steps, re-admit none, and fuse the same
     samples (the monitor's accepted count is the filter's own update count)."""
     a, b = _bias_env(), _bias_env()
     b.estimator.use_compiled = False
-    ia, ib = _run(a, 60), _run(b, 60)
-    assert a._compiled_why is None
+    c = _bias_env(observation="sensors")  # the kf's compiled fusion without the step kernel
+    ia, ib, ic = _run(a, 60), _run(b, 60), _run(c, 60)
+    assert a._compiled_why is None and c._compiled_why is not None
+    for x, z in zip(ia, ic, strict=True):
+        assert x["health"] == z["health"]
+        np.testing.assert_array_equal(x["estimate"], z["estimate"])
     for k, (x, y) in enumerate(zip(ia, ib, strict=True)):
         assert x["health"] == y["health"] or _close_health(x["health"], y["health"]), k
         np.testing.assert_allclose(x["estimate"], y["estimate"], rtol=1e-9, atol=1e-9)
@@ -222,12 +225,19 @@ def test_no_false_isolation_fault_free_and_estimate_unchanged():
 
 @pytest.mark.parametrize("estimator", ["ekf", "complementary", "my_filter:MyFilter"])
 def test_python_estimators_flag_and_isolate(estimator):
+    """ekf and complementary gate the biased depth samples: the run of rejections
+    isolates depth, and its samples are tested but not fused. MyFilter has no gate: it
+    follows the bias within a few samples, so there is no run to isolate on, but the
+    window NIS flags the fault."""
     sys.path.insert(0, str(Path(__file__).parent / "user_estimators"))
     env = _bias_env(estimator)
     info = _run(env, 45)[-1]
     d = info["health"]["sensors"]["depth"]
-    assert d["fault"] and d["isolated"], d
-    assert info["health"]["fault"]
+    assert d["fault"] and info["health"]["fault"], d
+    if estimator.startswith("my_filter"):
+        assert d["p_value"] < 1e-5 and not d["isolated"]
+        return
+    assert d["isolated"], d
     before = d["accepted"]
     info = env.step(np.zeros(5))[4]
     assert info["health"]["sensors"]["depth"]["accepted"] == before  # not fused

@@ -81,6 +81,37 @@ class KambaraEnv(gym.Env):
     ``attitude_limit_deg`` (60 deg), or (Waypoint) reaches the last waypoint.
     Truncated by ``max_episode_steps`` (TimeLimit): 600 (30 s), 600, 1800.
 
+    ## Info
+    ``state`` (12,) truth; ``estimate``, ``estimate_std``, ``estimation_error`` (12,);
+    ``nis``, ``nis_dof``: this step's NIS sum over the *accepted* updates and their
+    degrees of freedom (NaN, 0 with none); ``nis_all``, ``nis_all_dof``: the same over
+    *every* valid sample of the step, gated and isolated ones included; ``thrust`` (5,)
+    [N]; ``time`` [s]; ``within_tolerance``; ``counters`` (running counts:
+    clipped_actions, dropouts, spikes, gated_updates, divergence_resets,
+    invalid_compass, sensor_samples). ``health`` (:mod:`kambara_env.fusion.health`, from
+    the filter's own signals, no truth; counts since reset, flags as decided at the end
+    of this step, applied from the next):
+
+    * ``sensors[name]``: ``accepted`` / ``rejected`` samples (fused / not fused: gated,
+      isolated, reset); ``nis_window``, ``window_dof``: the NIS sum of all its samples
+      over the last ``window_s`` seconds and its dof; ``p_value``: the chi-square upper
+      tail of that sum (NaN: no sample in the window); ``consecutive_rejections``:
+      samples in a row above the per-sample gate; ``fault``: the window test failed
+      (``p_value < false_alarm``), or the rejection run reached ``max_rejections``, or
+      the output has been frozen for ``max_frozen_s``; ``isolated``: not fused from the
+      next step (the rejection run or the frozen limit: evidence against every recent
+      sample, not only the window); ``transitions``:
+      changes of ``fault`` and of ``isolated``.
+    * ``filter``: ``diverged`` (bool) and ``reason`` ("" or the reasons: every sensor
+      flagged, a non-finite or negative covariance diagonal, a divergence reset within
+      the window, the fused sensors' window NIS above its quantile).
+    * ``fault``: any sensor flagged or the filter diverged.
+
+    Settings: ``estimator_config={"health": {window_s: 1.0, false_alarm: 1e-5,
+    max_rejections: 25, isolate: true, lower_tail: false, max_frozen_s: 1.5,
+    settle_s: 3.0}}`` (:class:`~kambara_env.fusion.health.HealthSettings`; no flag in
+    the first ``settle_s`` seconds of an episode).
+
     ## Arguments
     ``task``, ``observation`` (truth | sensors | filtered | filtered_uncertainty),
     ``estimator`` (kf | ekf | ukf | complementary, an import path

@@ -5,7 +5,10 @@
 ``seed + i`` (as ``SyncVectorEnv`` does), so its trajectory equals the single env's with
 that seed; observations, rewards and flags are returned as arrays and the per-vehicle
 info as Gymnasium's vector info dict (``info[key]`` arrays with ``info["_" + key]``
-masks).
+masks). Nested dicts (``counters``, ``health`` and its levels) keep their nesting, each
+level with its masks: ``info["health"]["sensors"]["depth"]["fault"]`` is a bool (N,)
+array, ``info["health"]["filter"]["reason"]`` an object (N,) array of str, both paths
+alike (what ``VectorEnv._add_info`` builds from the single envs' dicts).
 
 Two paths:
 

@@ -28,10 +28,16 @@ steps (a time window of ``window_s`` seconds at step granularity):
   transient, :class:`HealthSettings`).
 
 Isolation (``isolate``, default on), at step granularity: the flags decided at the end
-of step k apply from step k + 1. A flagged sensor's samples are still given to the
-filter's test (the innovation and NIS at the current estimate) but not fused; it is
-re-admitted at the end of the first step whose window passes. Every change of a flag
-is counted in ``transitions``.
+of step k apply from step k + 1. A sensor is isolated when the evidence is against its
+recent samples one by one, not only against the window: ``consecutive_rejections >=
+max_rejections`` (a bias step) or a frozen output (stuck). Its samples are still given
+to the filter's test (the innovation and NIS at the current estimate) but not fused; it
+is re-admitted at the end of the first step where neither holds (a sample passes the
+gate). A window failure alone (outliers the gate already removes, or a model mismatch
+such as a weak thruster, which makes the compass disagree with the filter's yaw model)
+flags the sensor but keeps it fused: isolating the only heading sensor for that would
+leave the heading to the wrong model. Every change of ``fault`` or ``isolated`` counts
+one in ``transitions``.
 
 Filter level, ``diverged`` with a ``reason`` (the reasons that hold, joined by "; "):
 every sensor is flagged; the covariance has a non-finite or negative diagonal; a
@@ -94,11 +100,13 @@ class HealthSettings:
     (a stuck output; None or 0: off). A stuck compass on a vehicle at rest leaves no
     mark on the NIS (the filter follows it, the truth drifts slowly), but a live
     sensor's noise and quantisation change its reading within a few samples."""
-    settle_s: float = 2.0
-    """No flag in the first ``settle_s`` seconds after a reset: the filter's start-up
-    transient from the initial estimate error (drawn from P0) makes the first second's
-    accelerometer and compass NIS several times its expectation (measured on the thesis
-    suite). The counts and the window still run."""
+    settle_s: float = 3.0
+    """No flag in the first ``settle_s`` seconds after a reset: the filter's start-up is
+    not consistent. On the thesis suite under PID the compass NIS is 10-18 per dof
+    while the vehicle first accelerates into its heading turn (about 2 s; the ``kf`` is
+    overconfident while manoeuvring, issue 11 section 3), and the accelerometer's a few
+    per dof in the first second (initial estimate error). The counts and the window
+    still run."""
 
     @classmethod
     def from_config(cls, value) -> HealthSettings:
@@ -166,14 +174,12 @@ def tables_dtype(n_sensors: int, n_dof: int) -> np.dtype:
 
 
 def state_dtype(n_sensors: int, k: int) -> np.dtype:
-    """One vehicle's monitor state (counts since reset, the window rings of all samples
-    and of the in-gate ones, the flags)."""
+    """One vehicle's monitor state (counts since reset, the window ring, the flags)."""
     s, i8, f8 = n_sensors, np.int64, np.float64
     return np.dtype([
         ("accepted", i8, (s,)), ("rejected", i8, (s,)), ("run", i8, (s,)),
         ("transitions", i8, (s,)), ("fault", i8, (s,)), ("isolated", i8, (s,)),
         ("ring_nis", f8, (k, s)), ("ring_dof", i8, (k, s)), ("ring_res", i8, (k,)),
-        ("ring_in", f8, (k, s)), ("ring_in_dof", i8, (k, s)),
         ("pos", i8), ("win_nis", f8, (s,)), ("win_dof", i8, (s,)),
         ("step_nis", f8), ("step_dof", i8), ("diverged", i8), ("reason", i8),
         ("steps", i8), ("frozen", i8, (s,)), ("last", f8, (s, MAX_DIM)),
@@ -228,7 +234,6 @@ def _record_samples(tab, st, n, sensor_idx, values, snis, scode, resets):
     s, pos = tab.n_sensors, st.pos
     for i in range(s):
         st.ring_nis[pos, i], st.ring_dof[pos, i] = 0.0, 0
-        st.ring_in[pos, i], st.ring_in_dof[pos, i] = 0.0, 0
     st.ring_res[pos] = resets
     st.step_nis, st.step_dof = 0.0, 0
     for r in range(n):
@@ -248,8 +253,6 @@ def _record_samples(tab, st, n, sensor_idx, values, snis, scode, resets):
             st.run[i] += 1
         else:
             st.run[i] = 0
-            st.ring_in[pos, i] += v
-            st.ring_in_dof[pos, i] += d
         st.ring_nis[pos, i] += v
         st.ring_dof[pos, i] += d
         st.step_nis += v
@@ -268,25 +271,20 @@ def _window_test(tab, nis, dof):
 
 @numba.njit(cache=True)
 def _sensor_flags(tab, st, i, settled):
-    """(fault, isolate) of sensor ``i`` from its windows, rejection run and frozen count;
-    returns the window NIS and dof of all its samples too."""
-    K = tab.K
-    w = win = 0.0
-    wd = wind = 0
-    for k in range(K):
+    """(fault, isolate) of sensor ``i`` from its window, rejection run and frozen count;
+    returns the window NIS and dof of its samples too."""
+    w, wd = 0.0, 0
+    for k in range(tab.K):
         w += st.ring_nis[k, i]
         wd += st.ring_dof[k, i]
-        win += st.ring_in[k, i]
-        wind += st.ring_in_dof[k, i]
     if not settled:
         return 0, 0, w, wd
     stuck = tab.max_frozen[i] > 0 and st.frozen[i] >= tab.max_frozen[i]
-    hard = stuck or st.run[i] >= tab.max_run
+    hard = stuck or st.run[i] >= tab.max_run  # evidence against every recent sample
     if wd == 0 and not hard:  # no evidence: keep the flags
         return st.fault[i], st.isolated[i], w, wd
-    suspect = hard or _window_test(tab, win, wind)  # not only outliers the gate removes
-    fault = suspect or _window_test(tab, w, wd)
-    return (1 if fault else 0), (1 if suspect and tab.isolate else 0), w, wd
+    fault = hard or _window_test(tab, w, wd)
+    return (1 if fault else 0), (1 if hard and tab.isolate else 0), w, wd
 
 
 @numba.njit(cache=True)
@@ -394,8 +392,7 @@ def health_info(states: np.ndarray, names, lower_tail: bool = False) -> list[dic
     p = p_values(states["win_nis"], states["win_dof"], lower_tail)
     out = []
     for v, st in enumerate(states.tolist()):
-        (acc, rej, run, trans, fault, iso, _, _, _, _, _, _, win, wdof, _, _, div, reason,
-         *_) = st
+        (acc, rej, run, trans, fault, iso, _, _, _, _, win, wdof, _, _, div, reason, *_) = st
         sensors = {name: {"accepted": int(acc[i]), "rejected": int(rej[i]),
                           "nis_window": float(win[i]), "window_dof": int(wdof[i]),
                           "p_value": float(p[v, i]), "consecutive_rejections": int(run[i]),

@@ -51,6 +51,12 @@ Calls, in the env's order for every control step [t, t + dt)
     ``y = z - h(x, u)`` (angle components wrapped), ``S = H P H' + R``,
     ``nis = y' S^-1 y``, accept if ``nis`` is below a chi-square gate.
 
+``probe(sensor, z, t) -> UpdateResult`` (optional)
+    The innovation statistics of a sample *without* fusing it: the env's health
+    monitor (:mod:`kambara_env.fusion.health`) calls it for the samples of a sensor it
+    has isolated. Without it the host calls ``update`` on a deep copy of the estimator
+    (sharing the sensor descriptions and the parameters) and drops the copy.
+
 A checking host (:class:`~kambara_env.fusion.hosted.HostedEstimator`) runs every
 estimator other than ``kf``/``ekf``/``ukf``: it checks ``x`` after every call and ``x``,
 ``P`` after ``reset`` and at the end of every env step. A non-finite ``x``/``P``, a ``P``
@@ -82,7 +88,9 @@ class UpdateResult:
     (the built-in ``kf`` compares attitude-compensated, ground-frame quantities).
     ``S`` (dim, dim): the innovation covariance it believed.
     ``nis``: y' S^-1 y (NaN if the estimator has none); the env sums it over the
-    accepted samples into ``info["nis"]`` with ``dim`` degrees of freedom each.
+    accepted samples into ``info["nis"]`` with ``dim`` degrees of freedom each, over all
+    of them into ``info["nis_all"]``, and its health monitor tests it (a NaN is no
+    evidence either way).
     """
 
     accepted: bool

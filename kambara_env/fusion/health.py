@@ -334,12 +334,11 @@ def reason_text(code: int) -> str:
 def p_values(nis, dof, lower_tail: bool = False) -> np.ndarray:
     """Chi-square p-values of window sums ``nis`` with ``dof`` (NaN: no dof): the upper
     tail, or with ``lower_tail`` the two-sided ``2 min(F, 1 - F)``."""
-    nis, dof = np.asarray(nis, np.float64), np.asarray(dof, np.float64)
-    with np.errstate(invalid="ignore"):
-        p = special.chdtrc(dof, nis)
-        if lower_tail:
-            p = np.minimum(1.0, 2.0 * np.minimum(special.chdtr(dof, nis), p))
-    return np.where(dof > 0, p, np.nan)
+    dof = np.asarray(dof, np.float64)
+    p = special.chdtrc(dof, nis)  # NaN at dof 0 (no window), without a warning
+    if lower_tail:
+        p = np.minimum(1.0, 2.0 * np.minimum(special.chdtr(dof, nis), p))
+    return p
 
 
 class HealthMonitor:
@@ -383,8 +382,24 @@ class HealthMonitor:
                       self._iso if iso_out is None else iso_out)
 
     def info(self) -> dict:
-        """``info["health"]`` (module docstring and the env docstring)."""
-        return health_info(self.state, self.names, self.settings.lower_tail)[0]
+        """``info["health"]`` (module docstring and the env docstring); the same dict as
+        :func:`health_info` of this one row, built field by field (it runs every step)."""
+        st = self.state
+        wd = st["win_dof"][0].tolist()
+        win = st["win_nis"][0].tolist()
+        p = p_values(st["win_nis"][0], st["win_dof"][0], self.settings.lower_tail).tolist()
+        acc, rej = st["accepted"][0].tolist(), st["rejected"][0].tolist()
+        run, trans = st["run"][0].tolist(), st["transitions"][0].tolist()
+        fault, iso = st["fault"][0].tolist(), st["isolated"][0].tolist()
+        sensors = {name: {"accepted": acc[i], "rejected": rej[i], "nis_window": win[i],
+                          "window_dof": wd[i], "p_value": p[i],
+                          "consecutive_rejections": run[i], "fault": fault[i] != 0,
+                          "isolated": iso[i] != 0, "transitions": trans[i]}
+                   for i, name in enumerate(self.names)}
+        div, reason = bool(st["diverged"][0]), int(st["reason"][0])
+        return {"sensors": sensors,
+                "filter": {"diverged": div, "reason": reason_text(reason) if reason else ""},
+                "fault": div or any(fault)}
 
 
 def health_info(states: np.ndarray, names, lower_tail: bool = False) -> list[dict]:

@@ -382,8 +382,8 @@ class HealthMonitor:
                       self._iso if iso_out is None else iso_out)
 
     def info(self) -> dict:
-        """``info["health"]`` (module docstring and the env docstring); the same dict as
-        :func:`health_info` of this one row, built field by field (it runs every step)."""
+        """``info["health"]`` of this vehicle (the keys: module docstring and the env
+        docstring); :func:`health_batch` is the same for N vehicles in the vector layout."""
         st = self.state
         wd = st["win_dof"][0].tolist()
         win = st["win_nis"][0].tolist()
@@ -400,24 +400,6 @@ class HealthMonitor:
         return {"sensors": sensors,
                 "filter": {"diverged": div, "reason": reason_text(reason) if reason else ""},
                 "fault": div or any(fault)}
-
-
-def health_info(states: np.ndarray, names, lower_tail: bool = False) -> list[dict]:
-    """``info["health"]`` of every row of ``states`` (one per vehicle)."""
-    p = p_values(states["win_nis"], states["win_dof"], lower_tail)
-    out = []
-    for v, st in enumerate(states.tolist()):
-        (acc, rej, run, trans, fault, iso, _, _, _, _, win, wdof, _, _, div, reason, *_) = st
-        sensors = {name: {"accepted": int(acc[i]), "rejected": int(rej[i]),
-                          "nis_window": float(win[i]), "window_dof": int(wdof[i]),
-                          "p_value": float(p[v, i]), "consecutive_rejections": int(run[i]),
-                          "fault": bool(fault[i]), "isolated": bool(iso[i]),
-                          "transitions": int(trans[i])}
-                   for i, name in enumerate(names)}
-        out.append({"sensors": sensors,
-                    "filter": {"diverged": bool(div), "reason": reason_text(int(reason))},
-                    "fault": bool(div) or any(bool(f) for f in fault)})
-    return out
 
 
 def health_batch(states: np.ndarray, names, active: np.ndarray,

@@ -33,8 +33,14 @@ T_DEPTH, T_ACCEL, T_TCM2, T_MOTIONPAK, T_DGS3, T_DVL, T_USBL = range(7)
  C_ANGLE, C_LP) = range(13)
 N_COMP = 13
 # Per-sensor parameters lvl[i, L_*].
-(L_RATE, L_LATENCY, L_DRIFT_A, L_DROP_P, L_SPIKE_P, L_STUCK_T, L_STUCK_HAS, L_BSTEP_T) = range(8)
-N_LVL = 8
+(L_RATE, L_LATENCY, L_DRIFT_A, L_DROP_P, L_SPIKE_P, L_STUCK_T, L_STUCK_HAS, L_BSTEP_T,
+ L_STUCK_END, L_BSTEP_END, L_SPIKE_T0, L_SPIKE_T1, L_DROP_T0, L_DROP_T1, L_INV_T0,
+ L_INV_T1) = range(16)
+N_LVL = 16
+# Fault windows: a fault acts on the samples with start <= t < end (t the measurement time,
+# n / rate_hz); (L_STUCK_T, L_STUCK_END), (L_BSTEP_T, L_BSTEP_END), (L_SPIKE_T0, L_SPIKE_T1),
+# (L_DROP_T0, L_DROP_T1), (L_INV_T0, L_INV_T1). No window key: [0, inf) for spikes and
+# dropouts (their probability alone), [inf, inf) (never) for stuck, bias step, invalid.
 # Type parameters sp[i, P_*].
 P_R = 0          # mount position r (3) for depth, accel, motionpak, dvl, usbl
 P_G = 3          # gravity for accel, motionpak
@@ -275,7 +281,7 @@ def _suite_body(t0, dt, nodes, derivs, thrust, typ, dims, lvl, comp, sp,
             ok = true_value(typ[i], sp[i], s, d, thrust, tv)
             counters[i, K_SAMPLES] += 1
             a = lvl[i, L_DRIFT_A]
-            stepped = t >= lvl[i, L_BSTEP_T]
+            stepped = lvl[i, L_BSTEP_T] <= t < lvl[i, L_BSTEP_END]
             for j in range(m):
                 if ci[C_LP, j] < 1.0:
                     if flags[i, 0] == 0:
@@ -302,8 +308,10 @@ def _suite_body(t0, dt, nodes, derivs, thrust, typ, dims, lvl, comp, sp,
                 y[j] = v
             flags[i, 0] = 1
             if lvl[i, L_SPIKE_P] > 0.0:
+                # one uniform per sample whether or not the window is open (base.py)
                 pos[1] += 1
-                if unif[pos[1] - 1] < lvl[i, L_SPIKE_P]:
+                if unif[pos[1] - 1] < lvl[i, L_SPIKE_P] and (
+                        lvl[i, L_SPIKE_T0] <= t < lvl[i, L_SPIKE_T1]):
                     counters[i, K_SPIKES] += 1
                     for j in range(m):
                         sign = 1.0 if unif[pos[1]] < 0.5 else -1.0
@@ -315,7 +323,7 @@ def _suite_body(t0, dt, nodes, derivs, thrust, typ, dims, lvl, comp, sp,
                 any_sat = any_sat or sat
             if any_sat:
                 counters[i, K_SATURATED] += 1
-            if t >= lvl[i, L_STUCK_T]:
+            if lvl[i, L_STUCK_T] <= t < lvl[i, L_STUCK_END]:
                 counters[i, K_STUCK] += 1
                 if lvl[i, L_STUCK_HAS] > 0.5:
                     for j in range(m):
@@ -326,10 +334,11 @@ def _suite_body(t0, dt, nodes, derivs, thrust, typ, dims, lvl, comp, sp,
             valid = True
             if lvl[i, L_DROP_P] > 0.0:
                 pos[1] += 1
-                if unif[pos[1] - 1] < lvl[i, L_DROP_P]:
+                if unif[pos[1] - 1] < lvl[i, L_DROP_P] and (
+                        lvl[i, L_DROP_T0] <= t < lvl[i, L_DROP_T1]):
                     counters[i, K_DROPOUTS] += 1
                     valid = False
-            if valid and not ok:
+            if valid and (not ok or lvl[i, L_INV_T0] <= t < lvl[i, L_INV_T1]):
                 counters[i, K_INVALID] += 1
                 valid = False
             if valid:

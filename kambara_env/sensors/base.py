@@ -19,13 +19,29 @@ angles, ``_deg_s`` for angular rates, nothing for SI; MotionPak prefixes ``gyro_
 ``range{u}``                [min, max] (digital sensors; analog ones derive it)
 ``resolution{u}``           quantisation step (digital sensors; analog ones: A/D LSB)
 ``dropout_prob``            probability a sample is lost (valid False, value NaN)
+``dropout_start_s``,        the dropout window [start, end): ``dropout_prob`` acts only
+``dropout_end_s``           inside it (default: the whole episode); a burst: prob 1
 ``spike_prob``              probability of an outlier: +-``spike_magnitude{u}`` added
+``spike_start_s``,          the spike window (default: the whole episode)
+``spike_end_s``
 ``stuck_time_s``            from this time the output is stuck ...
+``stuck_end_s``             ... until this time (default: null, to the end) ...
 ``stuck_value{u}``          ... at this value, or (null) at the last good value
-``bias_step_time_s``        from this time ``bias_step{u}`` is added
+``bias_step_time_s``        from this time ``bias_step{u}`` is added ...
+``bias_step_end_s``         ... until this time (default: null, to the end)
+``invalid_start_s``,        every sample in [start, end) is invalid (valid False, NaN),
+``invalid_end_s``           as when the TCM2 reports its magnetometer field out of range
+                            (default: no window; end null = to the end of the episode)
 ``filter_model``            what the filter believes: ``noise_scale`` (x noise_std in R),
                             ``bias{u}`` (default: the plant's constant bias)
 ==========================  =============================================================
+
+A fault window is [start, end) in seconds of simulation time, compared with each sample's
+measurement time n / rate_hz; the end must be after the start. The spike and dropout
+windows only gate the effect: a sensor with ``spike_prob`` or ``dropout_prob`` > 0 reads
+its uniform for every sample, in or out of the window (and the spike signs for the spikes
+it adds), so what the stream holds at each sample depends on the time and the config only,
+never on the state or the actions (which is what pairs episodes by seed).
 """
 
 from __future__ import annotations
@@ -43,6 +59,34 @@ MAX_RATE_HZ = 1000.0
 samples every tick of every control step, so the bound also bounds the work per step."""
 MAX_LATENCY_S = 10.0
 """Upper bound of ``latency_s``: the latency queue holds ``rate_hz * latency_s`` samples."""
+
+
+FAULT_WINDOWS = (
+    # start key, end key, start slot, end slot, default window: the whole episode (True)
+    # or none (False: the window exists only when its start key is set)
+    ("dropout_start_s", "dropout_end_s", K.L_DROP_T0, K.L_DROP_T1, True),
+    ("spike_start_s", "spike_end_s", K.L_SPIKE_T0, K.L_SPIKE_T1, True),
+    ("stuck_time_s", "stuck_end_s", K.L_STUCK_T, K.L_STUCK_END, False),
+    ("bias_step_time_s", "bias_step_end_s", K.L_BSTEP_T, K.L_BSTEP_END, False),
+    ("invalid_start_s", "invalid_end_s", K.L_INV_T0, K.L_INV_T1, False),
+)
+"""The fault window keys and their slots in the kernel's per-sensor row (``K.L_*``)."""
+
+
+def _window(r: Reader, start_key: str, end_key: str, always: bool) -> tuple[float, float]:
+    """(start, end) [s] of one fault window from its two keys (null: the default)."""
+    start = r.number(start_key, None, lo=0.0, allow_none=True)
+    end = r.number(end_key, None, lo=0.0, allow_none=True)
+    if start is None and not always:
+        if end is not None:
+            raise r.error(end_key, end, f"null unless '{start_key}' is set (the end of "
+                          "its window)")
+        return math.inf, math.inf
+    lo = 0.0 if start is None else start
+    if end is not None and end <= lo:
+        raise r.error(end_key, end, f"a time after '{start_key}' = {lo!r} s (the window "
+                      "is [start, end))")
+    return lo, math.inf if end is None else end
 
 
 class Sensor:
@@ -85,10 +129,8 @@ class Sensor:
         lvl[K.L_LATENCY] = self.latency_s
         lvl[K.L_DROP_P] = r.probability("dropout_prob", D.get("dropout_prob", 0.0))
         lvl[K.L_SPIKE_P] = r.probability("spike_prob", D.get("spike_prob", 0.0))
-        stuck_t = r.number("stuck_time_s", None, lo=0.0, allow_none=True)
-        lvl[K.L_STUCK_T] = np.inf if stuck_t is None else stuck_t
-        bstep_t = r.number("bias_step_time_s", None, lo=0.0, allow_none=True)
-        lvl[K.L_BSTEP_T] = np.inf if bstep_t is None else bstep_t
+        for start, end, i0, i1, always in FAULT_WINDOWS:
+            lvl[i0], lvl[i1] = _window(r, start, end, always)
         walk = np.zeros(K.MAX_DIM)
         stuck_has = True
         fm_cfg = r.raw("filter_model", {})

@@ -81,8 +81,8 @@ def _jsonable(obj):
 
 def fault_schedule(settings: dict) -> dict:
     """The faults of a run's settings: thruster failures and every sensor key that
-    names a fault (dropout, spike, stuck, bias step, fault)."""
-    words = ("dropout", "spike", "stuck", "bias_step", "fault")
+    names a fault (dropout, spike, stuck, bias step, invalid window, fault)."""
+    words = ("dropout", "spike", "stuck", "bias_step", "invalid", "fault")
     sensors = settings.get("sensors")
     per_sensor = {}
     if isinstance(sensors, dict):

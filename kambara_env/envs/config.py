@@ -272,15 +272,17 @@ def validate(s: dict[str, Any], source: str) -> None:
         check_failure(entry, source)
 
 
-FAILURE_KEYS = ("thruster", "mode", "value")
+FAILURE_KEYS = ("thruster", "mode", "value", "onset_s", "duration_s")
 
 
 def check_failure(entry, source: str) -> None:
     """One ``thruster_failures`` entry: a mapping of exactly ``FAILURE_KEYS`` (value
-    optional); the thruster index, mode and value are checked by ``Thrusters``."""
+    optional, ``onset_s`` default 0, ``duration_s`` default null: to the end); the
+    thruster index, mode, value and window are checked by ``Thrusters``."""
     if not isinstance(entry, dict) or "thruster" not in entry or "mode" not in entry:
         raise ValueError(f"{source}: thruster_failures entry {entry!r}; expected a mapping "
-                         "with 'thruster' (0-4), 'mode' and optionally 'value'")
+                         "with 'thruster' (0-4), 'mode' and optionally 'value', 'onset_s', "
+                         "'duration_s'")
     bad = sorted(set(entry) - set(FAILURE_KEYS), key=str)
     if bad:
         raise ValueError(f"{source}: thruster_failures entry {entry!r} has unknown key(s) "

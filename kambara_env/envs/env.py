@@ -90,7 +90,7 @@ class KambaraEnv(gym.Env):
     ``estimator_mismatch`` (what the filter believes: mass_scale, inertia_scale,
     noise_scale), ``estimator_config`` (:class:`EstimatorSettings` fields for kf/ekf/ukf; passed
     unchanged to any other estimator),
-    ``thruster_failures`` (list of {thruster, mode, value}), ``max_depth``,
+    ``thruster_failures`` (list of {thruster, mode, value, onset_s, duration_s}), ``max_depth``,
     ``attitude_limit_deg``, ``config`` (a YAML under ``configs/env/`` with these keys),
     ``render_mode``; ``plant`` (``thesis``, the default, or ``hydrodynamic``: the Fossen-form
     truth of :mod:`kambara_env.vehicle.hydro`, which the filter does not know), ``hydro``
@@ -155,7 +155,9 @@ class KambaraEnv(gym.Env):
         for failure in s["thruster_failures"]:  # entries checked by resolve_settings
             try:
                 self.plant_thrusters.set_failure(failure["thruster"], failure["mode"],
-                                                 failure.get("value"))
+                                                 failure.get("value"),
+                                                 failure.get("onset_s", 0.0),
+                                                 failure.get("duration_s"))
             except ValueError as exc:
                 raise ValueError(f"thruster_failures entry {failure!r}: {exc}") from None
         self.max_depth = float(s["max_depth"])
@@ -255,8 +257,8 @@ class KambaraEnv(gym.Env):
         command = check_command(action, "action")
         if self._compiled_why is None and self.estimator.use_compiled:
             return self._step_compiled(command)
-        n_clip = self.plant_thrusters.set_checked_command(command)
-        self.filter_thrusters.set_checked_command(command)
+        n_clip = self.plant_thrusters.set_checked_command(command, self.t)
+        self.filter_thrusters.set_checked_command(command, self.t)
         if n_clip:
             self.counters["clipped_actions"] += n_clip
         self._integrate()

@@ -97,9 +97,9 @@ def vehicle_dtype(env, n_waypoints: int, len_n: int, len_u: int) -> np.dtype:
     return np.dtype([
         ("t", f8), ("state", f8, (N_STATE,)), ("consts", f8, env.params.kernel_constants().shape),
         ("thrust_p", f8, (N_THRUST,)), ("target_p", f8, (N_THRUST,)),
-        ("par_p", f8, (6, N_THRUST)), ("decay_p", f8, (N_THRUST,)),
+        ("par_p", f8, (8, N_THRUST)), ("decay_p", f8, (N_THRUST,)),
         ("thrust_f", f8, (N_THRUST,)), ("target_f", f8, (N_THRUST,)),
-        ("par_f", f8, (6, N_THRUST)), ("decay_f", f8, (N_THRUST,)),
+        ("par_f", f8, (8, N_THRUST)), ("decay_f", f8, (N_THRUST,)),
         ("nodes", f8, nodes), ("derivs", f8, nodes), ("work", f8, env._work.shape),
         ("sF", f8, su._F.shape), ("sI", "i8", su._I.shape),
         ("normals", f8, (len_n,)), ("unif", f8, (len_u,)), ("noise", f8),
@@ -183,7 +183,7 @@ class StepRows:
         for thr, tag in ((env.plant_thrusters, "p"), (env.filter_thrusters, "f")):
             r["thrust_" + tag][i], r["target_" + tag][i] = thr.thrust, thr.target
             r["par_" + tag][i] = (thr.forward_max, thr.reverse_max, thr.deadband, thr.scale,
-                                  thr.stuck, thr.stuck_value)
+                                  thr.stuck, thr.stuck_value, thr.fail_on, thr.fail_off)
             r["decay_" + tag][i] = thr.decay(dt)
         su = env.suite
         for j, name in enumerate(("normals", "unif")):

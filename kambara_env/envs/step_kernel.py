@@ -73,11 +73,13 @@ SETUP_DTYPE = np.dtype([
 
 @numba.njit(cache=True)
 def _thrusters(v, cmd):
-    """Targets and lag of the plant's and the filter's thrusters; the number clipped."""
+    """Targets (at the step's start time, the failure windows) and lag of the plant's and
+    the filter's thrusters; the number clipped."""
     pp, pf = v.par_p, v.par_f
-    n_clip = thrust_target_kernel(cmd, pp[0], pp[1], pp[2], pp[3], pp[4] != 0.0, pp[5],
-                                  v.target_p)
-    thrust_target_kernel(cmd, pf[0], pf[1], pf[2], pf[3], pf[4] != 0.0, pf[5], v.target_f)
+    n_clip = thrust_target_kernel(cmd, v.t, pp[0], pp[1], pp[2], pp[3], pp[4] != 0.0, pp[5],
+                                  pp[6], pp[7], v.target_p)
+    thrust_target_kernel(cmd, v.t, pf[0], pf[1], pf[2], pf[3], pf[4] != 0.0, pf[5], pf[6],
+                         pf[7], v.target_f)
     thrust_lag_kernel(v.thrust_p, v.target_p, v.decay_p)
     thrust_lag_kernel(v.thrust_f, v.target_f, v.decay_f)
     return n_clip

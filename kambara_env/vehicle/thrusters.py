@@ -24,13 +24,17 @@ from kambara_env.vehicle.dynamics import N_THRUST, THRUSTER_NAMES
 from kambara_env.vehicle.params import VehicleParams
 
 FAILURE_MODES = ("ok", "dead", "stuck", "scaled")
+TIME_TOL = 1e-9
+"""Tolerance [s] of the failure window against the step's start time (a sum of control
+periods, so 5.0 s may arrive as 4.999999999999998)."""
 
 
 @numba.njit(cache=True)
-def thrust_target_kernel(command, forward_max, reverse_max, deadband, scale, stuck, stuck_value,
-                         out):
-    """Write each thruster's target thrust [N] into ``out``; return how many of the
-    five commands were outside [-1, 1] (and clipped)."""
+def thrust_target_kernel(command, t, forward_max, reverse_max, deadband, scale, stuck,
+                         stuck_value, fail_on, fail_off, out):
+    """Write each thruster's target thrust [N] at time ``t`` [s] into ``out``; return
+    how many of the five commands were outside [-1, 1] (and clipped). Thruster i's failure
+    (``scale``, ``stuck``) acts while ``fail_on[i] <= t < fail_off[i]`` (to ``TIME_TOL``)."""
     n_clipped = 0
     for i in range(command.shape[0]):
         c = command[i]
@@ -42,18 +46,19 @@ def thrust_target_kernel(command, forward_max, reverse_max, deadband, scale, stu
             n_clipped += 1
         mag = abs(c)
         if mag <= deadband[i]:
-            t = 0.0
+            f = 0.0
         else:
             frac = (mag - deadband[i]) / (1.0 - deadband[i])
-            t = frac * forward_max[i] if c > 0 else -frac * reverse_max[i]
-        t *= scale[i]
-        if stuck[i]:
-            t = stuck_value[i]
-        if t > forward_max[i]:
-            t = forward_max[i]
-        elif t < -reverse_max[i]:
-            t = -reverse_max[i]
-        out[i] = t
+            f = frac * forward_max[i] if c > 0 else -frac * reverse_max[i]
+        if fail_on[i] <= t + TIME_TOL < fail_off[i]:
+            f *= scale[i]
+            if stuck[i]:
+                f = stuck_value[i]
+        if f > forward_max[i]:
+            f = forward_max[i]
+        elif f < -reverse_max[i]:
+            f = -reverse_max[i]
+        out[i] = f
     return n_clipped
 
 
@@ -90,18 +95,23 @@ class Thrusters:
         self.scale = np.ones(N_THRUST)
         self.stuck = np.zeros(N_THRUST, dtype=np.bool_)
         self.stuck_value = np.zeros(N_THRUST)
+        self.fail_on = np.zeros(N_THRUST)
+        self.fail_off = np.full(N_THRUST, np.inf)
         self.thrust = np.zeros(N_THRUST)
         self.target = np.zeros(N_THRUST)
         self.n_clipped = 0
         self._decay_cache: tuple[float, np.ndarray] | None = None
 
     # ---- failures -----------------------------------------------------------------
-    def set_failure(self, thruster: int, mode: str, value: float | None = None) -> None:
+    def set_failure(self, thruster: int, mode: str, value: float | None = None,
+                    onset_s: float = 0.0, duration_s: float | None = None) -> None:
         """Inject a failure on thruster index ``thruster`` (0 = T1 ... 4 = T5).
 
         ``mode`` is ``"dead"`` (no thrust), ``"stuck"`` (delivers ``value`` newtons
         whatever the command), ``"scaled"`` (thrust times ``value``, e.g. 0.5 for a
-        fouled propeller) or ``"ok"`` (clears the failure).
+        fouled propeller) or ``"ok"`` (clears the failure). The failure acts on the
+        control steps that start in [``onset_s``, ``onset_s + duration_s``) (``duration_s``
+        None: to the end); the thruster is healthy outside.
         """
         if not (is_integer(thruster) and 0 <= thruster < N_THRUST):
             raise ValueError(f"thruster = {thruster!r}; expected an index 0..4 "
@@ -118,6 +128,15 @@ class Thrusters:
         if mode == "scaled" and value < 0:
             raise ValueError(f"scaled failure on {THRUSTER_NAMES[thruster]}: value = {value!r}; "
                              "expected a factor >= 0")
+        name = THRUSTER_NAMES[thruster]
+        if not (is_real(onset_s) and 0.0 <= onset_s < math.inf):
+            raise ValueError(f"failure on {name}: onset_s = {onset_s!r}; expected a time "
+                             ">= 0 s")
+        if duration_s is not None and not (is_real(duration_s) and 0.0 < duration_s < math.inf):
+            raise ValueError(f"failure on {name}: duration_s = {duration_s!r}; expected a "
+                             "positive finite time in s, or null (to the end)")
+        self.fail_on[thruster] = onset_s
+        self.fail_off[thruster] = math.inf if duration_s is None else onset_s + duration_s
         self.stuck[thruster] = mode == "stuck"
         self.stuck_value[thruster] = value if mode == "stuck" else 0.0
         self.scale[thruster] = 0.0 if mode == "dead" else (value if mode == "scaled" else 1.0)
@@ -127,6 +146,8 @@ class Thrusters:
         self.scale[:] = 1.0
         self.stuck[:] = False
         self.stuck_value[:] = 0.0
+        self.fail_on[:] = 0.0
+        self.fail_off[:] = np.inf
 
     # ---- dynamics -----------------------------------------------------------------
     def reset(self, thrust=None) -> None:
@@ -135,20 +156,22 @@ class Thrusters:
         self.target[:] = self.thrust
         self.n_clipped = 0
 
-    def set_command(self, command) -> np.ndarray:
-        """Compute and store the target thrust for ``command``; returns the target [N].
+    def set_command(self, command, t: float = 0.0) -> np.ndarray:
+        """Compute and store the target thrust for ``command`` at time ``t`` [s] (the
+        failure windows); returns the target [N].
 
         Raises ``ValueError`` on a wrong shape or non-finite entry (out-of-range finite
         entries are clipped and counted in :attr:`n_clipped`).
         """
-        self.set_checked_command(check_command(command, "command"))
+        self.set_checked_command(check_command(command, "command"), t)
         return self.target
 
-    def set_checked_command(self, cmd: np.ndarray) -> int:
+    def set_checked_command(self, cmd: np.ndarray, t: float = 0.0) -> int:
         """:meth:`set_command` for a ``cmd`` already through :func:`check_command` (float64,
         shape (5,), finite); returns how many of its entries were clipped."""
-        n = thrust_target_kernel(cmd, self.forward_max, self.reverse_max, self.deadband,
-                                 self.scale, self.stuck, self.stuck_value, self.target)
+        n = thrust_target_kernel(cmd, t, self.forward_max, self.reverse_max, self.deadband,
+                                 self.scale, self.stuck, self.stuck_value, self.fail_on,
+                                 self.fail_off, self.target)
         self.n_clipped += n
         return n
 
@@ -163,9 +186,10 @@ class Thrusters:
         thrust_lag_kernel(self.thrust, self.target, self.decay(h))
         return self.thrust
 
-    def step(self, command, dt: float) -> np.ndarray:
-        """``set_command`` then ``advance(dt)``; returns a copy of the delivered thrust."""
-        self.set_command(command)
+    def step(self, command, dt: float, t: float = 0.0) -> np.ndarray:
+        """``set_command`` at ``t`` then ``advance(dt)``; returns a copy of the delivered
+        thrust."""
+        self.set_command(command, t)
         return self.advance(dt).copy()
 
 

@@ -31,10 +31,12 @@ def _parser() -> argparse.ArgumentParser:
         "evaluate controllers on paired seeds, sweep sensor/vehicle degradations, and the "
         "main comparison job."))
     sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND",
-                         help="one of train, evaluate, sweep, compare, record, replay")
+                         help="one of train, evaluate, sweep, compare, record, replay, "
+                         "faults")
     _train_and_evaluate_parsers(sub, envs)
     _sweep_and_compare_parsers(sub, envs, METRICS)
     _record_and_replay_parsers(sub, envs)
+    _faults_parser(sub)
     return p
 
 
@@ -147,6 +149,38 @@ def _record_and_replay_parsers(sub, envs: list[str]) -> None:
                    "complete, never overwritten)")
 
 
+def _faults_parser(sub) -> None:
+    from agents.fault_scenarios import FAULT_TYPES
+
+    f = sub.add_parser("faults", help="fault scenarios x estimators x seeds: detection, "
+                       "recovery and error statistics",
+                       description="Runs fault scenario files (configs/faults/*.yaml; fault "
+                       f"types {', '.join(FAULT_TYPES)}) with each estimator on paired seeds "
+                       "and writes results/faults/: episodes.csv, summary.csv, summary.md "
+                       "(RMSEs, NEES/NIS, detection rate, time to detect, false alarms, time "
+                       "to recover, with bootstrap CIs), sigma_<scenario>.png and "
+                       "detection_delay.png (README: Robustness: kambara faults).")
+    f.add_argument("--scenarios", nargs="+", default=None,
+                   help="scenario names (configs/faults/) or YAML paths (default: every "
+                   "shipped scenario)")
+    f.add_argument("--estimators", "--estimator", nargs="+", default=["kf"],
+                   dest="estimators", help=ESTIMATOR_HELP)
+    f.add_argument("--seeds", type=int, default=None,
+                   help="paired seeds per scenario (default: the scenario's, --quick 2)")
+    f.add_argument("--quick", action="store_true", help="2 seeds per scenario")
+    f.add_argument("--out", default="results/faults", help=_OUT_HELP)
+    f.add_argument("--workers", type=int, default=2, help=_WORKERS_HELP)
+
+
+def _faults(parser, args) -> None:
+    from agents.faults import faults
+
+    _positive(parser, "--seeds", args.seeds)
+    folder, _ = faults(args.scenarios, args.estimators, args.seeds, args.quick, args.out,
+                       args.workers)
+    print((folder / "summary.md").read_text())
+
+
 def _record(parser, args, check_env_id) -> None:
     from agents.record import load_benchmark, record
 
@@ -231,6 +265,8 @@ def main(argv: list[str] | None = None) -> int:
             _record(sub, args, check_env_id)
         elif args.command == "replay":
             _replay(args)
+        elif args.command == "faults":
+            _faults(sub, args)
         elif args.command == "compare":
             from agents.compare import DEFAULT_CONFIG, compare
 

@@ -55,6 +55,8 @@ class Job:
     record_traces: int = 0                          # how many of the seeds keep trajectories
     record_samples: bool = False                    # keep every sensor sample (pairing test)
     label: str | None = None                        # table label; default controller_label
+    max_steps: int | None = None                    # episode length; default the env id's
+    observer: Any = None                            # per-step probe (see run_episode)
 
     def check(self) -> None:
         from agents.registry import check_spec
@@ -68,8 +70,13 @@ class Job:
             raise ValueError(f"--estimator {self.estimator!r}: {exc}") from None
 
 
-def run_episode(env, ctrl, seed: int, trace: bool = False, samples: bool = False):
-    """One episode; returns (metrics dict, trace dict or None, samples list or None)."""
+def run_episode(env, ctrl, seed: int, trace: bool = False, samples: bool = False,
+                observer=None):
+    """One episode; returns (metrics dict, trace dict or None, samples list or None).
+
+    ``observer`` (optional) gets ``reset(env)`` after the reset and ``step(info)`` after
+    every step; its ``finish()`` returns (more metrics, a per-step series) and the metrics
+    join the returned dict (``kambara faults`` reads detection and recovery this way)."""
     u = env.unwrapped
     obs, info = env.reset(seed=int(seed))
     ctrl.reset(int(seed))
@@ -81,6 +88,8 @@ def run_episode(env, ctrl, seed: int, trace: bool = False, samples: bool = False
     tr = {k: [] for k in ("t", "x", "y", "z", "psi", "x_hat", "y_hat", "z_hat", "psi_hat",
                           "x_ref", "y_ref", "z_ref", "psi_ref")} if trace else None
     rec = [] if samples else None
+    if observer is not None:
+        observer.reset(u)
     while True:
         action = ctrl.act(obs, info)
         obs, reward, terminated, truncated, info = env.step(action)
@@ -109,6 +118,8 @@ def run_episode(env, ctrl, seed: int, trace: bool = False, samples: bool = False
         if info["nis_dof"] and math.isfinite(info["nis"]):
             nis += info["nis"] / info["nis_dof"]
             n_nis += 1
+        if observer is not None:
+            observer.step(info)
         if trace:
             x_hat = info["estimate"]
             for k, v in (("t", info["time"]), ("x", s[_X]), ("y", s[_Y]), ("z", s[_Z]),
@@ -135,6 +146,10 @@ def run_episode(env, ctrl, seed: int, trace: bool = False, samples: bool = False
     }
     if trace:
         tr = {k: np.asarray(v) for k, v in tr.items()}
+    if observer is not None:
+        more, series = observer.finish()
+        m.update(more)
+        m["_series"] = series
     return m, tr, rec
 
 
@@ -145,14 +160,17 @@ def run_job(job: Job) -> dict[str, Any]:
     import kambara_env  # noqa: F401
     from agents.registry import controller_label, make_controller
 
+    make_kw = {} if job.max_steps is None else {"max_episode_steps": int(job.max_steps)}
     env = gym.make(job.env_id, observation=job.observation, estimator=job.estimator,
-                   **job.env_kwargs)
+                   **job.env_kwargs, **make_kw)
     ctrl = make_controller(job.controller, env, job.controller_config)
     label = job.label or controller_label(job.controller)
-    rows, traces, samples = [], {}, {}
+    rows, traces, samples, series = [], {}, {}, {}
     for k, seed in enumerate(job.seeds):
         m, tr, rec = run_episode(env, ctrl, seed, trace=k < job.record_traces,
-                                 samples=job.record_samples)
+                                 samples=job.record_samples, observer=job.observer)
+        if "_series" in m:
+            series[seed] = m.pop("_series")
         rows.append({**job.labels, "controller": label, "observation": job.observation,
                      "estimator": job.estimator, "seed": int(seed), **m})
         if tr is not None:
@@ -160,7 +178,8 @@ def run_job(job: Job) -> dict[str, Any]:
         if rec is not None:
             samples[seed] = rec
     env.close()
-    return {"rows": rows, "traces": traces, "samples": samples, "controller": label,
+    return {"rows": rows, "traces": traces, "samples": samples, "series": series,
+            "controller": label,
             "observation": job.observation, "estimator": job.estimator, "labels": job.labels}
 
 

@@ -19,14 +19,20 @@ from kambara_env._io import atomic_savefig, atomic_write_text
 FORMATS = {"return": ".1f", "pos_rmse_m": ".3f", "heading_rmse_deg": ".2f",
            "time_in_tol": ".2f", "thrust_energy": ".0f", "failed": ".2f",
            "est_pos_rmse_m": ".3f", "est_depth_rmse_m": ".4f", "est_heading_rmse_deg": ".3f",
-           "nees": ".2f", "nis": ".2f"}
+           "nees": ".2f", "nis": ".2f",
+           # kambara faults (agents/faults.py)
+           "est_att_rmse_deg": ".3f", "detected": ".2f", "detect_delay_s": ".2f",
+           "false_alarms_10min": ".2f", "recover_s": ".2f", "unflagged_10sigma": ".2f"}
 TITLES = {"return": "return", "pos_rmse_m": "pos RMSE [m]",
           "heading_rmse_deg": "heading RMSE [deg]",
           "time_in_tol": "in tol [frac]", "thrust_energy": "energy [N^2 s]",
           "failed": "fail rate", "est_pos_rmse_m": "est pos RMSE [m]",
           "est_depth_rmse_m": "est depth RMSE [m]",
           "est_heading_rmse_deg": "est heading RMSE [deg]",
-          "nees": "NEES/dof", "nis": "NIS/dof"}
+          "nees": "NEES/dof", "nis": "NIS/dof", "est_att_rmse_deg": "est attitude RMSE [deg]",
+          "detected": "detection rate", "detect_delay_s": "time to detect [s]",
+          "false_alarms_10min": "false alarms /10 min", "recover_s": "time to recover [s]",
+          "unflagged_10sigma": "unflagged >10 sigma"}
 CONTROL_METRICS = ("return", "pos_rmse_m", "heading_rmse_deg", "time_in_tol", "thrust_energy",
                    "failed")
 ESTIMATION_METRICS = ("est_pos_rmse_m", "est_depth_rmse_m", "est_heading_rmse_deg", "nees",

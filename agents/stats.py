@@ -31,9 +31,10 @@ def bootstrap_ci(values, rng: np.random.Generator, n_boot: int = N_BOOT,
     return mean, float(lo), float(hi)
 
 
-def group_keys(rows: list[dict]) -> list[str]:
-    """The non-metric, non-seed columns, in first-seen order."""
-    skip = set(METRICS) | {"seed", "steps"}
+def group_keys(rows: list[dict], metrics=METRICS) -> list[str]:
+    """The non-metric, non-seed columns, in first-seen order (``metrics``: more metric
+    columns besides evaluate's)."""
+    skip = set(METRICS) | set(metrics) | {"seed", "steps"}
     keys: list[str] = []
     for r in rows:
         for k in r:
@@ -45,7 +46,7 @@ def group_keys(rows: list[dict]) -> list[str]:
 def summarize(rows: list[dict], seed: int = 0, metrics=METRICS) -> list[dict]:
     """One row per group: the keys, ``n`` and ``<metric>``, ``<metric>_lo``,
     ``<metric>_hi`` for each metric. The bootstrap Generator is seeded by ``seed``."""
-    keys = group_keys(rows)
+    keys = group_keys(rows, metrics)
     groups: dict[tuple, list[dict]] = defaultdict(list)
     for r in rows:
         groups[tuple(r.get(k) for k in keys)].append(r)

@@ -17,7 +17,7 @@ from typing import Any
 import numpy as np
 import yaml
 
-CONFIG_KINDS = ("vehicle", "sensors", "env", "train", "benchmark")
+CONFIG_KINDS = ("vehicle", "sensors", "env", "train", "benchmark", "faults")
 _PKG = Path(__file__).resolve().parent
 # installed wheel first (kambara_env/configs), then the checkout's top-level configs/
 _ROOTS = (_PKG / "configs", _PKG.parent / "configs")

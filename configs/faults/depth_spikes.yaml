@@ -1,0 +1,15 @@
+# 20 % of depth samples are +-0.5 m outliers for 10 s, thesis suite.
+# kambara faults scenario (agents/fault_scenarios.py documents every key).
+env: Kambara-DepthHeading-v0
+sensors: thesis
+controller: pid
+observation: truth        # every estimator sees the same trajectory and sensor draws
+episode_s: 40
+seeds: 10
+fault:
+  type: spikes
+  target: depth
+  onset_s: 15
+  duration_s: 10
+  magnitude: 0.5
+  probability: 0.2

@@ -38,6 +38,10 @@ import numpy as np
 from agents.evaluate import Job, run_jobs
 from agents.fault_scenarios import load_scenario, scenario_names
 from kambara_env._io import partial_dir, publish_dir
+from kambara_env.envs.config import DEFAULTS
+
+CONTROL_PERIOD = DEFAULTS["control_period"]
+"""The env's control period [s] (scenarios keep it): ``episode_s`` in control steps."""
 
 POSE = (0, 2, 4, 6, 8, 10)
 """x, y, z, roll, pitch, heading in the thesis' state order."""
@@ -132,7 +136,7 @@ def fault_jobs(scenarios: list[dict], estimators, n_seeds: int | None = None) ->
     for sc in scenarios:
         n = sc["seeds"] if n_seeds is None else n_seeds
         seeds = list(range(sc["seed_base"], sc["seed_base"] + n))
-        steps = max(1, math.ceil(sc["episode_s"] / 0.05 - 1e-9))
+        steps = max(1, math.ceil(sc["episode_s"] / CONTROL_PERIOD - 1e-9))
         for est in estimators:
             jobs.append(Job(sc["controller"], sc["observation"], est, sc["env"], seeds,
                             dict(sc["env_kwargs"]),

@@ -35,8 +35,9 @@ import math
 import numpy as np
 
 from kambara_env.sensors import _kernels as K
+from kambara_env.sensors import model_kernels as MK
 from kambara_env.sensors._reader import UNIT_FACTORS, Reader
-from kambara_env.vehicle.dynamics import STATE_NAMES, check_state, check_thrust, derivative_kernel
+from kambara_env.vehicle.dynamics import STATE_NAMES, check_state, check_thrust
 
 MAX_RATE_HZ = 1000.0
 """Upper bound of ``rate_hz`` (the thesis' fastest sensor samples at 200 Hz); the suite
@@ -157,15 +158,25 @@ class Sensor:
     def h(self, state, thrust) -> np.ndarray:
         """Expected reading as the filter models it: the true reading (accelerations from
         the dynamics with the suite's vehicle constants) plus the filter's believed bias;
-        angles wrapped to [-pi, pi). No saturation or quantisation."""
+        angles wrapped to [-pi, pi). No saturation or quantisation
+        (:func:`~kambara_env.sensors.model_kernels.measurement`)."""
         s, u = check_state(state), check_thrust(thrust)
-        d = np.empty(12)
-        derivative_kernel(s, u, self._c, d)
-        z, _ = self.true_reading(s, d, u)
-        z += self.filter_bias
-        for j in self.ANGLES:
-            z[j] = K.wrap_angle(z[j])
-        return z
+        out = np.empty(K.MAX_DIM)
+        MK.measurement(self.CODE, self.sp, self._fbias, self._angle_mask, self.dim, s, u,
+                       self._c, np.empty(MK.N_WORK), out)
+        return out[: self.dim].copy()
+
+    @property
+    def _angle_mask(self) -> np.ndarray:
+        mask = np.zeros(K.MAX_DIM, np.int64)
+        mask[list(self.ANGLES)] = 1
+        return mask
+
+    @property
+    def _fbias(self) -> np.ndarray:
+        out = np.zeros(K.MAX_DIM)
+        out[: self.dim] = self.filter_bias
+        return out
 
     def _diff(self, a: np.ndarray, b: np.ndarray) -> np.ndarray:
         out = a - b
@@ -173,25 +184,22 @@ class Sensor:
             out[j] = K.wrap_angle(out[j])
         return out
 
-    def jacobian_fd(self, state, thrust, eps: float = 1e-6) -> tuple[np.ndarray, np.ndarray]:
-        """Central finite differences of :meth:`h`: (H (dim, 12), D (dim, 5))."""
+    def jacobian_fd(self, state, thrust, eps: float = MK.FD_EPS
+                    ) -> tuple[np.ndarray, np.ndarray]:
+        """Central finite differences of :meth:`h`: (H (dim, 12), D (dim, 5))
+        (:func:`~kambara_env.sensors.model_kernels.jacobian_fd`)."""
         s, u = check_state(state), check_thrust(thrust)
         H = np.empty((self.dim, 12))
         D = np.empty((self.dim, 5))
-        for M, x, other, first in ((H, s, u, True), (D, u, s, False)):
-            for i in range(x.shape[0]):
-                e = eps * max(1.0, abs(x[i]))
-                xp, xm = x.copy(), x.copy()
-                xp[i] += e
-                xm[i] -= e
-                hp = self.h(xp, other) if first else self.h(other, xp)
-                hm = self.h(xm, other) if first else self.h(other, xm)
-                M[:, i] = self._diff(hp, hm) / (2.0 * e)
+        MK.jacobian_fd(self.CODE, self.sp, self._fbias, self._angle_mask, self.dim, s, u,
+                       self._c, float(eps), H, D, np.empty(MK.N_WORK), True)
         return H, D
 
     def _analytic(self, s: np.ndarray, u: np.ndarray) -> np.ndarray | None:
-        """Analytic dh/ds where the subclass has one (then dh/du = 0), else None."""
-        return None
+        """Analytic dh/ds where the reading has one (then dh/du = 0), else None
+        (:func:`~kambara_env.sensors.model_kernels.analytic_jacobian`)."""
+        H = np.zeros((self.dim, 12))
+        return H if MK.analytic_jacobian(self.CODE, self.sp, s, H) else None
 
     def jacobian(self, state, thrust) -> np.ndarray:
         """dh/ds (dim, 12): analytic where available, else central differences."""

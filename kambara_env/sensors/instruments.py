@@ -91,14 +91,6 @@ class DepthSensor(Sensor):
         return (vq - self.zero_offset_v) / self.span_v * self.full_scale_pa / (
             self.water_density * self.gravity)
 
-    def _analytic(self, s, u):
-        rx, ry, rz = self.sp[K.P_R:K.P_R + 3]
-        sphi, cphi, sth, cth = math.sin(s[6]), math.cos(s[6]), math.sin(s[8]), math.cos(s[8])
-        H = np.zeros((1, 12))
-        H[0, 4] = 1.0
-        H[0, 6] = cth * cphi * ry - cth * sphi * rz
-        H[0, 8] = -cth * rx - sth * sphi * ry - sth * cphi * rz
-        return H
 
 
 class Accelerometer(Sensor):
@@ -191,15 +183,6 @@ class TCM2(Sensor):
         return (Rm.T @ sp[K.P_BEARTH:K.P_BEARTH + 3] + sp[K.P_HARD:K.P_HARD + 3]
                 + cur * sp[K.P_PERAMP:K.P_PERAMP + 3])
 
-    def _analytic(self, s, u):
-        sp = self.sp
-        no_iron = not np.any(sp[K.P_HARD:K.P_HARD + 3]) and (
-            sp[K.P_AMPS] == 0 or not np.any(sp[K.P_PERAMP:K.P_PERAMP + 3]))
-        if sp[K.P_HFIELD] > 0.5 and not no_iron:
-            return None
-        H = np.zeros((3, 12))
-        H[0, 6] = H[1, 8] = H[2, 10] = 1.0
-        return H
 
 
 class DGS3(Sensor):
@@ -219,10 +202,6 @@ class DGS3(Sensor):
                 "resolution_deg": 0.1, "bias_walk_deg": 0.01, "bias_tau_s": 1800.0,
                 "bias_limit_deg": 0.8, "range_deg": [-180.0, 180.0]}
 
-    def _analytic(self, s, u):
-        H = np.zeros((3, 12))
-        H[0, 6] = H[1, 8] = H[2, 10] = 1.0
-        return H
 
 
 class MotionPak(Sensor):

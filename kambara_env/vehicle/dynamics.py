@@ -183,6 +183,57 @@ def rotation_partials_kernel(phi, theta, psi, out):
         out[3, p, q] = d_psi[k]
 
 
+@numba.njit(cache=True)
+def jacobian_kernel(s, u, c, rot, a, b):
+    """Analytic Jacobians of :func:`derivative_kernel` into ``a`` = d(ds/dt)/ds (12, 12)
+    and ``b`` = d(ds/dt)/du (12, 5); ``rot`` (4, 3, 3) is scratch for R and its partials.
+
+    The translational rows are M p'' = R [fwd, 0, -up] - mu p', so their angle columns
+    are (fwd dR[:, 0]/d(angle) - up dR[:, 2]/d(angle)) / M and their thrust columns
+    R[:, 0] / M (T1, T2) and -R[:, 2] / M (T3..T5); the rotational rows differentiate the
+    restoring moments M g l6 sin(phi) cos(theta) and M g l6 cos(phi) sin(theta).
+    """
+    m = c[_M]
+    ixx, iyy, izz = c[_IXX], c[_IYY], c[_IZZ]
+    k = m * c[_G] * c[_L6]
+    fwd = u[0] + u[1]
+    up = u[2] + u[3] + u[4]
+    rotation_partials_kernel(s[6], s[8], s[10], rot)
+    for i in range(12):
+        for j in range(12):
+            a[i, j] = 0.0
+        for j in range(5):
+            b[i, j] = 0.0
+    for pos in range(0, 12, 2):
+        a[pos, pos + 1] = 1.0
+    a[1, 1] = -c[_MUX] / m
+    a[3, 3] = -c[_MUY] / m
+    a[5, 5] = -c[_MUZ] / m
+    for q in range(3):  # angle q -> state column 6 + 2 q; partial rot[q + 1]
+        for p in range(3):
+            a[1 + 2 * p, 6 + 2 * q] = (fwd * rot[q + 1, p, 0] - up * rot[q + 1, p, 2]) / m
+    sf, cf = math.sin(s[6]), math.cos(s[6])
+    st, ct = math.sin(s[8]), math.cos(s[8])
+    a[7, 6] = -k * cf * ct / ixx
+    a[7, 8] = k * sf * st / ixx
+    a[7, 7] = -c[_MUPHI] / ixx
+    a[9, 6] = k * sf * st / iyy
+    a[9, 8] = -k * cf * ct / iyy
+    a[9, 9] = -c[_MUTHETA] / iyy
+    a[11, 11] = -c[_MUPSI] / izz
+    for p in range(3):
+        b[1 + 2 * p, 0] = b[1 + 2 * p, 1] = rot[0, p, 0] / m
+        for j in range(2, 5):
+            b[1 + 2 * p, j] = -rot[0, p, 2] / m
+    b[7, 2] = c[_L1] / ixx
+    b[7, 3] = -c[_L1] / ixx
+    b[9, 0] = b[9, 1] = -c[_L5] / iyy
+    b[9, 2] = b[9, 3] = c[_L3] / iyy
+    b[9, 4] = -c[_L4] / iyy
+    b[11, 0] = c[_L2] / izz
+    b[11, 1] = -c[_L2] / izz
+
+
 def rotation_matrix(phi: float, theta: float, psi: float) -> np.ndarray:
     """Body-to-ground rotation R = Rz(psi) Ry(theta) Rx(phi) (thesis section 2.1.2).
 

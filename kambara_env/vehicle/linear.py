@@ -33,6 +33,7 @@ from kambara_env.vehicle.dynamics import (
     Z,
     check_state,
     check_thrust,
+    jacobian_kernel,
     rotation_partials_kernel,
 )
 from kambara_env.vehicle.params import VehicleParams
@@ -115,7 +116,8 @@ def rotation_and_partials(phi: float, theta: float, psi: float):
 
 
 def linearize(params: VehicleParams, state0, thrust0):
-    """Analytic Jacobians (A, B) of :func:`ground_frame_derivative` at (state0, thrust0).
+    """Analytic Jacobians (A, B) of :func:`ground_frame_derivative` at (state0, thrust0)
+    (:func:`~kambara_env.vehicle.dynamics.jacobian_kernel`, which the compiled EKF calls).
 
     The translational rows are M p'' = R(phi, theta, psi) [fwd, 0, -up] - mu p', so their
     angle columns are fwd dR[:, 0]/d(angle) - up dR[:, 2]/d(angle) over M and their
@@ -128,36 +130,6 @@ def linearize(params: VehicleParams, state0, thrust0):
     """
     s = check_state(state0)
     u = check_thrust(thrust0)
-    m = params.mass
-    ixx, iyy, izz = params.inertia
-    k = m * params.g * params.l6
-    fwd, up = u[0] + u[1], u[2] + u[3] + u[4]
-    rot, d_phi, d_theta, d_psi = rotation_and_partials(s[PHI], s[THETA], s[PSI])
-
-    a = np.zeros((N_STATE, N_STATE))
-    for pos in range(0, N_STATE, 2):
-        a[pos, pos + 1] = 1.0
-    for row, mu in zip(DDX_ROWS, (params.mu_x, params.mu_y, params.mu_z), strict=True):
-        a[row, row] = -mu / m
-    for angle, d_rot in ((PHI, d_phi), (THETA, d_theta), (PSI, d_psi)):
-        a[list(DDX_ROWS), angle] = (fwd * d_rot[:, 0] - up * d_rot[:, 2]) / m
-    sf, cf = math.sin(s[PHI]), math.cos(s[PHI])
-    st, ct = math.sin(s[THETA]), math.cos(s[THETA])
-    a[DPHI, PHI] = -k * cf * ct / ixx
-    a[DPHI, THETA] = k * sf * st / ixx
-    a[DPHI, DPHI] = -params.mu_phi / ixx
-    a[DTHETA, PHI] = k * sf * st / iyy
-    a[DTHETA, THETA] = -k * cf * ct / iyy
-    a[DTHETA, DTHETA] = -params.mu_theta / iyy
-    a[DPSI, DPSI] = -params.mu_psi / izz
-
-    b = np.zeros((N_STATE, N_THRUST))
-    b[list(DDX_ROWS), 0] = b[list(DDX_ROWS), 1] = rot[:, 0] / m
-    for j in (2, 3, 4):
-        b[list(DDX_ROWS), j] = -rot[:, 2] / m
-    b[DPHI, 2] = params.l1 / ixx
-    b[DPHI, 3] = -params.l1 / ixx
-    b[DTHETA] = np.array([-params.l5, -params.l5, params.l3, params.l3, -params.l4]) / iyy
-    b[DPSI, 0] = params.l2 / izz
-    b[DPSI, 1] = -params.l2 / izz
+    a, b = np.empty((N_STATE, N_STATE)), np.empty((N_STATE, N_THRUST))
+    jacobian_kernel(s, u, params.kernel_constants(), np.empty((4, 3, 3)), a, b)
     return a, b

@@ -202,6 +202,10 @@ def _random_state(rng):
     {"type": "depth", "position_m": [0.3, 0.1, -0.2]},
     {"type": "dgs3"},
     {"type": "tcm2", "hard_iron_per_amp_ut": 0.0},
+    {"type": "accelerometer", "position_m": [0.2, -0.1, 0.15]},
+    {"type": "motionpak", "position_m": [-0.3, 0.2, 0.1]},
+    {"type": "dvl", "position_m": [0.4, 0.1, 0.3]},
+    {"type": "usbl", "position_m": [0.1, -0.2, -0.3]},
 ])
 def test_analytic_jacobian_matches_finite_differences(cfg):
     sen = one_sensor(cfg)["s"]

@@ -178,11 +178,17 @@ class CompiledFusion:
     one control period and the state row it fuses into; :meth:`fuse` runs one step.
     Build with :meth:`build`."""
 
+    kernel = staticmethod(fuse_kernel)
+    """The step kernel; a subclass for other filters brings its own, with its records."""
+    _build_tables = staticmethod(build_tables)
+    _new_state = staticmethod(new_state)
+
     def __init__(self, est, dt: float, delta: float, k: int):
         self.dt, self.delta, self.K = float(dt), float(delta), int(k)
         self.n = est.n
-        self.tables = build_tables(est, self.delta, self.K)
-        self.state, self.row = new_state(1, self.n, max(64, 2 * len(est.suite.out_t) + 2)), 0
+        self.tables = self._build_tables(est, self.delta, self.K)
+        self.state, self.row = self._new_state(1, self.n,
+                                               max(64, 2 * len(est.suite.out_t) + 2)), 0
         self._bound = None  # the filter whose x, P are views of the row
         self._gate_p = object()  # the gate probability the thresholds were made for
 
@@ -191,6 +197,11 @@ class CompiledFusion:
         """The tables for ``est`` at control period ``dt``, or None (no grid, not kf)."""
         if est.kind != "kf":
             return None
+        return cls._on_time_grid(est, dt)
+
+    @classmethod
+    def _on_time_grid(cls, est, dt: float):
+        """``cls(est, dt, delta, K)`` on the sensors' common time grid, or None."""
         sensors = est.suite.sensors
         grid = time_grid([1.0 / s.rate_hz for s in sensors], dt,
                          [s.latency_s for s in sensors])
@@ -223,7 +234,7 @@ class CompiledFusion:
     def grow(self, cap: int) -> None:
         """A one-row state with room for ``cap`` reset events, keeping the row's contents."""
         old, v = self.state, self.row
-        new = new_state(1, self.n, cap)
+        new = self._new_state(1, self.n, cap)
         for name in old.dtype.names:
             if name != "events":
                 new[name][0] = old[name][v]
@@ -238,7 +249,7 @@ class CompiledFusion:
         st["x"][v], st["P"][v] = f.x, f.P
         f.x, f.P = st["x"][v], st["P"][v]
         st["xinit"][v], st["p0r"][v] = f._x_initial, f.P0_reset
-        st["flags"][v, FLAG_JOSEPH] = 1 if f.joseph else 0
+        st["flags"][v, FLAG_JOSEPH] = 1 if getattr(f, "joseph", True) else 0
         for dof in range(1, MAX_DIM + 1):
             st["gates"][v, dof] = (np.inf if f.gate_probability is None
                                 else gate_threshold(dof, f.gate_probability))
@@ -256,7 +267,7 @@ class CompiledFusion:
         if 2 * n + 2 > self.cap:
             self.grow(2 * n + 2)
         st, v = self.state, self.row
-        code = fuse_kernel(self.tables, st, v, t, self.dt, thrust, n, sensor_idx, times,
+        code = self.kernel(self.tables, st, v, t, self.dt, thrust, n, sensor_idx, times,
                            values, valid, _EMPTY if held is None else held)
         if code == ERR_OFF_GRID:
             return False

@@ -400,13 +400,16 @@ class StateEstimator:
         divergence resets as the Python calls. Returns False, having changed nothing,
         where it does not apply (not ``kf``, no common time grid of the sensor clocks,
         a step off that grid, ``on_divergence='raise'``): then make the Python calls."""
-        if self.kind != "kf" or not self.use_compiled or self.filter.on_divergence != "reset":
+        if not self.use_compiled or self.filter.on_divergence != "reset":
             return False
         cached = self.__dict__.get("_fusion")
         if cached is None or cached[0] != dt:
-            from kambara_env.fusion.compiled import CompiledFusion
+            if self.kind == "kf":
+                from kambara_env.fusion.compiled import CompiledFusion as Fusion
+            else:  # ekf, ukf
+                from kambara_env.fusion.nonlinear import NonlinearFusion as Fusion
 
-            cached = self._fusion = (dt, CompiledFusion.build(self, dt))
+            cached = self._fusion = (dt, Fusion.build(self, dt))
         fusion = cached[1]
         if fusion is None:
             return False

@@ -195,33 +195,31 @@ class Sensor:
                        self._c, float(eps), H, D, np.empty(MK.N_WORK), True)
         return H, D
 
-    def _analytic(self, s: np.ndarray, u: np.ndarray) -> np.ndarray | None:
-        """Analytic dh/ds where the reading has one (then dh/du = 0), else None
-        (:func:`~kambara_env.sensors.model_kernels.analytic_jacobian`)."""
-        H = np.zeros((self.dim, 12))
-        return H if MK.analytic_jacobian(self.CODE, self.sp, s, H) else None
+    def _analytic(self, s: np.ndarray, u: np.ndarray):
+        """Analytic (dh/ds (dim, 12), dh/du (dim, 5)) where the reading has them, else
+        None (:func:`~kambara_env.sensors.model_kernels.analytic_jacobian`)."""
+        H, D = np.zeros((self.dim, 12)), np.zeros((self.dim, 5))
+        ok = MK.analytic_jacobian(self.CODE, self.sp, s, u, self._c, np.empty(MK.N_JWORK),
+                                  H, D)
+        return (H, D) if ok else None
 
     def jacobian(self, state, thrust) -> np.ndarray:
         """dh/ds (dim, 12): analytic where available, else central differences."""
         s, u = check_state(state), check_thrust(thrust)
-        H = self._analytic(s, u)
-        return self.jacobian_fd(s, u)[0] if H is None else H
+        HD = self._analytic(s, u)
+        return self.jacobian_fd(s, u)[0] if HD is None else HD[0]
 
     def jacobian_thrust(self, state, thrust) -> np.ndarray:
         """dh/du (dim, 5)."""
         s, u = check_state(state), check_thrust(thrust)
-        if self._analytic(s, u) is not None:
-            return np.zeros((self.dim, 5))
-        return self.jacobian_fd(s, u)[1]
+        HD = self._analytic(s, u)
+        return self.jacobian_fd(s, u)[1] if HD is None else HD[1]
 
     def linearize(self, state0, thrust0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(H, D, z0) with h(s, u) ~= z0 + H (s - s0) + D (u - u0)."""
         s, u = check_state(state0), check_thrust(thrust0)
-        H = self._analytic(s, u)
-        if H is None:
-            H, D = self.jacobian_fd(s, u)
-        else:
-            D = np.zeros((self.dim, 5))
+        HD = self._analytic(s, u)
+        H, D = self.jacobian_fd(s, u) if HD is None else HD
         return H, D, self.h(s, u)
 
     @property

@@ -1,0 +1,201 @@
+"""The compiled control step of the ``ekf`` and ``ukf`` estimators.
+
+:meth:`StateEstimator.fuse_compiled <kambara_env.fusion.estimation.StateEstimator.fuse_compiled>`
+runs a whole control step of predicts and updates in one call of
+:func:`nonlinear_fuse_kernel`, the way the ``kf``'s :mod:`kambara_env.fusion.compiled`
+does: every valid sample at its own time (predict to it, update), then a predict to the
+end of the step, with the predict and update of
+:mod:`kambara_env.fusion.nonlinear_kernels`. The result equals the Python reference
+(:class:`estimators.ExtendedKalmanFilter` / :class:`estimators.UnscentedKalmanFilter` on
+the estimator's callables) to rounding, with the same gating, NIS sums and resets.
+
+The records are the ``kf``'s (:mod:`kambara_env.fusion.records`) with the nonlinear
+model's fields appended: in the tables the believed vehicle constants, each sensor's
+type parameters and angle outputs, and the UKF weights; in the state the scratch of
+the Jacobians, RK4 and the sigma points. The tabulated F of the ``kf`` tables gives the
+bias states' decay, its Q the process noise of each grid interval (the estimator's own
+``_augmented_interval``); RK4 and the EKF's Jacobian use the exact interval. The
+vehicle env hosts it from its Python step path (one compiled call per vehicle and
+step); the one compiled step of :mod:`kambara_env.envs.step_kernel` is the ``kf``'s.
+"""
+
+from __future__ import annotations
+
+import numba
+import numpy as np
+
+from estimators import kernels as _k
+from kambara_env.fusion.compiled import CompiledFusion, build_tables
+from kambara_env.fusion.kernels import _grid_index, _on_grid
+from kambara_env.fusion.nonlinear_kernels import (
+    ekf_predict,
+    ekf_update,
+    ukf_predict,
+    ukf_update,
+)
+from kambara_env.fusion.records import (
+    C_DELTA,
+    ERR_OFF_GRID,
+    ERR_U_NONFINITE,
+    ERR_Z_NONFINITE,
+    FASTMATH,
+    MAX_DIM,
+    N_OUT,
+    NIS_SUM,
+    O_ROW,
+    TROUBLE,
+    checked_status,
+    state_dtype,
+)
+from kambara_env.sensors import _kernels as SK
+from kambara_env.sensors import model_kernels as MK
+from kambara_env.vehicle.dynamics import N_STATE, N_THRUST
+
+KINDS = {"ekf": 0, "ukf": 1}
+
+
+def _extended(base: np.dtype, extra: list) -> np.dtype:
+    """``base``'s named fields followed by ``extra`` (aligned)."""
+    fields = [(name, base.fields[name][0]) for name in base.names]
+    return np.dtype(fields + extra, align=True)
+
+
+def nonlinear_tables_dtype(base: np.dtype, n: int, n_sensors: int) -> np.dtype:
+    """The ``kf`` tables record plus the nonlinear model's constants."""
+    f8, i8 = np.float64, np.int64
+    return _extended(base, [
+        ("c", f8, (17,)), ("sp", f8, (n_sensors, SK.N_SP)),  # vehicle, sensor constants
+        ("angle", i8, (n_sensors, MAX_DIM)),  # 1: an angle output (residuals wrapped)
+        ("kind", i8), ("ukf", f8, (1,)),  # KINDS; UKF n + lambda
+        ("wm", f8, (2 * n + 1,)), ("wc", f8, (2 * n + 1,)),  # UKF weights
+    ])
+
+
+def nonlinear_state_dtype(n: int, cap: int) -> np.dtype:
+    """The ``kf`` state record plus the nonlinear filters' scratch."""
+    f8, i8 = np.float64, np.int64
+    return _extended(state_dtype(n, cap), [
+        ("A", f8, (N_STATE, N_STATE)), ("Bj", f8, (N_STATE, N_THRUST)),  # df/ds, df/du
+        ("jrot", f8, (4, 3, 3)), ("rk", f8, (5, N_STATE)),  # R and partials; RK4 stages
+        ("F", f8, (n, n)), ("fnz", i8, (n, n + 1)),  # EKF transition Jacobian, nonzeros
+        ("sig", f8, (2 * n + 1, n)), ("sigz", f8, (2 * n + 1, MAX_DIM)),  # sigma points
+        ("zp", f8, (MAX_DIM,)), ("mw", f8, (MK.N_JWORK,)),  # predicted z; h's scratch
+    ])
+
+
+def build_nonlinear_tables(est, delta: float, k: int) -> np.ndarray:
+    """The ``kf`` tables of ``est`` on the grid (:func:`build_tables`) plus its kind, the
+    believed vehicle constants, the sensors' constants and the UKF weights."""
+    base = build_tables(est, delta, k)
+    sensors = est.suite.sensors
+    tab = np.zeros(1, nonlinear_tables_dtype(base.dtype, est.n, len(sensors)))
+    for name in base.dtype.names:
+        tab[name] = base[name]
+    tab["c"][0] = est._c
+    tab["kind"][0] = KINDS[est.kind]
+    for i, sensor in enumerate(sensors):
+        tab["sp"][0, i] = sensor.sp
+        tab["angle"][0, i, list(sensor.angle_components)] = 1
+    if est.kind == "ukf":
+        f = est.filter
+        tab["ukf"][0, 0] = f.n + f.lam
+        tab["wm"][0], tab["wc"][0] = f.Wm, f.Wc
+    return tab
+
+
+@numba.njit(cache=True, fastmath=FASTMATH, error_model="numpy")
+def _predict(tab, st, k, h, thrust, checked):
+    if h == 0.0:  # the protocol's predict(thrust, 0) changes nothing
+        return True
+    if tab.kind == 0:
+        return ekf_predict(tab, st, k, h, thrust, checked)
+    return ukf_predict(tab, st, k, h, thrust, checked)
+
+
+@numba.njit(cache=True, fastmath=FASTMATH, error_model="numpy")
+def _run(tab, st, t, dt, thrust, n_samples, sensor_idx, times, values, valid, held,
+         checked):
+    """One pass over the step's samples; 0, an ``ERR_*`` code, or ``TROUBLE``."""
+    delta, kmax = tab.consts[C_DELTA], tab.ftab.shape[0] - 1
+    for j in range(N_OUT):
+        st.out[j] = 0
+    st.nis[NIS_SUM] = 0.0
+    tf = t
+    for r in range(n_samples):
+        if not valid[r]:
+            continue
+        if times[r] > tf + 1e-12:
+            h = times[r] - tf
+            if not _predict(tab, st, _grid_index(h, delta, kmax), h, thrust, checked):
+                return ERR_U_NONFINITE if checked else TROUBLE
+            tf = times[r]
+        i = sensor_idx[r]
+        if tab.kind == 0:
+            status = ekf_update(tab, st, i, values, r, thrust, checked)
+        else:
+            status = ukf_update(tab, st, i, values, r, thrust, checked)
+        if status == TROUBLE:
+            return TROUBLE
+        if status == _k.STATUS_Z_NONFINITE:
+            st.out[O_ROW] = r
+            return ERR_Z_NONFINITE
+        if status == _k.STATUS_U_NONFINITE:
+            return ERR_U_NONFINITE
+        if held.shape[0] > 0:
+            for j in range(tab.dims[i]):
+                held[tab.hoff[i] + j] = values[r, j]
+    h = t + dt - tf
+    if not _predict(tab, st, _grid_index(h, delta, kmax), h, thrust, checked):
+        return ERR_U_NONFINITE if checked else TROUBLE
+    if not checked and checked_status(st, True) != _k.STATUS_OK:
+        return TROUBLE
+    return 0
+
+
+@numba.njit(cache=True, fastmath=FASTMATH, error_model="numpy")
+def nonlinear_fuse_kernel(tables, states, v, t, dt, thrust, n_samples, sensor_idx, times,
+                          values, valid, held):
+    """:func:`kambara_env.fusion.kernels.fuse_kernel` for the ``ekf``/``ukf``: the same
+    arguments, codes and results; the same unchecked pass, undone and re-run checked at
+    any sign of trouble."""
+    tab, st = tables[0], states[v]
+    x, P, xsave, psave = st.x, st.P, st.xsave, st.psave
+    if not _on_grid(tab, t, dt, n_samples, times, valid):
+        return ERR_OFF_GRID
+    n = x.shape[0]
+    for i in range(n):
+        xsave[i] = x[i]
+        for j in range(n):
+            psave[i, j] = P[i, j]
+    code = _run(tab, st, t, dt, thrust, n_samples, sensor_idx, times, values, valid, held,
+                False)
+    if code != TROUBLE:
+        return code
+    for i in range(n):
+        x[i] = xsave[i]
+        for j in range(n):
+            P[i, j] = psave[i, j]
+    return _run(tab, st, t, dt, thrust, n_samples, sensor_idx, times, values, valid, held,
+                True)
+
+
+class NonlinearFusion(CompiledFusion):
+    """:class:`~kambara_env.fusion.compiled.CompiledFusion` for an ``ekf``/``ukf``
+    estimator: its tables and state records, and :func:`nonlinear_fuse_kernel`."""
+
+    kernel = staticmethod(nonlinear_fuse_kernel)
+    _build_tables = staticmethod(build_nonlinear_tables)
+
+    @staticmethod
+    def _new_state(N: int, n: int, cap: int) -> np.ndarray:
+        st = np.zeros(N, nonlinear_state_dtype(n, cap))
+        st["rot_at"] = np.nan
+        return st
+
+    @classmethod
+    def build(cls, est, dt: float) -> NonlinearFusion | None:
+        """The tables for ``est`` at control period ``dt``, or None (no grid, not
+        ekf/ukf)."""
+        if est.kind not in KINDS:
+            return None
+        return cls._on_time_grid(est, dt)

@@ -3,11 +3,14 @@
 The estimator is built exactly as the env builds it (a
 :class:`~kambara_env.envs.env.KambaraEnv` made from the recorded settings with only
 ``estimator`` replaced), started from the recorded initial estimate and std, and fed
-each step's samples and the filter's thrust through
-:func:`~kambara_env.fusion.hosted.fuse_step`, the env's own per-step loop. So replaying
-a recording with the estimator that ran online gives the online estimate bit-for-bit
-where the env took that Python path; the built-in ``kf`` online may take the compiled
-kernel (``fusion_path`` in the metadata), equal to rounding.
+each step's samples and the filter's thrust the way the env's Python step fuses them:
+the estimator's compiled fusion (``kf``, ``ekf``, ``ukf``:
+:meth:`~kambara_env.fusion.estimation.StateEstimator.fuse_compiled`) where it applies,
+else :func:`~kambara_env.fusion.hosted.fuse_step`, the env's own per-step loop; the
+recorded estimator takes the path it took online (``fusion_path`` in the metadata). So
+replaying a recording with the estimator that ran online gives the online estimate
+bit-for-bit where the env took a Python step; the built-in ``kf`` online normally runs
+the one compiled step, equal to rounding.
 
 Scores per episode are those of :func:`agents.evaluate.run_episode` for the estimate:
 ``est_pos_rmse_m`` (x, y, z), ``est_depth_rmse_m``, ``est_heading_rmse_deg``, ``nees``
@@ -172,8 +175,11 @@ def replay_episode(log: Log, ep: int, est, names, dims) -> tuple[dict, np.ndarra
     score, out = EstimateScore(), np.empty((len(rows), len(STATE_NAMES)))
     for k, r in enumerate(rows):
         a, b = bounds[k], bounds[k + 1]
-        fuse_step(est, k + 1, float(S["t_start"][r]), dt, thrust[k], b - a, idx_all[a:b],
-                  t_all[a:b], values_all[a:b], valid_all[a:b], names, dims)
+        t0 = float(S["t_start"][r])
+        if not est.fuse_compiled(t0, dt, thrust[k], b - a, idx_all[a:b], t_all[a:b],
+                                 values_all[a:b], valid_all[a:b]):  # as KambaraEnv._fuse
+            fuse_step(est, k + 1, t0, dt, thrust[k], b - a, idx_all[a:b], t_all[a:b],
+                      values_all[a:b], valid_all[a:b], names, dims)
         f = est.filter
         x, _, e = estimate_info_kernel(f.x, f.P, state[k])
         out[k] = x
@@ -197,6 +203,8 @@ def replay(path: str | Path, estimators: list[str]) -> list[dict]:
         for spec in estimators:
             est, names, dims = build_estimator(log, spec)
             same = spec == log.meta["settings"]["estimator"]
+            if same and log.meta.get("fusion_path") == "python":
+                est.use_compiled = False  # the path the online estimator took
             for ep, seed in zip(log.episodes["episode"], log.episodes["seed"]):
                 scores, x = replay_episode(log, int(ep), est, names, dims)
                 dev = (float(np.max(np.abs(x - online_estimate(log, int(ep)))))

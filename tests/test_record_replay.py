@@ -104,7 +104,8 @@ def test_replay_reproduces_the_online_estimate_bit_for_bit(tmp_path, monkeypatch
 
 def test_scores_match_evaluate_and_a_direct_computation(tmp_path):
     """replay's scores = evaluate.run_episode's on the same episode (ekf: both take the
-    Python path), and the RMSEs = numpy over the replayed estimate and recorded truth."""
+    compiled fusion from the Python step), and the RMSEs = numpy over the replayed
+    estimate and recorded truth."""
     import gymnasium as gym
 
     from agents.evaluate import run_episode

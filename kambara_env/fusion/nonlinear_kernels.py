@@ -127,12 +127,17 @@ def ekf_predict(tab, st, k, h, thrust, checked):
             F[i, j] = 0.0
         if i >= N_STATE:
             F[i, i] = tab.ftab[k, i, i]
+    sq = W[0]  # a row of (A h)^2, over the nonzeros of A (a sparse model)
     for i in range(N_STATE):  # F = I + A h + (A h)^2 / 2
         for j in range(N_STATE):
-            s = 0.0
-            for q in range(N_STATE):
-                s += (A[i, q] * h) * (A[q, j] * h)
-            F[i, j] = ((1.0 if i == j else 0.0) + A[i, j] * h) + 0.5 * s
+            sq[j] = 0.0
+        for q in range(N_STATE):
+            a = A[i, q] * h
+            if a != 0.0:
+                for j in range(N_STATE):
+                    sq[j] += a * (A[q, j] * h)
+        for j in range(N_STATE):
+            F[i, j] = ((1.0 if i == j else 0.0) + A[i, j] * h) + 0.5 * sq[j]
     for i in range(n):  # the nonzeros of each row of F (count last)
         cnt = 0
         for j in range(n):
@@ -291,8 +296,17 @@ def ukf_predict(tab, st, k, h, thrust, checked):
         st.xgood[i] = x[i]
     if not _sigmas_or_reset(tab, st, 0, checked):
         return False
-    for s in range(ns):
-        _transition(tab, st, X[s], h, k, thrust)
+    _transition(tab, st, X[0], h, k, thrust)
+    for s in range(1, ns):
+        # L is lower triangular: the points of the bias columns (i >= 12) share x's
+        # vehicle states, so their RK4 is x's (the same numbers, not recomputed)
+        if (s - 1) % n >= N_STATE:
+            for j in range(N_STATE):
+                X[s, j] = X[0, j]
+            for j in range(N_STATE, n):
+                X[s, j] *= tab.ftab[k, j, j]
+        else:
+            _transition(tab, st, X[s], h, k, thrust)
     for j in range(n):
         _weighted_mean(Wm, X, ns, j, j == PSI, x)
     for s in range(ns):  # residuals, heading wrapped

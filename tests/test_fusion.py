@@ -143,10 +143,18 @@ def test_off_grid_rate_falls_back_to_python():
 
 
 def test_other_estimators_keep_the_python_path():
-    env = KambaraEnv(estimator="ekf")
+    """The complementary filter runs in Python; the ekf's step runs its own compiled
+    fusion (kambara_env.fusion.nonlinear), not the kf's tables."""
+    from kambara_env.fusion.nonlinear import NonlinearFusion
+
+    env = KambaraEnv(estimator="complementary")
     env.reset(seed=0)
     env.step(np.zeros(5, np.float32))
     assert "_fusion" not in env.estimator.__dict__
+    env = KambaraEnv(estimator="ekf")
+    env.reset(seed=0)
+    env.step(np.zeros(5, np.float32))
+    assert isinstance(env.estimator.__dict__["_fusion"][1], NonlinearFusion)
 
 
 def test_time_grid():

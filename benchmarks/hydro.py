@@ -1,9 +1,11 @@
 """The hydrodynamic plant against the thesis plant, measured in the same run.
 
 Run: ``OPENBLAS_NUM_THREADS=1 python benchmarks/hydro.py``. Prints the cost of one
-derivative and one RK4 step of each plant, and of one env step (DepthHeading, thesis
+derivative and one RK4 step of each plant; of one env step (DepthHeading, thesis
 sensors, kf, filtered) with ``plant="thesis"`` and ``plant="hydrodynamic"`` (Gauss-Markov
-current). Goal (issue 12): hydrodynamic env step <= 1.3x the thesis env step.
+current), both on the compiled step, and the hydrodynamic plant's Python path beside
+them; and of one vehicle-step of the compiled vector env (N = 256, one thread) on each
+plant. Goal (issue 12): hydrodynamic env step <= 1.3x the thesis env step.
 """
 
 import os
@@ -21,6 +23,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from _timing import per_call_seconds  # noqa: E402
 
 from kambara_env.envs.env import KambaraEnv  # noqa: E402
+from kambara_env.envs.vector_env import KambaraVectorEnv  # noqa: E402
 from kambara_env.vehicle.dynamics import derivative_kernel, rk4_kernel  # noqa: E402
 from kambara_env.vehicle.hydro import (  # noqa: E402
     hydro_constants,
@@ -61,8 +64,10 @@ def kernels() -> None:
     _row("hydro_rk4_kernel", t_hrk, t_rk)
 
 
-def env_stepper(plant: str, **kwargs):
+def env_stepper(plant: str, python: bool = False, **kwargs):
     env = KambaraEnv(task="DepthHeading", observation="filtered", plant=plant, **kwargs)
+    if python:
+        env._compiled_why = "benchmark: the Python path"
     env.reset(seed=0)
     action = np.full(5, 0.1, np.float32)
     state = {"n": 0}
@@ -76,17 +81,40 @@ def env_stepper(plant: str, **kwargs):
     return step
 
 
+def vector_stepper(plant: str, n: int = 256, **kwargs):
+    vec = KambaraVectorEnv(num_envs=n, num_threads=1, max_episode_steps=500,
+                           task="DepthHeading", observation="filtered", plant=plant,
+                           compiled=True, **kwargs)
+    vec.reset(seed=0)
+    actions = np.full((n, 5), 0.1)
+    return lambda: vec.step(actions)
+
+
+def alternate(steppers, n: int, rounds: int = 7) -> list[float]:
+    """Best of ``rounds`` per stepper, the steppers taking turns so that all see the same
+    machine load."""
+    best = [float("inf")] * len(steppers)
+    for _ in range(rounds):
+        for j, fn in enumerate(steppers):
+            best[j] = min(best[j], per_call_seconds(fn, n, repeats=1))
+    return best
+
+
 def main() -> None:
     kernels()
-    # alternate the two plants so that both see the same machine load; best of 7 rounds
-    thesis, hydro = env_stepper("thesis"), env_stepper("hydrodynamic", current=CURRENT)
-    t_thesis = t_hydro = float("inf")
-    for _ in range(7):
-        t_thesis = min(t_thesis, per_call_seconds(thesis, 1_000, repeats=1))
-        t_hydro = min(t_hydro, per_call_seconds(hydro, 1_000, repeats=1))
+    t_thesis, t_hydro, t_python = alternate(
+        [env_stepper("thesis"), env_stepper("hydrodynamic", current=CURRENT),
+         env_stepper("hydrodynamic", python=True, current=CURRENT)], 1_000)
     print("env step, DepthHeading, thesis sensors, kf (goal: hydrodynamic <= 1.3x)")
     _row("plant='thesis'", t_thesis, t_thesis)
     _row("plant='hydrodynamic' (GM current)", t_hydro, t_thesis)
+    _row("the same on the Python path", t_python, t_thesis)
+    n = 256
+    v_thesis, v_hydro = alternate([vector_stepper("thesis", n),
+                                   vector_stepper("hydrodynamic", n, current=CURRENT)], 20)
+    print(f"compiled vector env, N = {n}, 1 thread, per vehicle-step")
+    _row("plant='thesis'", v_thesis / n, v_thesis / n)
+    _row("plant='hydrodynamic' (GM current)", v_hydro / n, v_thesis / n)
 
 
 if __name__ == "__main__":

@@ -187,18 +187,40 @@ def test_hydro_file_by_name_from_another_directory(tmp_path, monkeypatch):
         load_hydro("no_such_file")
 
 
-def test_vector_env_steps_the_hydrodynamic_plant_on_its_python_path():
+def test_compiled_hydrodynamic_step_is_the_python_path_bit_for_bit():
+    """The compiled step (single env, and vehicle i of the vector env) against the readable
+    Python path of the same seed: the Gauss-Markov current drawn from the same Generator,
+    over episodes long enough to refill the current's normals (256 steps), with resets."""
     from kambara_env.envs.vector_env import KambaraVectorEnv
 
-    venv = KambaraVectorEnv(num_envs=2, plant="hydrodynamic", observation="truth")
-    assert not venv.compiled and venv.fallback_reason == "plant = 'hydrodynamic'"
-    venv.reset(seed=4)
-    single = KambaraEnv(plant="hydrodynamic", observation="truth")
-    single.reset(seed=5)
-    action = np.full((2, 5), 0.2, np.float32)
-    for _ in range(5):
-        *_, info = venv.step(action)
-        *_, info_single = single.step(action[1])
-    np.testing.assert_array_equal(venv.envs[1].state, single.state)
-    with pytest.raises(ValueError, match="plant = 'hydrodynamic'"):
-        KambaraVectorEnv(num_envs=2, plant="hydrodynamic", compiled=True)
+    kw = dict(task="DepthHeading", observation="filtered_uncertainty", plant="hydrodynamic",
+              current={"model": "gauss_markov", "speed": 0.3, "speed_std": 0.1,
+                       "direction_deg": 40.0, "direction_std_deg": 20.0, "time_constant": 5.0},
+              randomize={"hydro": True, "current_speed": [0.1, 0.4]})
+    vec = KambaraVectorEnv(num_envs=2, compiled=True, **kw)
+    single = KambaraEnv(**kw)
+    python = KambaraEnv(**kw)
+    python._compiled_why = "the reference"  # the Python step: plant, current, sensors
+    assert single._compiled_why is None and vec.fallback_reason is None
+    rng = np.random.default_rng(0)
+    for episode in range(2):
+        vec.reset(seed=[4 + 10 * episode, 5 + 10 * episode])
+        single.reset(seed=5 + 10 * episode)
+        python.reset(seed=5 + 10 * episode)
+        for k in range(300):
+            a = rng.uniform(-0.4, 0.4, 5).astype(np.float32)
+            rs, rp = single.step(a), python.step(a)
+            rv = vec.step(np.stack([a, a]))
+            for key in ("state", "estimate", "estimate_std", "thrust"):
+                np.testing.assert_array_equal(rs[4][key], rp[4][key], err_msg=f"{k} {key}")
+                np.testing.assert_array_equal(rv[4][key][1], rs[4][key], err_msg=f"{k} {key}")
+            np.testing.assert_array_equal(rs[0], rp[0])
+            np.testing.assert_array_equal(rv[0][1], rs[0])
+            assert rs[1] == rp[1] == rv[1][1] and rs[2] == rp[2] == rv[2][1]
+            np.testing.assert_array_equal(single.hydro_plant.current, python.hydro_plant.current)
+            np.testing.assert_array_equal(vec.envs[1].hydro_plant.current,
+                                          single.hydro_plant.current)
+            if rs[2]:
+                break
+        assert k > 256 or rs[2]
+    assert single.hydro_plant.speed != single.hydro_plant.mean_speed  # it moved

@@ -284,7 +284,8 @@ class KambaraEnv(gym.Env):
         v = self._views
         rows.refill_one(self._row)
         self._cmd1[0] = command
-        step_serial(self._rec1, rows.setup, rows.tables, self._fst1, self._cmd1, _ONE)
+        step_serial(self._rec1, rows.setup, rows.tables, self._fst1, self._hyd1, self._cmd1,
+                    _ONE)
         if v.code[0]:
             self._raise_code(int(v.code[0]))
         rows.account(self._row)
@@ -440,7 +441,7 @@ class KambaraEnv(gym.Env):
         # The matplotlib figure is not picklable; a copy draws its own frames.
         state = self.__dict__.copy()
         state["_renderer"] = None
-        for key in ("_rows", "_rec1", "_fst1", "_views"):  # the copy binds its own records
+        for key in ("_rows", "_rec1", "_fst1", "_hyd1", "_views"):  # the copy binds its own records
             state[key] = None
         return state
 

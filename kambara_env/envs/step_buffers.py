@@ -6,9 +6,11 @@
 suite's packed buffers and random-number buffers) as views of its record, and points
 every ``kf`` fusion at its row of one array of fusion states
 (:mod:`kambara_env.fusion.records`; the filter's ``x`` and ``P`` are views of that row)
-with one table set shared by all, so the compiled step and the Python objects see the
-same numbers. What lives in plain Python attributes (time, counters,
-task progress, the filter's step and gate counters) is written back after each step.
+with one table set shared by all, and every hydrodynamic plant at its row of one array
+of plant records (:data:`~kambara_env.vehicle.hydro_plant.PLANT_DTYPE`), so the compiled
+step and the Python objects see the same numbers. What lives in plain Python attributes
+(time, counters, task progress, the filter's step and gate counters) is written back
+after each step.
 The single env builds one for itself (N = 1); the vector env one for its N envs, which
 replaces theirs.
 """
@@ -39,17 +41,19 @@ from kambara_env.fusion.compiled import (
 from kambara_env.fusion.estimation import StateEstimator
 from kambara_env.sensors import _kernels as SK
 from kambara_env.vehicle.dynamics import N_STATE, N_THRUST, STATE_NAMES
+from kambara_env.vehicle.hydro_plant import N_CURRENT_NORMALS, PLANT_DTYPE
 
 OBS_KIND = {"truth": SK_.OBS_TRUTH, "filtered": SK_.OBS_FILTERED,
             "filtered_uncertainty": SK_.OBS_FILTERED_STD}
 TASK_KIND = {"StationKeeping": SK_.TASK_SK, "DepthHeading": SK_.TASK_DH,
              "Waypoint": SK_.TASK_WP}
+PLANT_KIND = {"thesis": SK_.PLANT_THESIS, "hydrodynamic": SK_.PLANT_HYDRO}
 
 
 def unsupported(env) -> str | None:
     """Why the compiled step does not apply to ``env`` (None: it does)."""
     s = env.settings
-    if s["plant"] != "thesis":  # the compiled step runs the thesis kernel only
+    if s["plant"] not in PLANT_KIND:
         return f"plant = {s['plant']!r}"
     if s["observation"] not in OBS_KIND:
         return f"observation = {s['observation']!r}"
@@ -133,6 +137,7 @@ class StepRows:
         self.fstate = new_state(len(self.envs), e0.estimator.n, cap)
         nwp = max([n_waypoints] + [len(getattr(e.task, "waypoints", ())) for e in self.envs])
         self.rec = np.zeros(len(self.envs), vehicle_dtype(e0, nwp, len_n, len_u))
+        self.hydro = np.zeros(len(self.envs), PLANT_DTYPE)  # zeros on the thesis plant
         self.setup = self._setup(e0)
         self.refill = np.zeros(len(self.envs), np.int64)
         # filter-object counts not yet written to the objects (account_all): steps,
@@ -175,6 +180,9 @@ class StepRows:
         c["n_sensors"] = len(env.suite.sensors)
         c["compass_mask"] = sum(1 << i for i, s in enumerate(env.suite.sensors)
                                 if s.TYPE == "tcm2")
+        c["plant"] = PLANT_KIND[env.settings["plant"]]
+        plant = env.hydro_plant
+        c["current_gm"] = plant is not None and plant.current_params.model == "gauss_markov"
         return setup
 
     def _bind(self, i: int, env, fusion: CompiledFusion) -> None:
@@ -195,6 +203,8 @@ class StepRows:
         r["sF"][i], r["sI"][i] = su._F, su._I
         if "_c" in env.__dict__:
             r["state"][i] = env.state
+        if env.hydro_plant is not None:
+            env.hydro_plant.use_row(self.hydro, i)  # its record's values copied in
         self.rebind(i, env, fusion)
 
     def rebind(self, i: int, env, fusion: CompiledFusion) -> None:
@@ -213,12 +223,15 @@ class StepRows:
         su.out_value, su.out_valid = r["out_value"][i], r["out_valid"][i].view(np.bool_)
         if "_c" in env.__dict__:
             env.state = r["state"][i]
+        if env.hydro_plant is not None:
+            env.hydro_plant.use_row(self.hydro, i, copy=False)
         fusion.use_state(self.fstate, i)
         f = env.estimator.__dict__.get("filter")
         if f is not None and "_c" in env.__dict__:
             fusion.bind(f)  # f.x, f.P become views of the row (their values are the row's)
         env._rows, env._row = self, i
         env._rec1, env._fst1 = r[i:i + 1], self.fstate[i:i + 1]
+        env._hyd1 = self.hydro[i:i + 1]
         env._cmd1 = np.zeros((1, N_THRUST))
         env._views = SimpleNamespace(**{
             name: r[name][i] if r.dtype[name].shape else r[name][i:i + 1]
@@ -255,6 +268,10 @@ class StepRows:
     def refill_rng(self, active) -> None:
         """Refill the random-number rows that would run short this step, each from its
         vehicle's own Generator (as :meth:`SensorSuite.step_arrays` does)."""
+        if self.setup[0]["current_gm"]:
+            short = active & (self.hydro["pos"] + 2 > N_CURRENT_NORMALS)
+            for i in np.flatnonzero(short).tolist():
+                self.envs[i].hydro_plant.refill(self.envs[i]._plant_rng)
         SK_.refill_mask(self.rec, self._pos_off, self.need[0], self.need[1], self.refill)
         if not self.refill.any():
             return
@@ -294,7 +311,10 @@ class StepRows:
 
     def refill_one(self, i: int) -> None:
         """:meth:`refill_rng` for vehicle ``i`` alone (the single env)."""
-        su, (nn, nu) = self.envs[i].suite, self.need
+        env = self.envs[i]
+        if env.hydro_plant is not None:
+            env.hydro_plant.refill(env._plant_rng)
+        su, (nn, nu) = env.suite, self.need
         pos = su._pos
         if pos[0] + nn > len(su._normals):
             self.envs[i].np_random.standard_normal(out=su._normals)

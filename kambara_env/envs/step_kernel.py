@@ -8,12 +8,17 @@ seed, whatever the number of threads. One step of one vehicle is, in order:
 
 1. the thruster targets (plant and filter copies) and their first-order lag
    (:mod:`kambara_env.vehicle.thrusters`);
-2. RK4 over the control period with the node states the sensors interpolate
-   (:func:`~kambara_env.vehicle.dynamics.integrate_nodes_kernel`), the finiteness check,
-   the heading wrapped;
+2. RK4 over the control period with the node states the sensors interpolate, on the
+   thesis plant (:func:`~kambara_env.vehicle.dynamics.integrate_nodes_kernel`) or the
+   hydrodynamic one (:func:`~kambara_env.vehicle.hydro.hydro_integrate_nodes_kernel` on
+   the vehicle's :data:`~kambara_env.vehicle.hydro_plant.PLANT_DTYPE` record, then its
+   Gauss-Markov current advanced by
+   :func:`~kambara_env.vehicle.hydro_plant.advance_current_kernel`), the finiteness
+   check, the heading wrapped;
 3. the sensor suite (:func:`~kambara_env.sensors._kernels.suite_kernel`) on the
    vehicle's packed buffers and random-number rows (refilled beforehand, in Python,
-   from the vehicle's own Generator, exactly where the single env refills them);
+   from the vehicle's own Generator, exactly where the single env refills them; so are
+   the current's normals, from the plant's Generator);
 4. the ``kf`` fusion (:func:`~kambara_env.fusion.kernels.fuse_kernel`) into the vehicle's
    row of the fusion states, with the tables all vehicles share
    (:mod:`kambara_env.fusion.records`);
@@ -22,7 +27,8 @@ seed, whatever the number of threads. One step of one vehicle is, in order:
 
 The record layout is :func:`kambara_env.envs.step_buffers.vehicle_dtype`; the constants
 shared by the vehicles are one :data:`SETUP_DTYPE` record, the filters' estimates and
-covariances their rows of the fusion states. A vehicle whose step fails
+covariances their rows of the fusion states, the hydrodynamic plants their rows of
+``hydro`` (unused, zeros, on the thesis plant). A vehicle whose step fails
 gets ``code`` != :data:`V_OK` (the caller raises the single env's error).
 """
 
@@ -47,10 +53,14 @@ from kambara_env.fusion.kernels import fuse_kernel
 from kambara_env.fusion.records import NIS_SUM, O_DOF, O_GATED, O_RESETS
 from kambara_env.sensors._kernels import K_DROPOUTS, K_INVALID, K_SPIKES, N_COUNTERS, suite_kernel
 from kambara_env.vehicle.dynamics import PSI, integrate_nodes_kernel
+from kambara_env.vehicle.hydro import hydro_integrate_nodes_kernel
+from kambara_env.vehicle.hydro_plant import advance_current_kernel
 from kambara_env.vehicle.thrusters import thrust_lag_kernel, thrust_target_kernel
 
 TASK_SK, TASK_DH, TASK_WP = 0, 1, 2
 """Task codes: StationKeeping, DepthHeading, Waypoint."""
+PLANT_THESIS, PLANT_HYDRO = 0, 1
+"""Plant codes: the thesis' ground-frame model, the hydrodynamic (Fossen-form) one."""
 OBS_TRUTH, OBS_FILTERED, OBS_FILTERED_STD = 0, 1, 2
 V_OK, V_STATE_NONFINITE, V_SUITE_OVERFLOW, V_FUSE = 0, 1, 2, 3
 """Per-vehicle status codes of a step."""
@@ -67,6 +77,8 @@ SETUP_DTYPE = np.dtype([
     ("su_counters", "i8"),  # offset of the suite's counter rows in ``sI``
     ("n_sensors", "i8"),
     ("compass_mask", "i8"),  # bit i: sensor i is a TCM2 (its invalid samples count)
+    ("plant", "i8"),  # PLANT_THESIS or PLANT_HYDRO
+    ("current_gm", "i8"),  # 1: the hydrodynamic plant's current is Gauss-Markov
 ], align=True)
 """The constants every vehicle of one env shares."""
 
@@ -84,10 +96,17 @@ def _thrusters(v, cmd):
 
 
 @numba.njit(cache=True)
-def _plant_sensors_fusion(v, c, tables, fstates, i, empty):
+def _plant_sensors_fusion(v, c, tables, fstates, hydro, i, empty):
     """Steps 2-4 of the module docstring; returns the status code."""
     s = v.state
-    integrate_nodes_kernel(s, v.thrust_p, v.consts, c.h, v.nodes, v.derivs, v.work)
+    if c.plant == PLANT_HYDRO:
+        k = hydro[i]  # its constants' fields are HydroConstants'
+        hydro_integrate_nodes_kernel(s, v.thrust_p, k, k.velocity, c.h, v.nodes, v.derivs,
+                                     v.work)
+        if c.current_gm:
+            advance_current_kernel(hydro, i, c.dt)
+    else:
+        integrate_nodes_kernel(s, v.thrust_p, v.consts, c.h, v.nodes, v.derivs, v.work)
     for j in range(s.shape[0]):
         if not math.isfinite(s[j]):
             return V_STATE_NONFINITE
@@ -175,13 +194,14 @@ def _counters(v, fs, c, n_clip):
 
 
 @numba.njit(cache=True)
-def vehicle_step(vehicles, i, setup, tables, fstates, cmd, empty):
+def vehicle_step(vehicles, i, setup, tables, fstates, hydro, cmd, empty):
     """One control step of vehicle ``i`` (module docstring) with the command ``cmd`` (5,):
-    its record ``vehicles[i]`` and fusion state ``fstates[i]``; ``setup[0]`` is the shared
-    :data:`SETUP_DTYPE` record, ``tables`` the shared fusion tables (one record)."""
+    its record ``vehicles[i]``, fusion state ``fstates[i]`` and hydrodynamic plant
+    ``hydro[i]``; ``setup[0]`` is the shared :data:`SETUP_DTYPE` record, ``tables`` the
+    shared fusion tables (one record)."""
     c, v = setup[0], vehicles[i]
     n_clip = _thrusters(v, cmd)
-    code = _plant_sensors_fusion(v, c, tables, fstates, i, empty)
+    code = _plant_sensors_fusion(v, c, tables, fstates, hydro, i, empty)
     v.code = code
     if code != V_OK:
         return
@@ -195,24 +215,24 @@ def vehicle_step(vehicles, i, setup, tables, fstates, cmd, empty):
 
 
 @numba.njit(cache=True)
-def step_serial(vehicles, setup, tables, fstates, actions, active):
+def step_serial(vehicles, setup, tables, fstates, hydro, actions, active):
     """:func:`vehicle_step` of every vehicle ``i`` with ``active[i]``, one after the other
     (the single env, or one thread)."""
     empty = np.zeros(0)
     for i in range(vehicles.shape[0]):
         if active[i]:
-            vehicle_step(vehicles, i, setup, tables, fstates, actions[i], empty)
+            vehicle_step(vehicles, i, setup, tables, fstates, hydro, actions[i], empty)
 
 
 @numba.njit(cache=True, parallel=True)
-def step_parallel(vehicles, setup, tables, fstates, actions, active):
+def step_parallel(vehicles, setup, tables, fstates, hydro, actions, active):
     """:func:`step_serial` with the vehicles split across ``numba.get_num_threads()``
     threads. (A function of its own: numba's cache is keyed by the function's name, so
     one Python function compiled twice would share one cache entry.)"""
     empty = np.zeros(0)
     for i in numba.prange(vehicles.shape[0]):
         if active[i]:
-            vehicle_step(vehicles, i, setup, tables, fstates, actions[i], empty)
+            vehicle_step(vehicles, i, setup, tables, fstates, hydro, actions[i], empty)
 
 
 @numba.njit(cache=True)
@@ -229,5 +249,5 @@ def refill_mask(vehicles, pos_offset, need_n, need_u, out):
         out[i] = f
 
 
-__all__ = ["COUNTER_NAMES", "SETUP_DTYPE", "distance_to", "refill_mask", "step_parallel",
-           "step_serial", "vehicle_step"]
+__all__ = ["COUNTER_NAMES", "PLANT_HYDRO", "PLANT_THESIS", "SETUP_DTYPE", "distance_to",
+           "refill_mask", "step_parallel", "step_serial", "vehicle_step"]

@@ -19,7 +19,8 @@ Two paths:
   single envs' bit for bit, whatever the number of threads. Resets (autoreset included)
   run the vehicle's own :meth:`KambaraEnv.reset`, which copies its new state into its
   record. Used for the ``kf`` estimator on a common sensor time grid with the ``truth``,
-  ``filtered`` or ``filtered_uncertainty`` observation and no rendering.
+  ``filtered`` or ``filtered_uncertainty`` observation and no rendering, on either plant
+  (``thesis`` or ``hydrodynamic``).
 * Python loop (otherwise: ``ekf``/``ukf``, ``complementary`` or a user's estimator,
   off-grid sensor rates, the ``sensors`` observation, ``render_mode``): ``env.step``
   per vehicle.
@@ -203,7 +204,7 @@ class KambaraVectorEnv(VectorEnv):
         before = numba.get_num_threads()
         numba.set_num_threads(self.num_threads)
         try:
-            kernel(rows.rec, rows.setup, rows.tables, rows.fstate, cmds, active)
+            kernel(rows.rec, rows.setup, rows.tables, rows.fstate, rows.hydro, cmds, active)
         finally:
             numba.set_num_threads(before)
         r = rows.rec

@@ -69,6 +69,15 @@ class HydroConstants(NamedTuple):
     scalars: np.ndarray    # m, W, B, l1..l5, coriolis flag
 
 
+CONSTANTS_DTYPE = np.dtype([
+    ("mass_inv", "f8", (6, 6)), ("added", "f8", (6, 6)), ("inertia_o", "f8", (3, 3)),
+    ("r_g", "f8", (3,)), ("r_b", "f8", (3,)), ("linear", "f8", (6,)),
+    ("quadratic", "f8", (6,)), ("scalars", "f8", (_CORIOLIS + 1,)),
+], align=True)
+""":class:`HydroConstants` as a record (same field names, so the kernels read either):
+the form the compiled env step holds them in."""
+
+
 def skew(a) -> np.ndarray:
     """S(a), with S(a) b = a x b."""
     return np.array([[0.0, -a[2], a[1]], [a[2], 0.0, -a[0]], [-a[1], a[0], 0.0]])

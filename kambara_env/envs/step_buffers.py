@@ -139,6 +139,7 @@ class StepRows:
         self.rec = np.zeros(len(self.envs), vehicle_dtype(e0, nwp, len_n, len_u))
         self.hydro = np.zeros(len(self.envs), PLANT_DTYPE)  # zeros on the thesis plant
         self.setup = self._setup(e0)
+        self.task_kind = int(self.setup[0]["task"])
         self.refill = np.zeros(len(self.envs), np.int64)
         # filter-object counts not yet written to the objects (account_all): steps,
         # gated, updates; the last NIS and whether there is one (the step's NIS sum is
@@ -233,10 +234,12 @@ class StepRows:
         env._rec1, env._fst1 = r[i:i + 1], self.fstate[i:i + 1]
         env._hyd1 = self.hydro[i:i + 1]
         env._cmd1 = np.zeros((1, N_THRUST))
-        env._views = SimpleNamespace(**{
-            name: r[name][i] if r.dtype[name].shape else r[name][i:i + 1]
-            for name in ("t", "code", "n_out", "reward", "terminated", "within", "nis",
-                         "nis_dof", "obs", "est_x", "est_std", "est_err")})
+        env._views = SimpleNamespace(  # record i's fields (scalars as 1-element views)
+            fu_out=self.fstate["out"][i], fu_nis=self.fstate["nis"][i], **{
+                name: r[name][i] if r.dtype[name].shape else r[name][i:i + 1]
+                for name in ("t", "code", "n_out", "reward", "terminated", "within", "nis",
+                             "nis_dof", "obs", "est_x", "est_std", "est_err", "counters",
+                             "tpar", "widx", "wlast", "wpos", "wdone")})
 
     def load(self, i: int) -> bool:
         """After ``envs[i].reset()``: copy what the reset made new into record ``i``;
@@ -291,12 +294,12 @@ class StepRows:
         """What :meth:`CompiledFusion.fuse` does after its kernel, for vehicle ``i``: the
         filter object's step, gate, reset and NIS bookkeeping."""
         env = self.envs[i]
-        est, f = env.estimator, env.estimator.filter
-        out = self.fu_out[i].tolist()
+        est, f, view = env.estimator, env.estimator.filter, env._views
+        out = view.fu_out.tolist()
         gated, resets, steps = out[O_GATED], out[O_RESETS], out[O_STEPS]
         n_events, updates = out[O_EVENTS], out[O_UPDATES]
         if steps:
-            f.nis = float(self.fu_nis[i, NIS_LAST])
+            f.nis = float(view.fu_nis[NIS_LAST])
         if n_events:
             events = self.fstate["events"][i]
             for count, step, status in events[:n_events].tolist():
@@ -325,7 +328,7 @@ class StepRows:
 
     def counters(self, i: int) -> dict[str, int]:
         """Record ``i``'s counters as the env's ``counters`` dict."""
-        return dict(zip(SK_.COUNTER_NAMES, self.rec["counters"][i].tolist(), strict=True))
+        return dict(zip(SK_.COUNTER_NAMES, self.envs[i]._views.counters.tolist(), strict=True))
 
     def account_all(self, active) -> None:
         """:meth:`account` for every ``active`` vehicle, the counts gathered in arrays
@@ -366,15 +369,15 @@ class StepRows:
 
     def sync_task(self, i: int) -> None:
         """Write record ``i``'s task progress (DepthHeading, Waypoint) to its task."""
-        env, r = self.envs[i], self.rec
-        task, kind = env.task, self.setup[0]["task"]
+        kind = self.task_kind
         if kind == SK_.TASK_SK:
             return
+        task, view = self.envs[i].task, self.envs[i]._views
         if kind == SK_.TASK_DH:
-            task._xy = r["tpar"][i, 2:4].copy()
+            task._xy = view.tpar[2:4].copy()
         elif kind == SK_.TASK_WP:
-            task.index = int(r["widx"][i])
-            last = float(r["wlast"][i])
+            task.index = int(view.widx[0])
+            last = float(view.wlast[0])
             task._last_distance = None if math.isnan(last) else last
-            task._pos = r["wpos"][i].copy()
-            task.done_success = bool(r["wdone"][i])
+            task._pos = view.wpos.copy()
+            task.done_success = bool(view.wdone[0])

@@ -6,13 +6,16 @@ import time
 from collections.abc import Callable
 
 
-def per_call_seconds(fn: Callable[[], object], n: int, repeats: int = 5) -> float:
-    """Best-of-``repeats`` wall time of one call of ``fn``, each repeat ``n`` calls."""
+def per_call_seconds(fn: Callable[[], object], n: int, repeats: int = 5,
+                     clock: Callable[[], float] = time.perf_counter) -> float:
+    """Best-of-``repeats`` time of one call of ``fn``, each repeat ``n`` calls: wall time,
+    or with ``clock=time.process_time`` this process's CPU time (other load on a shared
+    machine not counted)."""
     fn()  # warm-up (JIT, caches)
     best = float("inf")
     for _ in range(repeats):
-        start = time.perf_counter()
+        start = clock()
         for _ in range(n):
             fn()
-        best = min(best, (time.perf_counter() - start) / n)
+        best = min(best, (clock() - start) / n)
     return best

@@ -5,7 +5,9 @@ derivative and one RK4 step of each plant; of one env step (DepthHeading, thesis
 sensors, kf, filtered) with ``plant="thesis"`` and ``plant="hydrodynamic"`` (Gauss-Markov
 current), both on the compiled step, and the hydrodynamic plant's Python path beside
 them; and of one vehicle-step of the compiled vector env (N = 256, one thread) on each
-plant. Goal (issue 12): hydrodynamic env step <= 1.3x the thesis env step.
+plant. Goal (issue 12): hydrodynamic env step <= 1.3x the thesis env step. The env and
+vector rows count this process's CPU time (``time.process_time``), which other load on a
+shared machine does not inflate.
 """
 
 import os
@@ -13,6 +15,7 @@ import os
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 import sys  # noqa: E402
+import time  # noqa: E402
 from pathlib import Path  # noqa: E402
 
 import numpy as np  # noqa: E402
@@ -70,13 +73,13 @@ def env_stepper(plant: str, python: bool = False, **kwargs):
         env._compiled_why = "benchmark: the Python path"
     env.reset(seed=0)
     action = np.full(5, 0.1, np.float32)
-    state = {"n": 0}
+    state = {"n": 0, "done": False}
 
     def step():
         state["n"] += 1
-        if state["n"] % 500 == 0:
+        if state["n"] % 500 == 0 or state["done"]:
             env.reset(seed=state["n"])
-        env.step(action)
+        state["done"] = env.step(action)[2]
 
     return step
 
@@ -96,7 +99,7 @@ def alternate(steppers, n: int, rounds: int = 7) -> list[float]:
     best = [float("inf")] * len(steppers)
     for _ in range(rounds):
         for j, fn in enumerate(steppers):
-            best[j] = min(best[j], per_call_seconds(fn, n, repeats=1))
+            best[j] = min(best[j], per_call_seconds(fn, n, repeats=1, clock=time.process_time))
     return best
 
 

@@ -122,6 +122,25 @@ def breakdown(n: int = 3000) -> dict[str, float]:
             "total": total / n * 1e6}
 
 
+def python_overhead(n: int = 5000) -> float:
+    """CPU microseconds per step of the unwrapped env with the compiled step replaced by
+    a no-op: the Python around the kernel (the numbers it returns are meaningless)."""
+    from kambara_env.envs import env as env_module
+
+    env = env_module.KambaraEnv(task="StationKeeping", observation="filtered")
+    actions = np.random.default_rng(0).uniform(-1, 1, (N_ACTIONS, 5)).astype(np.float32)
+    env.reset(seed=0)
+    env.step(actions[0])
+    kernel, env_module.step_serial = env_module.step_serial, lambda *args: None
+    try:
+        start = time.process_time()
+        for k in range(n):
+            env.step(actions[k % N_ACTIONS])
+        return (time.process_time() - start) / n * 1e6
+    finally:
+        env_module.step_serial = kernel
+
+
 def main() -> int:
     kambara = gym.make(ENV_ID)
     pendulum = gym.make("Pendulum-v1")
@@ -145,6 +164,7 @@ def main() -> int:
           f"({1e6 / k:7.1f} us)")
     print("first step in a fresh interpreter (import kambara_env + make + reset + step): "
           f"{first_step_seconds():.2f} s (goal < 3 s)")
+    print(f"Python around a no-op compiled step (unwrapped, CPU): {python_overhead():.1f} us")
     print("breakdown of one step [us]:")
     for name, us in breakdown().items():
         print(f"  {name:50s} {us:8.1f}")

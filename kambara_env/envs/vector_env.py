@@ -22,7 +22,8 @@ Two paths:
   single envs' bit for bit, whatever the number of threads. Resets (autoreset included)
   run the vehicle's own :meth:`KambaraEnv.reset`, which copies its new state into its
   record. Used for the ``kf`` estimator on a common sensor time grid with the ``truth``,
-  ``filtered`` or ``filtered_uncertainty`` observation and no rendering.
+  ``filtered`` or ``filtered_uncertainty`` observation and no rendering, on either plant
+  (``thesis`` or ``hydrodynamic``).
 * Python loop (otherwise: ``ekf``/``ukf``, ``complementary`` or a user's estimator,
   off-grid sensor rates, the ``sensors`` observation, ``render_mode``): ``env.step``
   per vehicle.
@@ -208,7 +209,7 @@ class KambaraVectorEnv(VectorEnv):
         numba.set_num_threads(self.num_threads)
         try:
             kernel(rows.rec, rows.setup, rows.tables, rows.fstate, rows.htables, rows.hstate,
-                   cmds, active)
+                   rows.hydro, cmds, active)
         finally:
             numba.set_num_threads(before)
         r = rows.rec

@@ -10,6 +10,8 @@ import pytest
 
 from kambara_env.envs.env import KambaraEnv
 from kambara_env.envs.tasks import wrap_angle
+from kambara_env.fusion.estimation import StateEstimator
+from kambara_env.sensors._kernels import P_R
 from kambara_env.vehicle.params import VehicleParams
 from tests._hand import rotation_partials
 
@@ -19,14 +21,15 @@ TILTED = np.array([0.3, 0.2, -0.1, -0.1, 1.5, 0.05, 0.35, 0.1, -0.25, -0.05, 2.0
 
 # Every vector sensor with a lever arm the KF compensates exactly (depth port, USBL
 # transponder); the accelerometer, MotionPak and DVL at the centre (see the lever-arm
-# test below for the accelerometer off the centre).
+# tests below for the accelerometer off the centre); the USBL without its latency (see
+# the latency test below).
 COMPENSATED_SUITE = {"sensors": {
     "depth": {"type": "depth", "position_m": [0.1, 0.05, 0.2]},
     "accelerometer": {"type": "accelerometer", "position_m": [0.0, 0.0, 0.0]},
     "compass": {"type": "tcm2"},
     "motionpak": {"type": "motionpak"},
     "dvl": {"type": "dvl"},
-    "usbl": {"type": "usbl", "position_m": [0.3, -0.1, 0.2]},
+    "usbl": {"type": "usbl", "position_m": [0.3, -0.1, 0.2], "latency_s": 0.0},
 }}
 
 
@@ -115,12 +118,6 @@ def test_kf_accelerometer_H_leaves_out_only_the_thrust_turning_with_the_body():
     np.testing.assert_allclose(J - H, expected, atol=2e-6)
 
 
-@pytest.mark.xfail(
-    strict=True, raises=AssertionError,
-    reason="the KF's accelerometer H leaves out the lever-arm terms alpha x r and "
-           "w x (w x r) (taken at the estimate): at the thesis mount (0.2, 0, -0.1) m the "
-           "restoring moment's alpha adds 16 % to the roll/pitch columns and a pitch "
-           "column of 3.1 m/s^2/rad to f_z")
 def test_kf_accelerometer_H_includes_the_lever_arm_at_the_thesis_mount():
     env = KambaraEnv(task="DepthHeading", sensors="thesis")
     env.reset(seed=0)
@@ -130,6 +127,52 @@ def test_kf_accelerometer_H_includes_the_lever_arm_at_the_thesis_mount():
     i = [s.TYPE for s in env.suite.sensors].index("accelerometer")
     _, H = nu_of(i, level, np.zeros(5))
     np.testing.assert_allclose(nu_of.fd_jacobian(i, level, np.zeros(5)), H, atol=1e-3)
+
+
+def test_kf_accelerometer_H_has_the_lever_arm_terms_while_turning():
+    # At the thesis mount, turning at TILTED's rates (0.1, -0.05, 0.15 rad/s) with a
+    # small tilt (1 deg roll, 0.7 deg pitch, where the restoring moment is linear to
+    # 1e-4), both lever-arm terms change the sample with the truth: alpha x r through
+    # A's angular rows and w x (w x r) through the rates (|dc/dw| ~ |w| |r| = 0.03 m/s^2
+    # per rad/s, 30 times the tolerance). H' must follow the sensor's own h, and the
+    # innovation of a noise-free sample of the estimate itself is zero.
+    turning = TILTED.copy()
+    turning[[6, 8]] = [0.0175, 0.0125]
+    env = KambaraEnv(task="DepthHeading", sensors="thesis")
+    env.reset(seed=0)
+    nu_of = _Innovation(env, turning)
+    i = [s.TYPE for s in env.suite.sensors].index("accelerometer")
+    nu0, H = nu_of(i, turning, np.zeros(5))
+    np.testing.assert_allclose(nu0, 0.0, atol=1e-5)
+    np.testing.assert_allclose(nu_of.fd_jacobian(i, turning, np.zeros(5)), H, atol=1e-3)
+
+
+def test_a_delayed_fix_reads_the_state_latency_seconds_earlier_in_every_filter():
+    # Level, coasting in surge and heave against linear friction (no thrust, no
+    # rotation), v(s) = v(t) e^{k (t - s)} with k = mu / M, so the position L earlier is
+    # p(t) - v(t) (e^{k L} - 1) / k. The USBL (0.5 s latency) delivers that position
+    # plus the mount offset at t; each filter's model of the sample must give it.
+    p = VehicleParams.thesis()
+    env = KambaraEnv(task="Waypoint", sensors="positioning")
+    env.reset(seed=0)
+    i = [s.TYPE for s in env.suite.sensors].index("usbl")
+    sensor = env.suite.sensors[i]
+    L = sensor.latency_s
+    assert L == 0.5
+    s = np.zeros(12)
+    s[[0, 1, 2, 4, 5]] = [2.0, 0.4, -1.0, 1.5, -0.1]
+    k = np.array([p.mu_x, p.mu_y, p.mu_z]) / p.mass
+    v = s[[1, 3, 5]]
+    expected = s[[0, 2, 4]] - v * np.expm1(k * L) / k + sensor.sp[P_R:P_R + 3]
+    for kind in ("kf", "ekf", "ukf"):
+        est = StateEstimator(kind, env.suite, p)
+        x = np.zeros(est.n)
+        x[:12] = s
+        if kind == "kf":  # the compensated sample z - R_hat r against H x
+            z = est._kf_H[i] @ s + sensor.sp[P_R:P_R + 3]
+        else:
+            z = est._measurement(x, np.zeros(5), sensor, i)
+        np.testing.assert_allclose(z, expected, atol=1e-12, err_msg=kind)
 
 
 # ---- observability: the x, y sigma ---------------------------------------------------

@@ -1,7 +1,8 @@
 """The compiled fusion against recorded results and against textbook formulas.
 
 ``tests/data/fusion_episodes.npz`` holds four kf episodes recorded with the fusion as it
-was before the Cholesky-column rewrite (``tests/data/make_fusion_fixture.py``): the samples
+was before the Cholesky-column rewrite, re-recorded with the lever-arm and latency terms
+of issue 11 (``tests/data/make_fusion_fixture.py``): the samples
 each step received and the estimate, covariance and counters it produced. Replaying the
 samples must give the same estimate and covariance to 1e-10 (relative to each entry's
 standard deviation) and exactly the same gate, update and reset counts.
@@ -84,7 +85,9 @@ def test_replay_equals_the_recorded_fusion(name, compiled):
             # each entry to 1e-10 of sqrt(P_ii P_jj), the covariance's own scale
             assert np.all(np.abs(P - ref) <= 1e-10 * np.outer(sd, sd)), k
         assert nis_sum == pytest.approx(d["nis_sum"][k], rel=1e-10, abs=1e-12)
-    assert out[-1][2][1] > 0  # gated updates occur (the gate decisions are tested)
+    # gated updates occur (the gate decisions are tested); the thesis episode has none
+    # (3840 updates at the 0.9999 gate expect 0.4 by chance)
+    assert out[-1][2][1] > 0 or name == "thesis"
 
 
 def _sparse_problem(rng, n=16, l=4):

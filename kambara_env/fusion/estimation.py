@@ -14,6 +14,9 @@ Three kinds, all on the ground-frame state of :mod:`kambara_env.vehicle.dynamics
     * accelerometer specific force f at the mount r ->
       a = R_hat (f - w x (w x r)) + (0, 0, g), modelled as rows DX, DY, DZ of A x + B u;
     * gyros -> the Euler rates;  DVL -> R_hat (v_b - w x r);  USBL -> p - R_hat r.
+    * a sample delivered L s after it was measured (the USBL's 0.5 s) reads the state
+      x(t - L) = e^{-A L} x(t): its H is H e^{-A L} (all three kinds,
+      :meth:`~kambara_env.fusion.linear_kf.LinearKFModel.backward`).
 
     F, H and the process noise do not depend on the state, so neither does the
     covariance sequence (given the sensor schedule).
@@ -41,7 +44,12 @@ from estimators import ExtendedKalmanFilter, KalmanFilter, UnscentedKalmanFilter
 from estimators.angles import wrap_angle
 from estimators.extended import wrap_angles
 from estimators.unscented import circular_mean
-from kambara_env.fusion.linear_kf import LinearKFModel, measurement_matrix, skew
+from kambara_env.fusion.linear_kf import (
+    LinearKFModel,
+    add_lever_arm,
+    measurement_matrix,
+    skew,
+)
 from kambara_env.fusion.protocol import UpdateResult
 from kambara_env.sensors._kernels import P_R
 from kambara_env.vehicle.dynamics import (
@@ -130,8 +138,11 @@ class StateEstimator:
         self._index = {s.name: i for i, s in enumerate(suite.sensors)}
         self._thrust = np.zeros(N_THRUST)
         self._work = np.empty((5, N_STATE))
+        self._delay = [self._model.backward(s.latency_s) for s in suite.sensors]
         self._kf_H = [measurement_matrix(self._model.a, t, s.dim) for t, s in
                       zip(self._types, suite.sensors, strict=True)]
+        self._kf_H = [H if d is None else H @ d for H, d in
+                      zip(self._kf_H, self._delay, strict=True)]
         self._residuals = [wrap_angles(s.angle_components) if s.angle_components else None
                            for s in suite.sensors]
         self._means = [circular_mean(s.angle_components) if s.angle_components else None
@@ -204,15 +215,24 @@ class StateEstimator:
         jac[:N_STATE, :N_STATE] = np.eye(N_STATE) + ah + 0.5 * ah @ ah
         return jac
 
+    def _measured_state(self, x, index):
+        """The vehicle state the sample was measured at: x, or e^{-A L} x for a sensor
+        with latency L (:meth:`LinearKFModel.backward`)."""
+        delay = self._delay[index]
+        return x[:N_STATE] if delay is None else delay @ x[:N_STATE]
+
     def _measurement(self, x, u, sensor, index):
         """A sensor's h on the vehicle states plus its bias states (sensor frame)."""
-        z = sensor.h(x[:N_STATE], u)
+        z = sensor.h(self._measured_state(x, index), u)
         z[self._bias_channels[index]] += x[self.bias_states[index]]
         return z
 
     def _measurement_jacobian(self, x, u, sensor, index):
         H = np.zeros((sensor.dim, self.n))
-        H[:, :N_STATE] = sensor.jacobian(x[:N_STATE], u)
+        H[:, :N_STATE] = sensor.jacobian(self._measured_state(x, index), u)
+        delay = self._delay[index]
+        if delay is not None:
+            H[:, :N_STATE] = H[:, :N_STATE] @ delay
         H[self._bias_channels[index], self.bias_states[index]] = 1.0
         return H
 
@@ -380,6 +400,8 @@ class StateEstimator:
             R[a:a + 3, a:a + 3] = rot @ R[a:a + 3, a:a + 3] @ rot.T
         H[a:a + 3, list(ANGLES)] += sign * coupling
         zk[a:a + 3] += sign * coupling @ x[list(ANGLES)]
+        if D is not None:  # accelerometer: alpha x r and w x (w x r) in H (add_lever_arm)
+            add_lever_arm(rot, self._model.a[list(RATES)], r, x, H, zk, a)
         if offset is not None:
             # a body-frame drift reaches the compensated sample as R_hat b
             vec = [c for c in range(len(channels)) if a <= channels[c] < a + 3]

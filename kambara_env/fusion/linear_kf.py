@@ -58,6 +58,18 @@ class LinearKFModel:
                 self._cache[key] = hit
         return hit
 
+    def backward(self, latency: float) -> np.ndarray | None:
+        """e^{-A L}: the state L seconds before, x(t - L) = e^{-A L} x(t) + O(L^2 B u)
+        (None for L = 0). A sample delivered ``latency_s`` after it was measured reads
+        h(x(t - L)); the filters fuse it at delivery as h(e^{-A L} x), which for a
+        position fix is p - L v (plus friction terms of order L^2 mu / M). The
+        thrust's share, -e^{-A L} Gamma(L) B u, about L^2 / 2 times the thrust's
+        acceleration (22 mm for the USBL's 0.5 s at full surge, against its 0.1 m
+        noise), is left out."""
+        if latency == 0.0:
+            return None
+        return scipy.linalg.expm(-self.a * latency)
+
     def angular_acceleration(self, x: np.ndarray, thrust: np.ndarray) -> np.ndarray:
         """(phi'', theta'', psi'') of the linear model at the estimate."""
         rows = [r + 1 for r in (6, 8, 10)]
@@ -76,6 +88,51 @@ def body_thrust_gain(r_q0, r_q2, j, inv_mass):
     """Ground-frame acceleration along axis q per newton of thruster ``j``: T1, T2 push
     along body x (``r_q0`` = R[q, 0]), T3..T5 along body -z (``r_q2`` = R[q, 2])."""
     return r_q0 * inv_mass if j < 2 else -r_q2 * inv_mass
+
+
+@numba.njit(cache=True)
+def add_lever_arm(rot, a_rot, r, x, H, z, row):
+    """Model the accelerometer's lever-arm terms in the compensated update, in place.
+
+    An accelerometer at the body point r reads (thesis section 2.2.4)
+    f = R^T (a - g) + alpha x r + w x (w x r), w = (phi', theta', psi'), alpha = A_rot x + B_rot u
+    the angular accelerations of the linear model (``a_rot`` = the 3 x 12 rows of A). The
+    compensation subtracts both terms at the estimate x_hat and turns the result with
+    R_hat, so the sample still depends on the true state through them; to first order
+    R_hat (alpha(x) x r + c(w) - alpha(x_hat) x r - c(w_hat)) = L (x - x_hat), with
+
+        L = R_hat ( -[r]x A_rot  +  dc/dw on the rate columns ),
+        dc/dw = (w . r) I + w r^T - 2 r w^T      (c(w) = w (w . r) - r |w|^2),
+
+    so H[row:row + 3, :12] += L and z[row:row + 3] += L x_hat (the innovation at
+    x = x_hat is unchanged; only what it is attributed to). At the thesis mount
+    (0.2, 0, -0.1) m, at rest, the restoring moment's alpha adds about 16 % to the
+    roll/pitch columns. ``rot`` is R_hat (3 x 3), ``x`` the estimate (>= 12 entries).
+    """
+    w0, w1, w2 = x[7], x[9], x[11]
+    r0, r1, r2 = r[0], r[1], r[2]
+    wr = w0 * r0 + w1 * r1 + w2 * r2
+    for j in range(a_rot.shape[1]):
+        # body column: alpha_j x r
+        b0 = a_rot[1, j] * r2 - a_rot[2, j] * r1
+        b1 = a_rot[2, j] * r0 - a_rot[0, j] * r2
+        b2 = a_rot[0, j] * r1 - a_rot[1, j] * r0
+        if j == 7 or j == 9 or j == 11:  # d c / d w_q, q = (j - 7) / 2
+            q = (j - 7) // 2
+            wq, rq = x[j], r[q]
+            b0 += w0 * rq - 2.0 * r0 * wq
+            b1 += w1 * rq - 2.0 * r1 * wq
+            b2 += w2 * rq - 2.0 * r2 * wq
+            if q == 0:
+                b0 += wr
+            elif q == 1:
+                b1 += wr
+            else:
+                b2 += wr
+        for p in range(3):
+            lp = rot[p, 0] * b0 + rot[p, 1] * b1 + rot[p, 2] * b2
+            H[row + p, j] += lp
+            z[row + p] += lp * x[j]
 
 
 def measurement_matrix(a: np.ndarray, typ: str, dim: int) -> np.ndarray:

@@ -16,7 +16,7 @@ import numba
 from estimators import kernels as _k
 from estimators.angles import wrap_angle
 from kambara_env.fusion.kalman_kernels import kalman_update
-from kambara_env.fusion.linear_kf import body_thrust_gain
+from kambara_env.fusion.linear_kf import add_lever_arm, body_thrust_gain
 from kambara_env.fusion.records import (
     C_G,
     C_INV_MASS,
@@ -183,6 +183,8 @@ def _vector(tab, st, i, thrust):
             H[a + p, 6 + 2 * q] += sign * cpl[1, 3 * p + q]
             cx += cpl[1, 3 * p + q] * x[6 + 2 * q]
         z[a + p] += sign * cx
+    if t != SK.T_USBL and t != SK.T_DVL:  # alpha x r and w x (w x r) in H
+        add_lever_arm(rot[0], tab.aang, mount[i], x, H, z, a)
     if t != SK.T_USBL:  # a body-frame drift reaches the compensated sample as R_hat b
         for c in range(nb[i]):
             ch = bch[i, c]

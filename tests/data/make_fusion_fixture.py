@@ -1,8 +1,10 @@
 """Record the compiled fusion's inputs and results over a few episodes into
 ``fusion_episodes.npz`` (the fixture of ``tests/test_fusion_fixture.py``).
 
-The fixture was recorded with the fusion of commit 4ed3f1f (dense Joseph updates, before
-the Cholesky-column kernel); re-running this script records the current code instead.
+The fixture was first recorded with the fusion of commit 4ed3f1f (dense Joseph updates,
+before the Cholesky-column kernel); it was re-recorded when the filter's model changed
+(the accelerometer's lever-arm terms and the USBL's latency in H, issue 11 section 3).
+Re-running this script records the current code.
 Each step stores what :meth:`StateEstimator.fuse_compiled` received (the valid and
 invalid sample rows of the step, the thrust the filter believes) and what it left in the
 filter (x, the diagonal of P every step, the whole P every ``FULL_EVERY`` steps, the
@@ -35,6 +37,9 @@ FULL_EVERY = 12
 
 def record(sensors, seed: int) -> dict[str, np.ndarray]:
     env = KambaraEnv(sensors=sensors, estimator="kf")
+    # the env's Python step, whose fusion is StateEstimator.fuse_compiled (the one
+    # compiled step of step_kernel.py runs the same fusion but not through it)
+    env._compiled_why = "recording the fusion fixture"
     env.reset(seed=seed)
     est = env.estimator
     p0 = est.filter.P.copy()

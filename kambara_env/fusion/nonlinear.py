@@ -201,7 +201,9 @@ class NonlinearFusion(CompiledFusion):
     @classmethod
     def build(cls, est, dt: float) -> NonlinearFusion | None:
         """The tables for ``est`` at control period ``dt``, or None (no grid, not
-        ekf/ukf)."""
-        if est.kind not in KINDS:
+        ekf/ukf, or a sensor with latency: the Python filters read its sample as
+        h(e^{-A L} x), :meth:`StateEstimator._measured_state`, which these kernels do not
+        model yet, so such suites keep the Python path)."""
+        if est.kind not in KINDS or any(s.latency_s > 0.0 for s in est.suite.sensors):
             return None
         return cls._on_time_grid(est, dt)

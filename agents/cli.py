@@ -21,6 +21,28 @@ _OUT_HELP = ("results folder (default: %(default)s); built as <out>.partial-<pid
 _WORKERS_HELP = "worker processes (default: %(default)s; 1 runs in this process)"
 
 
+def _plant_options(parser, plants: bool = False) -> None:
+    """--plant (or compare's --plants), --current, --current-direction-deg."""
+    from agents.plants import MAX_CURRENT_MPS, PLANTS
+
+    if plants:
+        parser.add_argument("--plants", nargs="+", default=["thesis"], choices=PLANTS,
+                            help="truths to evaluate on (default: thesis); 'thesis "
+                            "hydrodynamic' adds the price of estimation on the Fossen-form "
+                            "plant the filter does not know")
+    else:
+        parser.add_argument("--plant", default=None, choices=PLANTS,
+                            help="the truth: thesis (the ground-frame model, default) or "
+                            "hydrodynamic (Fossen form: added mass, quadratic damping, "
+                            "current; the filter still believes the thesis model)")
+    parser.add_argument("--current", type=float, default=None, metavar="SPEED",
+                        help=f"constant ocean current [m/s] in [0, {MAX_CURRENT_MPS:g}] for "
+                        "the hydrodynamic plant (default: none)")
+    parser.add_argument("--current-direction-deg", type=float, default=0.0, metavar="DEG",
+                        help="direction the current flows towards [deg], 0 = +x, 90 = +y "
+                        "(default: %(default)s)")
+
+
 def _parser() -> argparse.ArgumentParser:
     from agents.evaluate import METRICS
     from kambara_env import TASK_IDS
@@ -69,6 +91,7 @@ def _train_and_evaluate_parsers(sub, envs: list[str]) -> None:
     e.add_argument("--out", default="results/evaluate", help=_OUT_HELP)
     e.add_argument("--workers", type=int, default=2, help=_WORKERS_HELP)
     e.add_argument("--no-plots", action="store_true", help="CSV and Markdown only")
+    _plant_options(e)
 
 
 
@@ -78,9 +101,11 @@ def _sweep_and_compare_parsers(sub, envs: list[str], metrics) -> None:
                        "estimator mismatch on a grid; curves on filtered and truth and the "
                        "price of estimation.")
     s.add_argument("--factor", nargs="+", default=["noise_scale"],
-                   help="noise_scale dropout spike hard_iron thruster mismatch")
-    s.add_argument("--levels", nargs="+", type=float, default=None,
-                   help="grid for a single factor (default: the factor's own)")
+                   help="noise_scale dropout spike hard_iron thruster mismatch current "
+                   "plant")
+    s.add_argument("--levels", nargs="+", default=None,
+                   help="grid for a single factor (default: the factor's own): numbers, or "
+                   "plant names for the plant factor")
     s.add_argument("--controller", nargs="+", default=["pid", "lqg"],
                    help="controllers, as for evaluate (default: pid lqg)")
     s.add_argument("--estimator", nargs="+", default=["kf"], help=ESTIMATOR_HELP)
@@ -96,6 +121,7 @@ def _sweep_and_compare_parsers(sub, envs: list[str], metrics) -> None:
     s.add_argument("--backend", default="local", choices=("local", "ray"),
                    help="local processes or a Ray cluster (default: %(default)s)")
     s.add_argument("--address", default=None, help="Ray cluster address (backend ray)")
+    _plant_options(s)
 
     c = sub.add_parser("compare", help="the main job: PPO (truth, filtered) vs PID and LQG",
                        description="Trains PPO briefly on truth and on filtered observations, "
@@ -110,6 +136,7 @@ def _sweep_and_compare_parsers(sub, envs: list[str], metrics) -> None:
                    help="PPO steps per source (default: 600000, --quick 120000)")
     c.add_argument("--workers", type=int, default=2, help=_WORKERS_HELP)
     c.add_argument("--config", default=None, help="PPO config (configs/train/ppo_compare.yaml)")
+    _plant_options(c, plants=True)
 
 
 def _record_and_replay_parsers(sub, envs: list[str]) -> None:
@@ -226,7 +253,8 @@ def main(argv: list[str] | None = None) -> int:
             sweep(args.factor, args.controller, args.estimator, args.seeds, args.env,
                   args.levels, args.out, args.workers, args.backend, args.address,
                   args.metric, controller_config=load_controller_config(
-                      args.controller_config))
+                      args.controller_config), plant=args.plant, current=args.current,
+                  current_direction_deg=args.current_direction_deg)
         elif args.command == "record":
             _record(sub, args, check_env_id)
         elif args.command == "replay":
@@ -237,7 +265,9 @@ def main(argv: list[str] | None = None) -> int:
             _positive(sub, "--seeds", args.seeds)
             _positive(sub, "--timesteps", args.timesteps)
             compare(args.out, quick=args.quick, seeds=args.seeds, timesteps=args.timesteps,
-                    workers=args.workers, config=args.config or DEFAULT_CONFIG)
+                    workers=args.workers, config=args.config or DEFAULT_CONFIG,
+                    plants=args.plants, current=args.current,
+                    current_direction_deg=args.current_direction_deg)
     except (ConfigError, ValueError, FileExistsError, RuntimeError) as exc:
         sub.error(str(exc))
     except KeyboardInterrupt:
@@ -248,6 +278,7 @@ def main(argv: list[str] | None = None) -> int:
 
 def _evaluate(parser, args, check_env_id) -> None:
     from agents.evaluate import make_jobs, run_jobs, split
+    from agents.plants import plant_kwargs, plant_labels
     from agents.registry import check_spec, load_controller_config
     from agents.report import write_report
     from kambara_env._io import partial_dir, publish_dir
@@ -259,9 +290,11 @@ def _evaluate(parser, args, check_env_id) -> None:
     cfg = load_controller_config(args.controller_config)
     seeds = list(range(args.seed_base, args.seed_base + args.seeds))
     task = args.env.split("-")[1]
+    env_kwargs = {"sensors": args.sensors, **plant_kwargs(
+        args.plant or "thesis", args.current, args.current_direction_deg)}
     jobs = make_jobs(args.controller, args.observation, args.estimator, seeds, args.env,
-                     {"sensors": args.sensors}, {"task": task, "sensors": Path(args.sensors).stem},
-                     cfg)
+                     env_kwargs, {"task": task, "sensors": Path(args.sensors).stem,
+                                  **plant_labels(env_kwargs)}, cfg)
     t0 = time.time()
     results = run_jobs(split(jobs, max(1, (args.seeds + 1) // 2)), workers=args.workers)
     partial = partial_dir(args.out)

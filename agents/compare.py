@@ -19,6 +19,7 @@ from pathlib import Path
 from agents.config import load_train_config
 from agents.evaluate import make_jobs, run_jobs, split
 from agents.learned import require_rl
+from agents.plants import check_plant, plant_kwargs, plant_labels
 from agents.report import cell, write_report
 from agents.stats import price_of_estimation, summarize
 from agents.workers import process_pool
@@ -41,14 +42,16 @@ def _train_one(args):
                      command=["kambara", "compare"]))
 
 
-def headline(rows: list[dict], seed: int = 0) -> str:
-    """Per task/sensors/controller: each metric on truth and on filtered, and the
-    paired price of estimation (filtered - truth) with its 95 % CI."""
-    summ = {(r["task"], r["sensors"], r["controller"], r["observation"]): r
+def headline(rows: list[dict], seed: int = 0,
+             keys=("task", "sensors", "controller")) -> str:
+    """Per ``keys`` (task/sensors/controller, and plant when several ran): each metric on
+    truth and on filtered, and the paired price of estimation (filtered - truth) with its
+    95 % CI."""
+    keys = list(keys)
+    summ = {(*(r[k] for k in keys), r["observation"]): r
             for r in summarize(rows, seed, HEADLINE)}
-    price = {(r["task"], r["sensors"], r["controller"]): r
-             for r in price_of_estimation(rows, seed, HEADLINE)}
-    head = ["task", "sensors", "controller"]
+    price = {tuple(r[k] for k in keys): r for r in price_of_estimation(rows, seed, HEADLINE)}
+    head = list(keys)
     for m in HEADLINE:
         head += [f"{m} truth", f"{m} filtered", f"{m} price"]
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
@@ -64,7 +67,16 @@ def headline(rows: list[dict], seed: int = 0) -> str:
 def compare(out: str | Path = "results/compare", quick: bool = False,
             seeds: int | None = None, timesteps: int | None = None, workers: int = 2,
             config: str | Path = DEFAULT_CONFIG, seed: int = 0, plots: bool = True,
-            log=print) -> Path:
+            log=print, plants=("thesis",), current=None,
+            current_direction_deg: float = 0.0) -> Path:
+    """``plants``: the truths every evaluation runs on (``thesis``, ``hydrodynamic``);
+    ``current`` [m/s] towards ``current_direction_deg``, on the hydrodynamic plant."""
+    plants = list(dict.fromkeys(check_plant(p) for p in plants))
+    if current is not None and "hydrodynamic" not in plants:
+        raise ValueError(f"--current {current} m/s needs 'hydrodynamic' in --plants (the "
+                         f"thesis plant has no ocean current; --plants is {plants})")
+    plant_kw = [plant_kwargs(p, current if p == "hydrodynamic" else None,
+                             current_direction_deg) for p in plants]
     require_rl("kambara compare (it trains PPO)")
     t_start = time.time()
     default_steps, default_seeds = PROFILES["quick" if quick else "default"]
@@ -91,26 +103,34 @@ def compare(out: str | Path = "results/compare", quick: bool = False,
     t0 = time.time()
     seed_list = list(range(1000 + seed, 1000 + seed + n_seeds))
     ctrls = ["pid", "lqg"] + [f"ppo:{r}" for r in runs] + ["zero"]
-    jobs = make_jobs(ctrls, ["truth", "filtered"], ["kf"], seed_list,
-                     "Kambara-DepthHeading-v0", {"sensors": "thesis"},
-                     {"task": "DepthHeading", "sensors": "thesis"})
-    for suite in ("thesis", "positioning"):
-        jobs += make_jobs(["pid", "lqg", "zero"], ["truth", "filtered"], ["kf"], seed_list,
-                          "Kambara-StationKeeping-v0", {"sensors": suite},
-                          {"task": "StationKeeping", "sensors": suite})
+    jobs = []
+    for pk in plant_kw:
+        jobs += make_jobs(ctrls, ["truth", "filtered"], ["kf"], seed_list,
+                          "Kambara-DepthHeading-v0", {"sensors": "thesis", **pk},
+                          {"task": "DepthHeading", "sensors": "thesis", **plant_labels(pk)})
+        for suite in ("thesis", "positioning"):
+            jobs += make_jobs(["pid", "lqg", "zero"], ["truth", "filtered"], ["kf"],
+                              seed_list, "Kambara-StationKeeping-v0", {"sensors": suite, **pk},
+                              {"task": "StationKeeping", "sensors": suite,
+                               **plant_labels(pk)})
     results = run_jobs(split(jobs, max(1, (n_seeds + 1) // 2)), workers=workers,
                        progress=False)
     t_eval = time.time() - t0
     log(f"      done in {t_eval:.0f} s")
 
     log("[3/3] writing the report ...")
-    files = write_report(out, results, "kambara compare", seed=seed, plots=plots)
+    several = plants != ["thesis"]
+    files = write_report(out, results, "kambara compare", seed=seed, plots=plots,
+                         split_keys=("task", "sensors", "plant") if several
+                         else ("task", "sensors"))
     rows = [r for res in results for r in res["rows"]]
-    table = headline(rows, seed)
+    table = headline(rows, seed, ("task", "sensors", "plant", "current", "controller")
+                     if several else ("task", "sensors", "controller"))
     wall = time.time() - t_start
     text = (f"# kambara compare{' --quick' if quick else ''}\n\n"
             f"PPO: {timesteps} steps per observation source ({cfg['config_file']}); "
-            f"{n_seeds} paired seeds per cell; estimator kf. Mean [95 % bootstrap CI]; "
+            f"{n_seeds} paired seeds per cell; estimator kf; plant(s) "
+            f"{', '.join(plants)}. Mean [95 % bootstrap CI]; "
             "price = filtered - truth, paired by seed. pos RMSE is depth-only for "
             "DepthHeading, 3-D for StationKeeping.\n\n" + table +
             f"\nWall time: {wall:.0f} s (training {t_train:.0f} s, evaluation "

@@ -37,6 +37,9 @@ METRICS = ("return", "pos_rmse_m", "heading_rmse_deg", "time_in_tol", "thrust_en
            "failed", "est_pos_rmse_m", "est_depth_rmse_m", "est_heading_rmse_deg", "nees",
            "nis")
 ESTIMATORS = ("kf", "ekf", "ukf", "complementary")
+RECORDED_SETTINGS = ("task", "sensors", "estimator", "estimator_config", "plant", "current",
+                     "hydro", "randomize", "estimator_mismatch", "thruster_failures")
+"""The env's resolved settings a job reports (``settings.json`` of every results folder)."""
 _X, _Y, _Z, _PSI = 0, 2, 4, 10
 
 
@@ -159,9 +162,11 @@ def run_job(job: Job) -> dict[str, Any]:
             traces[seed] = tr
         if rec is not None:
             samples[seed] = rec
+    settings = {k: env.unwrapped.settings[k] for k in RECORDED_SETTINGS}
     env.close()
     return {"rows": rows, "traces": traces, "samples": samples, "controller": label,
-            "observation": job.observation, "estimator": job.estimator, "labels": job.labels}
+            "observation": job.observation, "estimator": job.estimator, "labels": job.labels,
+            "settings": settings}
 
 
 def split(jobs: list[Job], max_seeds: int) -> list[Job]:

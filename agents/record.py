@@ -63,12 +63,12 @@ COLUMNS = {
 }
 
 
-def _jsonable(obj):
+def jsonable(obj):
     """``obj`` with tuples and numpy values as JSON types (settings metadata)."""
     if isinstance(obj, dict):
-        return {str(k): _jsonable(v) for k, v in obj.items()}
+        return {str(k): jsonable(v) for k, v in obj.items()}
     if isinstance(obj, (list, tuple)):
-        return [_jsonable(v) for v in obj]
+        return [jsonable(v) for v in obj]
     if isinstance(obj, np.generic):
         return obj.item()
     if isinstance(obj, np.ndarray):
@@ -90,7 +90,7 @@ def fault_schedule(settings: dict) -> dict:
             hits = {k: v for k, v in (cfg or {}).items() if any(w in k for w in words)}
             if hits:
                 per_sensor[name] = hits
-    return _jsonable({"thruster_failures": settings.get("thruster_failures") or [],
+    return jsonable({"thruster_failures": settings.get("thruster_failures") or [],
                       "sensors": per_sensor})
 
 
@@ -184,9 +184,9 @@ def record_run(folder: Path, env_id: str, seeds: list[int], controller: str = "p
     tables = {name: _Columns(name) for name in FILES}
     record_episodes(env, ctrl, seeds, tables)
     meta = {"schema_version": SCHEMA_VERSION, "env_id": env_id,
-            "settings": _jsonable(u.settings), "env_kwargs": _jsonable(kwargs),
+            "settings": jsonable(u.settings), "env_kwargs": jsonable(kwargs),
             "max_episode_steps": max_steps, "controller": controller,
-            "controller_config": _jsonable(controller_config or {}),
+            "controller_config": jsonable(controller_config or {}),
             "seeds": [int(s) for s in seeds], "dt": u.dt,
             "faults": fault_schedule(u.settings), "fusion_path": fusion_path(u.estimator),
             "sensors": [{"name": s.name, "type": s.TYPE, "dim": s.dim,

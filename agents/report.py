@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import csv
 import io
+import json
 import math
 import re
 from collections import defaultdict
@@ -200,9 +201,22 @@ def plot_traces(results: list[dict], path: Path, title: str) -> Path | None:
     return path
 
 
+def settings_json(results: list[dict]) -> str:
+    """The distinct env settings the jobs ran with (plant, current, sensors, faults, ...),
+    each with the labels of its first job: what a results folder was made from."""
+    seen: dict[str, dict] = {}
+    for res in results:
+        if "settings" not in res:
+            continue
+        key = json.dumps(res["settings"], sort_keys=True, default=str)
+        seen.setdefault(key, {"labels": res["labels"], "settings": res["settings"]})
+    return json.dumps(list(seen.values()), indent=1, sort_keys=True, default=str) + "\n"
+
+
 def write_report(out: str | Path, results: list[dict], title: str, seed: int = 0,
                  plots: bool = True, split_keys=("task", "sensors")) -> dict[str, Path]:
-    """episodes.csv, summary.csv, price.csv, summary.md and the plots in ``out``."""
+    """episodes.csv, summary.csv, price.csv, summary.md, settings.json and the plots in
+    ``out``."""
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     rows = [r for res in results for r in res["rows"]]
@@ -210,7 +224,8 @@ def write_report(out: str | Path, results: list[dict], title: str, seed: int = 0
     price = price_of_estimation(rows, seed)
     files = {"episodes": write_csv(out / "episodes.csv", rows),
              "summary_csv": write_csv(out / "summary.csv", summary),
-             "price_csv": write_csv(out / "price.csv", price)}
+             "price_csv": write_csv(out / "price.csv", price),
+             "settings": atomic_write_text(out / "settings.json", settings_json(results))}
     md = [f"# {title}\n", "Mean and 95 % bootstrap CI over paired seeds; every metric on the "
           "true state. pos RMSE is depth-only for DepthHeading (the task holds no x, y) and "
           "3-D for StationKeeping and Waypoint.\n", "## Control\n",

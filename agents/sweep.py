@@ -12,6 +12,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from agents.evaluate import METRICS, make_jobs, run_jobs, split
+from agents.plants import PLANTS, check_plant, current_spec, plant_kwargs, plant_labels
 from agents.report import TITLES, _plt, write_csv, write_report
 from agents.stats import price_of_estimation, summarize
 from kambara_env._io import atomic_savefig, partial_dir, publish_dir
@@ -54,6 +55,16 @@ def _mismatch(level):
     return {"estimator_mismatch": {"mass_scale": level, "inertia_scale": level}}
 
 
+def _current(level, direction_deg=0.0):
+    # the hydrodynamic plant is the one with a current; 0 m/s is that plant without one
+    return {"plant": "hydrodynamic",
+            "current": current_spec(level, direction_deg, where="sweep factor 'current' level")}
+
+
+def _plant(level):
+    return {"plant": check_plant(level, where="sweep factor 'plant' level")}
+
+
 FACTORS = {
     # name: (env kwargs of a level, default levels, the level in words: the x axis label)
     "noise_scale": (_noise, [0.5, 1.0, 2.0, 4.0, 8.0],
@@ -64,7 +75,12 @@ FACTORS = {
                   "compass hard iron / thesis value (heading from the raw field)"),
     "thruster": (_thruster, [1.0, 0.75, 0.5, 0.25, 0.0], "efficiency of thruster T1"),
     "mismatch": (_mismatch, [1.0, 1.2, 1.5, 2.0], "filter's mass and inertia / true value"),
+    "current": (_current, [0.0, 0.1, 0.25, 0.5],
+                "constant ocean current [m/s] (hydrodynamic plant)"),
+    "plant": (_plant, list(PLANTS), "plant (the truth; the filter believes the thesis model)"),
 }
+NAMED_LEVELS = {"plant": PLANTS}
+"""Factors whose levels are names; their rows carry the level's index (the x axis)."""
 
 
 def check_factor(name: str) -> str:
@@ -73,17 +89,50 @@ def check_factor(name: str) -> str:
     return name
 
 
+def check_levels(factor: str, levels) -> list:
+    """``--levels`` of ``factor``: plant names for ``plant``, numbers otherwise."""
+    if factor in NAMED_LEVELS:
+        return [check_plant(v, where=f"--levels of factor {factor!r}:") for v in levels]
+    out = []
+    for v in levels:
+        try:
+            out.append(float(v))
+        except (TypeError, ValueError):
+            raise ValueError(f"--levels {v!r} for factor {factor!r}; expected numbers") from None
+    return out
+
+
+def _base_kwargs(factor: str, plant, current, direction_deg) -> dict:
+    """The plant options under a factor's own kwargs, refusing what the factor varies."""
+    if factor == "plant" and (plant is not None or current is not None):
+        raise ValueError("sweep factor 'plant' varies the plant: drop --plant and --current")
+    if factor == "current":
+        if current is not None:
+            raise ValueError("sweep factor 'current' varies the current: drop --current")
+        if plant not in (None, "hydrodynamic"):
+            raise ValueError(f"sweep factor 'current' runs the hydrodynamic plant: drop "
+                             f"--plant {plant}")
+        return {}
+    return plant_kwargs(plant or "thesis", current, direction_deg)
+
+
 def sweep_jobs(factors, controllers, estimators, seeds, env_id, levels=None,
-               controller_config=None):
-    """Every job of the grid; the labels carry factor and level."""
+               controller_config=None, plant=None, current=None, current_direction_deg=0.0):
+    """Every job of the grid; the labels carry factor, level, plant and current.
+    ``plant``/``current`` (m/s, towards ``current_direction_deg``) hold for every
+    factor that does not vary them."""
     jobs = []
     task = env_id.split("-")[1]
     for f in factors:
         fn, default, _ = FACTORS[check_factor(f)]
-        for level in (levels or default):
+        base = _base_kwargs(f, plant, current, current_direction_deg)
+        for level in check_levels(f, levels or default):
+            kwargs = {**base, **(fn(level, current_direction_deg) if f == "current"
+                                 else fn(level))}
+            x = float(NAMED_LEVELS[f].index(level)) if f in NAMED_LEVELS else float(level)
             jobs += make_jobs(controllers, ["truth", "filtered"], estimators, seeds, env_id,
-                              fn(float(level)), {"task": task, "factor": f,
-                                                 "level": float(level)},
+                              kwargs, {"task": task, "factor": f, "level": x,
+                                       **plant_labels(kwargs)},
                               controller_config, record_traces=0)
     return jobs
 
@@ -126,8 +175,10 @@ def curves_figure(summary, price, factor: str, metric: str):
     ax.legend(handles=handles + styles, fontsize=7, handlelength=4)
     axp.legend(handles=handles, fontsize=7, handlelength=4)
     xlabel = FACTORS[factor][2]
-    ax.set_xlabel(xlabel)
-    axp.set_xlabel(xlabel)
+    for a in (ax, axp):
+        a.set_xlabel(xlabel)
+        if factor in NAMED_LEVELS:
+            a.set_xticks(range(len(NAMED_LEVELS[factor])), NAMED_LEVELS[factor])
     ax.set_ylabel(TITLES.get(metric, metric))
     axp.set_ylabel(f"price (filtered - truth), {TITLES.get(metric, metric)}")
     axp.axhline(0.0, color="k", lw=0.6)
@@ -151,7 +202,8 @@ def plot_curves(summary, price, factor: str, metric: str, path: Path) -> Path:
 def sweep(factors, controllers, estimators=("kf",), n_seeds: int = 5,
           env_id: str = "Kambara-DepthHeading-v0", levels=None, out="results/sweep",
           workers: int = 2, backend: str = "local", address: str | None = None,
-          metric: str = "return", seed: int = 0, controller_config=None, log=print):
+          metric: str = "return", seed: int = 0, controller_config=None, log=print,
+          plant=None, current=None, current_direction_deg=0.0):
     factors = [check_factor(f) for f in factors]
     if metric not in METRICS:
         raise ValueError(f"--metric {metric!r}; expected one of {list(METRICS)}")
@@ -159,7 +211,7 @@ def sweep(factors, controllers, estimators=("kf",), n_seeds: int = 5,
         raise ValueError("--levels needs exactly one --factor")
     seeds = list(range(2000 + seed, 2000 + seed + n_seeds))
     jobs = sweep_jobs(factors, controllers, estimators, seeds, env_id, levels,
-                      controller_config)
+                      controller_config, plant, current, current_direction_deg)
     log(f"sweep: {len(jobs)} cells x {n_seeds} seeds on backend {backend}")
     results = run_jobs(split(jobs, max(1, (n_seeds + 1) // 2)), workers=workers,
                        backend=backend, address=address, progress=True)

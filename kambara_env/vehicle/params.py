@@ -19,6 +19,7 @@ from typing import Any
 import numpy as np
 
 from kambara_env._config import load_yaml_mapping, require_positive, resolve_config
+from kambara_env.vehicle.hydro_params import HYDRO_KEYS
 
 N_THRUSTERS = 5
 
@@ -251,6 +252,13 @@ class VehicleParams:
                              f"{type(data).__name__}")
         names = [f.name for f in dataclasses.fields(cls)]
         unknown = sorted(set(data) - set(names))
+        hydro = sorted(set(unknown) & set(HYDRO_KEYS))
+        if hydro:
+            raise ValueError(
+                f"{source}: {hydro} are hydrodynamic coefficients, not rigid-body vehicle "
+                "parameters: give this file as hydro=... (e.g. hydro='kambara_hydro') and "
+                "select the Fossen-form plant with plant='hydrodynamic'; vehicle= takes the "
+                "rigid body (default 'thesis', or 'kambara')")
         if unknown:
             raise ValueError(f"{source}: unknown vehicle key(s) {unknown}; valid keys: {names}")
         missing = [n for n in names if n not in data and n not in _OPTIONAL_FIELDS]

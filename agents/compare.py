@@ -9,6 +9,11 @@
    other task).
 4. Write ``results/compare/`` (a fresh ``compare-2``, ... if it exists): the headline
    table ``compare.md``, ``summary.md``/CSVs, bars and trajectories.
+
+``plants=("thesis", "hydrodynamic")`` (``--plants``) runs steps 2 and 3 on each truth, the
+hydrodynamic one with ``current`` if given, and the tables gain plant and current
+columns: the price of estimation when the filter's model is the plant and when it is
+not. The default runs the thesis plant only, as long as before.
 """
 
 from __future__ import annotations
@@ -103,23 +108,24 @@ def compare(out: str | Path = "results/compare", quick: bool = False,
     t0 = time.time()
     seed_list = list(range(1000 + seed, 1000 + seed + n_seeds))
     ctrls = ["pid", "lqg"] + [f"ppo:{r}" for r in runs] + ["zero"]
+    several = plants != ["thesis"]
     jobs = []
     for pk in plant_kw:
         jobs += make_jobs(ctrls, ["truth", "filtered"], ["kf"], seed_list,
                           "Kambara-DepthHeading-v0", {"sensors": "thesis", **pk},
-                          {"task": "DepthHeading", "sensors": "thesis", **plant_labels(pk)})
+                          {"task": "DepthHeading", "sensors": "thesis",
+                           **plant_labels(pk, several)})
         for suite in ("thesis", "positioning"):
             jobs += make_jobs(["pid", "lqg", "zero"], ["truth", "filtered"], ["kf"],
                               seed_list, "Kambara-StationKeeping-v0", {"sensors": suite, **pk},
                               {"task": "StationKeeping", "sensors": suite,
-                               **plant_labels(pk)})
+                               **plant_labels(pk, several)})
     results = run_jobs(split(jobs, max(1, (n_seeds + 1) // 2)), workers=workers,
                        progress=False)
     t_eval = time.time() - t0
     log(f"      done in {t_eval:.0f} s")
 
     log("[3/3] writing the report ...")
-    several = plants != ["thesis"]
     files = write_report(out, results, "kambara compare", seed=seed, plots=plots,
                          split_keys=("task", "sensors", "plant") if several
                          else ("task", "sensors"))

@@ -63,7 +63,11 @@ def current_label(current: dict) -> str:
     return f"{current.get('speed', 0.0):g} m/s @ {current.get('direction_deg', 0.0):g} deg"
 
 
-def plant_labels(env_kwargs: dict) -> dict:
-    """The ``plant`` and ``current`` columns of a job's result rows."""
-    return {"plant": env_kwargs.get("plant", "thesis"),
-            "current": current_label(env_kwargs.get("current") or {})}
+def plant_labels(env_kwargs: dict, always: bool = False) -> dict:
+    """The ``plant`` and ``current`` columns of a job's result rows; none for the thesis
+    plant unless ``always`` (a run comparing plants), so that its tables stay as they
+    were before the hydrodynamic plant existed."""
+    plant = env_kwargs.get("plant", "thesis")
+    if plant == "thesis" and not always:
+        return {}
+    return {"plant": plant, "current": current_label(env_kwargs.get("current") or {})}

@@ -132,7 +132,7 @@ def sweep_jobs(factors, controllers, estimators, seeds, env_id, levels=None,
             x = float(NAMED_LEVELS[f].index(level)) if f in NAMED_LEVELS else float(level)
             jobs += make_jobs(controllers, ["truth", "filtered"], estimators, seeds, env_id,
                               kwargs, {"task": task, "factor": f, "level": x,
-                                       **plant_labels(kwargs)},
+                                       **plant_labels(kwargs, always=f == "plant")},
                               controller_config, record_traces=0)
     return jobs
 

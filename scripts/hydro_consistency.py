@@ -26,6 +26,7 @@ tables.
 from __future__ import annotations
 
 import argparse
+import json
 import math
 import os
 import sys
@@ -79,12 +80,11 @@ def run_cell(cell: dict) -> dict:
     return {**cell, **per}
 
 
-def _cells(plants, filters, q_pairs, seeds):
+def _cells(plants, filters, q_pairs, seeds, currents=tuple(CURRENTS)):
     return [{"plant": plant, "task": task, "sensors": sensors, "current_name": cname,
-             "current": current, "filter": f, "q": q, "seeds": seeds}
-            for plant in plants for task, sensors in SCENARIOS
-            for cname, current in CURRENTS.items()
-            if not (plant == "thesis" and current)
+             "current": CURRENTS[cname], "filter": f, "q": q, "seeds": seeds}
+            for plant in plants for task, sensors in SCENARIOS for cname in currents
+            if not (plant == "thesis" and CURRENTS[cname])
             for f in filters for q in q_pairs(task, sensors, cname)]
 
 
@@ -144,27 +144,31 @@ def main(argv=None) -> None:
                     help="filters of phase 3 (default: kf ekf ukf)")
     ap.add_argument("--tuned-seeds", type=int, default=None,
                     help="episodes per cell of phase 3 (default: --seeds)")
+    ap.add_argument("--currents", nargs="+", default=list(CURRENTS), choices=list(CURRENTS),
+                    help="currents to run (default: both)")
+    ap.add_argument("--grid-json", default=None, help="phase 2 writes the chosen pairs here; "
+                    "phase 3 without phase 2 reads them from here")
     args = ap.parse_args(argv)
     for name, n in (("--seeds", args.seeds), ("--tuned-seeds", args.tuned_seeds)):
         if n is not None and n < 2:
             ap.error(f"{name} = {n}; expected at least 2 (bootstrap CIs)")
-    if "tuned" in args.phases and "grid" not in args.phases:
-        ap.error("--phases tuned needs grid (the pairs come from it)")
+    if "tuned" in args.phases and "grid" not in args.phases and not args.grid_json:
+        ap.error("--phases tuned needs grid or --grid-json (the pairs come from it)")
     seeds = list(range(SEED_BASE, SEED_BASE + args.seeds))
     t0, n_cells = time.time(), 0
     print(f"# Filter consistency on the hydrodynamic plant ({args.seeds} seeds per cell, "
           "PID on the true state, 600-step episodes)\n", flush=True)
     if "default" in args.phases:
         default = _run(_cells(("thesis",), ("kf",), lambda *_: [{}], seeds)
-                       + _cells(("hydrodynamic",), FILTERS, lambda *_: [{}], seeds),
-                       args.workers)
+                       + _cells(("hydrodynamic",), FILTERS, lambda *_: [{}], seeds,
+                                args.currents), args.workers)
         n_cells += len(default)
         print("## 1. Default process noise\n")
         print(table(default, np.random.default_rng(0)), flush=True)
     if "grid" in args.phases:
         grid = _run(_cells(("hydrodynamic",), ("kf",), lambda *_: [
-            {"q_linear": ql, "q_angular": qa} for ql in Q_LINEAR for qa in Q_ANGULAR], seeds),
-            args.workers)
+            {"q_linear": ql, "q_angular": qa} for ql in Q_LINEAR for qa in Q_ANGULAR], seeds,
+            args.currents), args.workers)
         n_cells += len(grid)
         best = best_pairs(grid)
         print(f"## 2. kf grid: q_linear in {list(Q_LINEAR)} x q_angular in {list(Q_ANGULAR)}"
@@ -175,11 +179,17 @@ def main(argv=None) -> None:
             flag = "" if BAND[0] <= nees <= BAND[1] else " (outside the band)"
             print(f"| {task} | {sensors} | {cname} | {_q_text(q)} | {nees:.2f}{flag} |",
                   flush=True)
+        if args.grid_json:
+            Path(args.grid_json).write_text(json.dumps(
+                {"/".join(k): q for k, (_, q, _) in best.items()}, indent=1))
+    elif "tuned" in args.phases:
+        best = {tuple(k.split("/", 2)): (None, q, None)
+                for k, q in json.loads(Path(args.grid_json).read_text()).items()}
     if "tuned" in args.phases:
         tuned_seeds = list(range(SEED_BASE, SEED_BASE + (args.tuned_seeds or args.seeds)))
         tuned = _run(_cells(("hydrodynamic",), args.tuned_filters,
                             lambda task, sensors, cname: [best[(task, sensors, cname)][1]],
-                            tuned_seeds), args.workers)
+                            tuned_seeds, args.currents), args.workers)
         n_cells += len(tuned)
         print("\n## 3. At the chosen process noise\n")
         print(table(tuned, np.random.default_rng(1)))

@@ -12,7 +12,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from agents.evaluate import METRICS, make_jobs, run_jobs, split
-from agents.plants import PLANTS, check_plant, current_spec, plant_kwargs, plant_labels
+from agents.plants import PLANTS, current_spec, plant_kwargs, plant_labels
 from agents.report import TITLES, _plt, write_csv, write_report
 from agents.stats import price_of_estimation, summarize
 from kambara_env._io import atomic_savefig, partial_dir, publish_dir
@@ -62,7 +62,11 @@ def _current(level, direction_deg=0.0):
 
 
 def _plant(level):
-    return {"plant": check_plant(level, where="sweep factor 'plant' level")}
+    # the level is the plant's index in PLANTS (the x axis); check_levels maps names to it
+    if level not in (0.0, 1.0):
+        raise ValueError(f"sweep factor 'plant' level {level!r}; expected 0 (thesis) or 1 "
+                         "(hydrodynamic)")
+    return {"plant": PLANTS[int(level)]}
 
 
 FACTORS = {
@@ -77,10 +81,11 @@ FACTORS = {
     "mismatch": (_mismatch, [1.0, 1.2, 1.5, 2.0], "filter's mass and inertia / true value"),
     "current": (_current, [0.0, 0.1, 0.25, 0.5],
                 "constant ocean current [m/s] (hydrodynamic plant)"),
-    "plant": (_plant, list(PLANTS), "plant (the truth; the filter believes the thesis model)"),
+    "plant": (_plant, [0.0, 1.0], "plant (the truth; the filter believes the thesis model)"),
 }
 NAMED_LEVELS = {"plant": PLANTS}
-"""Factors whose levels are names; their rows carry the level's index (the x axis)."""
+"""Factors whose levels have names (``--levels thesis hydrodynamic``); a level is the
+name's index, the x axis."""
 
 
 def check_factor(name: str) -> str:
@@ -89,16 +94,21 @@ def check_factor(name: str) -> str:
     return name
 
 
-def check_levels(factor: str, levels) -> list:
-    """``--levels`` of ``factor``: plant names for ``plant``, numbers otherwise."""
-    if factor in NAMED_LEVELS:
-        return [check_plant(v, where=f"--levels of factor {factor!r}:") for v in levels]
+def check_levels(factor: str, levels) -> list[float]:
+    """``--levels`` of ``factor`` as numbers; a named level (``plant``: ``thesis``,
+    ``hydrodynamic``) becomes its index."""
+    names = NAMED_LEVELS.get(factor, ())
     out = []
     for v in levels:
+        if v in names:
+            out.append(float(names.index(v)))
+            continue
         try:
             out.append(float(v))
         except (TypeError, ValueError):
-            raise ValueError(f"--levels {v!r} for factor {factor!r}; expected numbers") from None
+            expected = f"one of {list(names)}" if names else "numbers"
+            raise ValueError(f"--levels {v!r} for factor {factor!r}; expected "
+                             f"{expected}") from None
     return out
 
 
@@ -129,9 +139,8 @@ def sweep_jobs(factors, controllers, estimators, seeds, env_id, levels=None,
         for level in check_levels(f, levels or default):
             kwargs = {**base, **(fn(level, current_direction_deg) if f == "current"
                                  else fn(level))}
-            x = float(NAMED_LEVELS[f].index(level)) if f in NAMED_LEVELS else float(level)
             jobs += make_jobs(controllers, ["truth", "filtered"], estimators, seeds, env_id,
-                              kwargs, {"task": task, "factor": f, "level": x,
+                              kwargs, {"task": task, "factor": f, "level": level,
                                        **plant_labels(kwargs, always=f == "plant")},
                               controller_config, record_traces=0)
     return jobs

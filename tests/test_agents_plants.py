@@ -95,6 +95,8 @@ def test_sweep_grids_of_plant_current_and_others_on_the_hydrodynamic_plant():
         (0.25, "hydrodynamic", 0.25), (0.5, "hydrodynamic", 0.5)]
     got = _env_settings(sweep_jobs(["plant"], ["zero"], ["kf"], [0], env_id))
     assert [(lv, s["plant"]) for lv, s in got[::2]] == [(0.0, "thesis"), (1.0, "hydrodynamic")]
+    named = sweep_jobs(["plant"], ["zero"], ["kf"], [0], env_id, ["hydrodynamic", "thesis"])
+    assert [j.env_kwargs["plant"] for j in named[::2]] == ["hydrodynamic", "thesis"]
     got = _env_settings(sweep_jobs(["noise_scale"], ["zero"], ["kf"], [0], env_id, [2.0],
                                    plant="hydrodynamic", current=0.1))
     for _, s in got:
@@ -149,7 +151,9 @@ def test_compare_adds_the_hydrodynamic_plant_only_when_asked(tmp_path, monkeypat
      ["factor 'current' runs the hydrodynamic plant", "drop --plant thesis"]),
     (["sweep", "--factor", "current", "--current", "0.1"], ["drop --current"]),
     (["sweep", "--factor", "plant", "--levels", "thesis", "navier"],
-     ["'navier'", "['thesis', 'hydrodynamic']"]),
+     ["--levels 'navier' for factor 'plant'; expected one of ['thesis', 'hydrodynamic']"]),
+    (["sweep", "--factor", "plant", "--levels", "2"],
+     ["factor 'plant' level 2.0; expected 0 (thesis) or 1 (hydrodynamic)"]),
     (["sweep", "--factor", "plant", "--plant", "hydrodynamic"], ["drop --plant and --current"]),
     (["sweep", "--factor", "noise_scale", "--levels", "two"],
      ["--levels 'two' for factor 'noise_scale'; expected numbers"]),

@@ -18,8 +18,10 @@ Three kinds, all on the ground-frame state of :mod:`kambara_env.vehicle.dynamics
       x(t - L) = e^{-A L} x(t): its H is H e^{-A L} (all three kinds,
       :meth:`~kambara_env.fusion.linear_kf.LinearKFModel.backward`).
 
-    F, H and the process noise do not depend on the state, so neither does the
-    covariance sequence (given the sensor schedule).
+    F and the process noise do not depend on the state, but the covariance does: the
+    accelerometer's lever-arm rows of H are taken at the estimate (R_hat, the rates;
+    :func:`~kambara_env.fusion.linear_kf.add_lever_arm`), and which samples are fused
+    depends on the innovations through the gate (and on the health monitor's isolation).
 ``ekf``, ``ukf``
     The estimators library's EKF/UKF on the nonlinear model: the transition is RK4 of
     :func:`~kambara_env.vehicle.dynamics.rk4_kernel` over the interval, and each sensor's own
@@ -104,8 +106,14 @@ def _no_default_measurement(x, u):
 class StateEstimator:
     """Fuses :class:`~kambara_env.sensors.SensorSuite` samples into a state estimate;
     implements the estimator protocol (:mod:`kambara_env.fusion.protocol`: ``reset``,
-    ``predict``, ``update`` by sensor name, ``x``, ``P``), with :meth:`fuse_compiled`
-    as the ``kf``'s fast path for a whole control step.
+    ``predict``, ``update`` by sensor name, ``x``, ``P``). This class is the readable
+    reference; the env's default path is compiled: the ``kf`` is fused inside the one
+    step kernel (:mod:`kambara_env.envs.step_kernel` ->
+    :func:`~kambara_env.fusion.kernels.fuse_kernel`, whose update is
+    :func:`kambara_env.fusion.update_kernels.update`), and
+    :meth:`fuse_compiled` runs a whole control step compiled for the ``kf``
+    (:mod:`~kambara_env.fusion.compiled`) and the ``ekf``/``ukf``
+    (:mod:`~kambara_env.fusion.nonlinear`) where the step kernel is not used.
 
     Parameters
     ----------

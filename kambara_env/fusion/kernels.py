@@ -248,6 +248,26 @@ def _run(tab, st, t, dt, thrust, n_samples, sensor_idx, times, values, valid, he
 
 
 @numba.njit(cache=True, fastmath=FASTMATH, error_model="numpy")
+def save_estimate(st):
+    """x, P into ``st.xsave``, ``st.psave`` (before the unchecked pass of a step)."""
+    n = st.x.shape[0]
+    for i in range(n):
+        st.xsave[i] = st.x[i]
+        for j in range(n):
+            st.psave[i, j] = st.P[i, j]
+
+
+@numba.njit(cache=True, fastmath=FASTMATH, error_model="numpy")
+def restore_estimate(st):
+    """Undo the unchecked pass: x, P from :func:`save_estimate`'s copy."""
+    n = st.x.shape[0]
+    for i in range(n):
+        st.x[i] = st.xsave[i]
+        for j in range(n):
+            st.P[i, j] = st.psave[i, j]
+
+
+@numba.njit(cache=True, fastmath=FASTMATH, error_model="numpy")
 def fuse_kernel(tables, states, v, t, dt, thrust, n_samples, sensor_idx, times, values, valid,
                 held):
     """Fuse vehicle ``v``'s step [t, t + dt): every valid sample of the rows
@@ -265,21 +285,13 @@ def fuse_kernel(tables, states, v, t, dt, thrust, n_samples, sensor_idx, times, 
     the end of the step.
     """
     tab, st = tables[0], states[v]
-    x, P, xsave, psave = st.x, st.P, st.xsave, st.psave
     if not _on_grid(tab, t, dt, n_samples, times, valid):
         return ERR_OFF_GRID
-    n = x.shape[0]
-    for i in range(n):
-        xsave[i] = x[i]
-        for j in range(n):
-            psave[i, j] = P[i, j]
+    save_estimate(st)
     code = _run(tab, st, t, dt, thrust, n_samples, sensor_idx, times, values, valid, held,
                 False)
     if code != TROUBLE:
         return code
-    for i in range(n):
-        x[i] = xsave[i]
-        for j in range(n):
-            P[i, j] = psave[i, j]
+    restore_estimate(st)
     return _run(tab, st, t, dt, thrust, n_samples, sensor_idx, times, values, valid, held,
                 True)

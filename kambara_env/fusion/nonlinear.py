@@ -29,7 +29,7 @@ import numpy as np
 from estimators import kernels as _k
 from kambara_env.fusion.compiled import CompiledFusion, build_tables
 from kambara_env.fusion.health import S_NONE
-from kambara_env.fusion.kernels import _grid_index, _on_grid
+from kambara_env.fusion.kernels import _grid_index, _on_grid, restore_estimate, save_estimate
 from kambara_env.fusion.nonlinear_kernels import (
     ekf_predict,
     ekf_update,
@@ -165,22 +165,14 @@ def nonlinear_fuse_kernel(tables, states, v, t, dt, thrust, n_samples, sensor_id
     arguments, codes and results; the same unchecked pass, undone and re-run checked at
     any sign of trouble."""
     tab, st = tables[0], states[v]
-    x, P, xsave, psave = st.x, st.P, st.xsave, st.psave
     if not _on_grid(tab, t, dt, n_samples, times, valid):
         return ERR_OFF_GRID
-    n = x.shape[0]
-    for i in range(n):
-        xsave[i] = x[i]
-        for j in range(n):
-            psave[i, j] = P[i, j]
+    save_estimate(st)
     code = _run(tab, st, t, dt, thrust, n_samples, sensor_idx, times, values, valid, held,
                 False)
     if code != TROUBLE:
         return code
-    for i in range(n):
-        x[i] = xsave[i]
-        for j in range(n):
-            P[i, j] = psave[i, j]
+    restore_estimate(st)
     return _run(tab, st, t, dt, thrust, n_samples, sensor_idx, times, values, valid, held,
                 True)
 

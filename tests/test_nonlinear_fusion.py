@@ -30,9 +30,7 @@ SUITES = {
                "sensors": {"depth": {"spike_prob": 0.05, "spike_magnitude": 0.3}}},
     "positioning": {"include": "positioning",
                     "sensors": {"depth": {"spike_prob": 0.05, "spike_magnitude": 0.3},
-                                "dvl": {"spike_prob": 0.3, "spike_magnitude": 0.5},
-                                # the kernels do not model a delayed sample yet
-                                "usbl": {"latency_s": 0.0}}},
+                                "dvl": {"spike_prob": 0.3, "spike_magnitude": 0.5}}},
 }
 
 
@@ -115,13 +113,4 @@ def test_compiled_nonlinear_fusion_equals_the_python_path(kind, suite):
             break
     assert fast.estimator._fusion[1] is not None  # the compiled path ran
     assert gated > 0, worst  # and the gate decided some samples
-
-
-@pytest.mark.parametrize("kind", ["ekf", "ukf"])
-def test_a_delayed_sensor_keeps_the_python_path(kind):
-    # The shipped positioning suite's USBL arrives 0.5 s late; the Python filters read it
-    # as h(e^{-A L} x) and the compiled kernels do not, so they must decline the suite.
-    env = _make(kind, "positioning", True)
-    env.step(np.zeros(5, np.float32))
-    assert env.estimator._fusion[1] is None
 

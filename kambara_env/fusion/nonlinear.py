@@ -71,6 +71,8 @@ def nonlinear_tables_dtype(base: np.dtype, n: int, n_sensors: int) -> np.dtype:
         ("angle", i8, (n_sensors, MAX_DIM)),  # 1: an angle output (residuals wrapped)
         ("kind", i8), ("ukf", f8, (1,)),  # KINDS; UKF n + lambda
         ("wm", f8, (2 * n + 1,)), ("wc", f8, (2 * n + 1,)),  # UKF weights
+        # a sensor delivered L s late reads h(e^{-A L} x) (StateEstimator._measured_state)
+        ("delayed", i8, (n_sensors,)), ("delay", f8, (n_sensors, N_STATE, N_STATE)),
     ])
 
 
@@ -83,6 +85,7 @@ def nonlinear_state_dtype(n: int, cap: int, n_sensors: int) -> np.dtype:
         ("F", f8, (n, n)), ("fnz", i8, (n, n + 1)),  # EKF transition Jacobian, nonzeros
         ("sig", f8, (2 * n + 1, n)), ("sigz", f8, (2 * n + 1, MAX_DIM)),  # sigma points
         ("zp", f8, (MAX_DIM,)), ("mw", f8, (MK.N_JWORK,)),  # predicted z; h's scratch
+        ("sd", f8, (N_STATE,)), ("hrow", f8, (N_STATE,)),  # delayed state; a row of H
     ])
 
 
@@ -99,6 +102,9 @@ def build_nonlinear_tables(est, delta: float, k: int) -> np.ndarray:
     for i, sensor in enumerate(sensors):
         tab["sp"][0, i] = sensor.sp
         tab["angle"][0, i, list(sensor.angle_components)] = 1
+        delay = est._delay[i]
+        if delay is not None:
+            tab["delayed"][0, i], tab["delay"][0, i] = 1, delay
     if est.kind == "ukf":
         f = est.filter
         tab["ukf"][0, 0] = f.n + f.lam
@@ -193,9 +199,7 @@ class NonlinearFusion(CompiledFusion):
     @classmethod
     def build(cls, est, dt: float) -> NonlinearFusion | None:
         """The tables for ``est`` at control period ``dt``, or None (no grid, not
-        ekf/ukf, or a sensor with latency: the Python filters read its sample as
-        h(e^{-A L} x), :meth:`StateEstimator._measured_state`, which these kernels do not
-        model yet, so such suites keep the Python path)."""
-        if est.kind not in KINDS or any(s.latency_s > 0.0 for s in est.suite.sensors):
+        ekf/ukf)."""
+        if est.kind not in KINDS:
             return None
         return cls._on_time_grid(est, dt)

@@ -70,10 +70,27 @@ def _transition(tab, st, s, h, k, thrust):
 
 
 @numba.njit(cache=True, fastmath=FASTMATH, error_model="numpy")
+def _measured_state(tab, st, i, s):
+    """The vehicle state sensor ``i``'s sample was measured at: ``s``, or for a sensor
+    delivered L s late e^{-A L} s[:12] (into ``st.sd``;
+    :meth:`~kambara_env.fusion.estimation.StateEstimator._measured_state`)."""
+    if tab.delayed[i] == 0:
+        return s
+    D, sd = tab.delay[i], st.sd
+    for a in range(N_STATE):
+        v = 0.0
+        for b in range(N_STATE):
+            v += D[a, b] * s[b]
+        sd[a] = v
+    return sd
+
+
+@numba.njit(cache=True, fastmath=FASTMATH, error_model="numpy")
 def _predicted(tab, st, i, s, thrust, out):
-    """out[:m] = the sensor's h(s, u) plus its bias states (sensor frame)."""
-    MK.measurement(tab.typ[i], tab.sp[i], tab.fbias[i], tab.angle[i], tab.dims[i], s,
-                   thrust, tab.c, st.mw, out)
+    """out[:m] = the sensor's h(s, u) at the measured state plus its bias states (sensor
+    frame)."""
+    MK.measurement(tab.typ[i], tab.sp[i], tab.fbias[i], tab.angle[i], tab.dims[i],
+                   _measured_state(tab, st, i, s), thrust, tab.c, st.mw, out)
     for c in range(tab.nb[i]):
         out[tab.bch[i, c]] += s[tab.bcol[i, c]]
 
@@ -215,8 +232,18 @@ def ekf_update(tab, st, i, values, r, thrust, checked):
     for p in range(l):
         for c in range(n):
             H[p, c] = 0.0
-    MK.jacobian(tab.typ[i], tab.sp[i], tab.fbias[i], tab.angle[i], l, x, thrust, tab.c, H,
-                st.D, st.mw)
+    MK.jacobian(tab.typ[i], tab.sp[i], tab.fbias[i], tab.angle[i], l,
+                _measured_state(tab, st, i, x), thrust, tab.c, H, st.D, st.mw)
+    if tab.delayed[i] != 0:  # d h(D x) / dx = h'(D x) D
+        D, row = tab.delay[i], st.hrow
+        for p in range(l):
+            for b in range(N_STATE):
+                v = 0.0
+                for a in range(N_STATE):
+                    v += H[p, a] * D[a, b]
+                row[b] = v
+            for b in range(N_STATE):
+                H[p, b] = row[b]
     for c in range(tab.nb[i]):
         H[tab.bch[i, c], tab.bcol[i, c]] = 1.0
     for p in range(l):  # kalman_update's y = z - H x is the wrapped residual

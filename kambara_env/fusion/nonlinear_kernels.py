@@ -71,12 +71,14 @@ def _transition(tab, st, s, h, k, thrust):
 
 @numba.njit(cache=True, fastmath=FASTMATH, error_model="numpy")
 def _measured_state(tab, st, i, s):
-    """The vehicle state sensor ``i``'s sample was measured at: ``s``, or for a sensor
-    delivered L s late e^{-A L} s[:12] (into ``st.sd``;
-    :meth:`~kambara_env.fusion.estimation.StateEstimator._measured_state`)."""
-    if tab.delayed[i] == 0:
-        return s
+    """``st.sd`` = the vehicle state sensor ``i``'s sample was measured at: s[:12], or for
+    a sensor delivered L s late e^{-A L} s[:12]
+    (:meth:`~kambara_env.fusion.estimation.StateEstimator._measured_state`)."""
     D, sd = tab.delay[i], st.sd
+    if tab.delayed[i] == 0:
+        for a in range(N_STATE):
+            sd[a] = s[a]
+        return sd
     for a in range(N_STATE):
         v = 0.0
         for b in range(N_STATE):

@@ -127,6 +127,20 @@ def test_frozen_output_flags_after_max_frozen_s():
     assert flags == [False] * 10 + [True, True]
 
 
+def test_a_silent_sensor_is_flagged_after_max_silent_periods():
+    # sensor b at 20 Hz with dt 0.05 s: one sample a step, so 3 periods = 3 steps of silence
+    mon = _monitor(max_silent_periods=3.0)
+    flags = []
+    for k in range(10):
+        silent = 2 <= k <= 6  # steps 2..6 deliver nothing from b
+        info = _feed(mon, [(0, 0.5, True)] + ([] if silent else [(1, 3.0, True)]))
+        flags.append(info["sensors"]["b"]["fault"])
+        assert not info["sensors"]["a"]["fault"]
+    # silent from step 2: 1, 2, 3 steps after steps 2, 3, 4; back at step 7
+    assert flags == [False] * 4 + [True] * 3 + [False] * 3
+    assert info["sensors"]["b"]["transitions"] == 2 and not info["sensors"]["b"]["isolated"]
+
+
 def test_settle_and_no_sample_rows():
     mon = _monitor(settle_s=0.1)  # two steps
     for k in range(3):
@@ -142,6 +156,7 @@ def test_settle_and_no_sample_rows():
     ({"window_s": 0}, "window_s = 0"), ({"false_alarm": 1.5}, "false_alarm = 1.5"),
     ({"max_rejections": 0.5}, "max_rejections = 0.5"), ({"isolate": "yes"}, "isolate"),
     ({"windows": 1}, "unknown key"), ({"max_frozen_s": -1}, "max_frozen_s = -1"),
+    ({"max_silent_periods": -2}, "max_silent_periods = -2"),
 ])
 def test_bad_health_settings_name_the_field(bad, what):
     with pytest.raises(ValueError, match=what):

@@ -22,8 +22,10 @@ steps (a time window of ``window_s`` seconds at step granularity):
 * ``consecutive_rejections``: samples in a row whose NIS exceeded the per-sample gate
   (``chi2.ppf(gate_probability, dim)``; the filter's ``gate_probability``, 0.9999 where it
   has none), whether the filter rejected them or they were only tested.
-* ``fault``: the test failed, or ``consecutive_rejections >= max_rejections``. A window
-  with no sample (dropout) keeps the previous flag: no evidence, no change. No flag is
+* ``fault``: the test failed, or ``consecutive_rejections >= max_rejections``, or the
+  sensor has delivered no valid sample for ``max_silent_periods`` of its sample periods
+  (a dropout burst, a TCM2 field out of range: silence is a fault the NIS cannot show).
+  A window with no sample keeps the previous flag otherwise: no evidence, no change. No flag is
   raised in the first ``settle_s`` seconds after a reset (the filter's start-up
   transient, :class:`HealthSettings`).
 
@@ -100,6 +102,11 @@ class HealthSettings:
     (a stuck output; None or 0: off). A stuck compass on a vehicle at rest leaves no
     mark on the NIS (the filter follows it, the truth drifts slowly), but a live
     sensor's noise and quantisation change its reading within a few samples."""
+    max_silent_periods: float | None = 5.0
+    """Flag a sensor that has delivered no valid sample for this many of its sample
+    periods (at least one control step; None or 0: off). Isolated dropouts do not reach
+    it: at the benchmark's 10 % dropout probability five in a row happen once in 1e5
+    samples."""
     settle_s: float = 3.0
     """No flag in the first ``settle_s`` seconds after a reset: the filter's start-up is
     not consistent. On the thesis suite under PID the compass NIS is 10-18 per dof
@@ -144,6 +151,10 @@ class HealthSettings:
         if f is not None and not (_real(f) and 0.0 <= f <= 3600.0):
             raise ValueError(f"estimator_config.health.max_frozen_s = {f!r}; expected a "
                              "number of seconds in [0, 3600] or null (off)")
+        q = self.max_silent_periods
+        if q is not None and not (_real(q) and 0.0 <= q <= 1e6):
+            raise ValueError(f"estimator_config.health.max_silent_periods = {q!r}; expected "
+                             "a number of sample periods in [0, 1e6] or null (off)")
         if not (_real(self.settle_s) and 0.0 <= self.settle_s <= 3600.0):
             raise ValueError(f"estimator_config.health.settle_s = {self.settle_s!r}; "
                              "expected a number of seconds in [0, 3600]")
@@ -167,7 +178,7 @@ def tables_dtype(n_sensors: int, n_dof: int) -> np.dtype:
     s, i8, f8 = n_sensors, np.int64, np.float64
     return np.dtype([
         ("n_sensors", i8), ("K", i8), ("max_run", i8), ("isolate", i8), ("settle", i8),
-        ("dims", i8, (s,)), ("max_frozen", i8, (s,)),
+        ("dims", i8, (s,)), ("max_frozen", i8, (s,)), ("max_silent", i8, (s,)),
         ("hi", f8, (n_dof + 1,)), ("lo", f8, (n_dof + 1,)),  # upper, lower quantiles
         ("gate", f8, (MAX_DIM + 1,)),  # per-sample gate by dim
     ], align=True)
@@ -183,6 +194,7 @@ def state_dtype(n_sensors: int, k: int) -> np.dtype:
         ("pos", i8), ("win_nis", f8, (s,)), ("win_dof", i8, (s,)),
         ("step_nis", f8), ("step_dof", i8), ("diverged", i8), ("reason", i8),
         ("steps", i8), ("frozen", i8, (s,)), ("last", f8, (s, MAX_DIM)),
+        ("silent", i8, (s,)),  # control steps since the sensor's last valid sample
     ], align=True)
 
 
@@ -203,6 +215,9 @@ def build_tables(settings: HealthSettings, dims, rates_hz, dt: float,
     t["dims"] = np.asarray(dims, np.int64)
     frozen = settings.max_frozen_s
     t["max_frozen"] = [0 if not frozen else max(2, int(math.ceil(frozen * r)))
+                       for r in rates_hz]
+    quiet = settings.max_silent_periods
+    t["max_silent"] = [0 if not quiet else max(1, int(math.ceil(quiet / (r * dt) - 1e-9)))
                        for r in rates_hz]
     d = np.arange(1, n_dof + 1)
     t["hi"][0], t["lo"] = math.inf, -math.inf
@@ -236,11 +251,14 @@ def _record_samples(tab, st, n, sensor_idx, values, snis, scode, resets):
         st.ring_nis[pos, i], st.ring_dof[pos, i] = 0.0, 0
     st.ring_res[pos] = resets
     st.step_nis, st.step_dof = 0.0, 0
+    for i in range(s):
+        st.silent[i] += 1
     for r in range(n):
         c = scode[r]
         if c == S_NONE:
             continue
         i = sensor_idx[r]
+        st.silent[i] = 0
         d, v = tab.dims[i], snis[r]
         _frozen(tab, st, i, values, r)
         if c == S_FUSED:
@@ -281,6 +299,8 @@ def _sensor_flags(tab, st, i, settled):
         return 0, 0, w, wd
     stuck = tab.max_frozen[i] > 0 and st.frozen[i] >= tab.max_frozen[i]
     hard = stuck or st.run[i] >= tab.max_run  # evidence against every recent sample
+    if tab.max_silent[i] > 0 and st.silent[i] >= tab.max_silent[i]:
+        return 1, st.isolated[i], w, wd  # silent: nothing to fuse or to isolate
     if wd == 0 and not hard:  # no evidence: keep the flags
         return st.fault[i], st.isolated[i], w, wd
     fault = hard or _window_test(tab, w, wd)

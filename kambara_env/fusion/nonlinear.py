@@ -22,6 +22,7 @@ step); the one compiled step of :mod:`kambara_env.envs.step_kernel` is the ``kf`
 from __future__ import annotations
 
 import math
+import warnings
 
 import numba
 import numpy as np
@@ -55,6 +56,13 @@ from kambara_env.sensors import model_kernels as MK
 from kambara_env.vehicle.dynamics import N_STATE, N_THRUST
 
 KINDS = {"ekf": 0, "ukf": 1}
+
+
+# The records here extend the kf's with fields after all of the kf's, at the same offsets
+# (_extended), so numba may run a kernel compiled for the kf record on them; it says so
+# with this warning, which is expected and only about these records.
+warnings.filterwarnings("ignore", message=r"Record\(.*has been considered a subtype of Record",
+                        category=numba.NumbaExperimentalFeatureWarning)
 
 
 def _extended(base: np.dtype, extra: list) -> np.dtype:

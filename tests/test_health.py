@@ -61,7 +61,8 @@ def test_window_test_matches_a_hand_computed_chi_square_window():
         assert a["nis_window"] == pytest.approx(s, rel=1e-12)
         assert a["window_dof"] == dof
         assert a["p_value"] == pytest.approx(p, rel=1e-9)
-        assert a["fault"] == (p < 0.01)
+        # the flag's test leaves out the window's largest sample (one outlier is no fault)
+        assert a["fault"] == (stats.chi2.sf(s - max(window), dof - 1) < 0.01)
         run = 0
         for v in [v for step in history for v in step]:
             run = run + 1 if v > gate1 else 0
@@ -79,15 +80,25 @@ def test_flags_isolation_readmission_and_transitions():
         info = _feed(mon, [(0, 400.0 if bad else 0.5, not bad), (1, 2.0, True)])
         a = info["sensors"]["a"]
         states.append((a["fault"], a["isolated"]))
-    # bad samples in steps 2-4: the window (4 steps) fails from step 2 until the last bad
-    # step leaves it (step 8); the run of gate failures reaches 3 at step 4 (isolated),
-    # and the first good sample (step 5) ends the run and re-admits it
-    assert [f for f, _ in states] == [False, False, True, True, True, True, True, True,
+    # bad samples in steps 2-4: the window (4 steps) without its largest sample fails
+    # while it holds two bad ones (steps 3-6); the run of gate failures reaches 3 at step
+    # 4 (isolated), and the first good sample (step 5) ends the run and re-admits it
+    assert [f for f, _ in states] == [False, False, False, True, True, True, True, False,
                                       False, False, False, False, False, False]
     assert [i for _, i in states] == [False, False, False, False, True, False, False, False,
                                       False, False, False, False, False, False]
     assert info["sensors"]["a"]["transitions"] == 4  # fault and isolated, on and off
     assert np.array_equal(mon.isolated, [0, 0])
+
+
+def test_one_outlier_in_the_window_is_not_a_fault():
+    mon = _monitor()
+    flags = []
+    for k in range(8):
+        info = _feed(mon, [(0, 900.0 if k == 2 else 0.7, k != 2), (1, 2.5, True)])
+        flags.append(info["sensors"]["a"]["fault"])
+        assert info["sensors"]["a"]["p_value"] < 0.01 or not 2 <= k <= 5  # window shows it
+    assert not any(flags)
 
 
 def test_outliers_flag_but_do_not_isolate():

@@ -15,8 +15,11 @@ steps (a time window of ``window_s`` seconds at step granularity):
   consistent filter the innovations are white, so the sum is chi-square with
   ``window_dof`` degrees of freedom.
 * the test: ``p_value = 1 - F(s)`` (F: the chi-square CDF of ``window_dof``, scipy);
-  it fails when ``p_value < false_alarm``, i.e. the sum is above the upper
-  ``false_alarm`` quantile. With ``lower_tail`` it is two-sided,
+  the flag uses the same test on the window without its largest sample (the sum minus
+  that sample's NIS, on ``window_dof - dim`` dof), so that a single outlier, which the
+  gate removes, is not called a fault; it fails when that p-value is below
+  ``false_alarm``, i.e. the sum is above the upper ``false_alarm`` quantile. With
+  ``lower_tail`` it is two-sided,
   ``p_value = 2 min(F(s), 1 - F(s))`` (a sum below the lower ``false_alarm / 2``
   quantile fails too: a stuck sensor's innovations shrink while the filter believes R).
 * ``consecutive_rejections``: samples in a row whose NIS exceeded the per-sample gate
@@ -191,6 +194,7 @@ def state_dtype(n_sensors: int, k: int) -> np.dtype:
         ("accepted", i8, (s,)), ("rejected", i8, (s,)), ("run", i8, (s,)),
         ("transitions", i8, (s,)), ("fault", i8, (s,)), ("isolated", i8, (s,)),
         ("ring_nis", f8, (k, s)), ("ring_dof", i8, (k, s)), ("ring_res", i8, (k,)),
+        ("ring_max", f8, (k, s)),  # the largest sample NIS of each step
         ("pos", i8), ("win_nis", f8, (s,)), ("win_dof", i8, (s,)),
         ("step_nis", f8), ("step_dof", i8), ("diverged", i8), ("reason", i8),
         ("steps", i8), ("frozen", i8, (s,)), ("last", f8, (s, MAX_DIM)),
@@ -248,7 +252,7 @@ def _record_samples(tab, st, n, sensor_idx, values, snis, scode, resets):
     """Counts and this step's slot of the window rings from the step's samples."""
     s, pos = tab.n_sensors, st.pos
     for i in range(s):
-        st.ring_nis[pos, i], st.ring_dof[pos, i] = 0.0, 0
+        st.ring_nis[pos, i], st.ring_dof[pos, i], st.ring_max[pos, i] = 0.0, 0, 0.0
     st.ring_res[pos] = resets
     st.step_nis, st.step_dof = 0.0, 0
     for i in range(s):
@@ -273,6 +277,7 @@ def _record_samples(tab, st, n, sensor_idx, values, snis, scode, resets):
             st.run[i] = 0
         st.ring_nis[pos, i] += v
         st.ring_dof[pos, i] += d
+        st.ring_max[pos, i] = max(st.ring_max[pos, i], v)
         st.step_nis += v
         st.step_dof += d
     st.pos = (pos + 1) % tab.K
@@ -291,10 +296,11 @@ def _window_test(tab, nis, dof):
 def _sensor_flags(tab, st, i, settled):
     """(fault, isolate) of sensor ``i`` from its window, rejection run and frozen count;
     returns the window NIS and dof of its samples too."""
-    w, wd = 0.0, 0
+    w, wd, wmax = 0.0, 0, 0.0
     for k in range(tab.K):
         w += st.ring_nis[k, i]
         wd += st.ring_dof[k, i]
+        wmax = max(wmax, st.ring_max[k, i])
     if not settled:
         return 0, 0, w, wd
     stuck = tab.max_frozen[i] > 0 and st.frozen[i] >= tab.max_frozen[i]
@@ -303,7 +309,9 @@ def _sensor_flags(tab, st, i, settled):
         return 1, st.isolated[i], w, wd  # silent: nothing to fuse or to isolate
     if wd == 0 and not hard:  # no evidence: keep the flags
         return st.fault[i], st.isolated[i], w, wd
-    fault = hard or _window_test(tab, w, wd)
+    # the window test leaves out the window's largest sample: one outlier (the USBL's
+    # designed 2 % spikes, which the gate removes) is not a fault, two are evidence
+    fault = hard or _window_test(tab, w - wmax, wd - tab.dims[i])
     return (1 if fault else 0), (1 if hard and tab.isolate else 0), w, wd
 
 

@@ -360,13 +360,15 @@ def reason_text(code: int) -> str:
 
 
 def p_values(nis, dof, lower_tail: bool = False) -> np.ndarray:
-    """Chi-square p-values of window sums ``nis`` with ``dof`` (NaN: no dof): the upper
-    tail, or with ``lower_tail`` the two-sided ``2 min(F, 1 - F)``."""
+    """Chi-square p-values of window sums ``nis`` with ``dof``: the upper tail, or with
+    ``lower_tail`` the two-sided ``2 min(F, 1 - F)``; 1 where the window holds no dof (no
+    evidence against the sensor; a number, not NaN, so that equal steps give equal
+    ``info`` dicts, as Gymnasium's determinism check compares them)."""
     dof = np.asarray(dof, np.float64)
     p = special.chdtrc(dof, nis)  # NaN at dof 0 (no window), without a warning
     if lower_tail:
         p = np.minimum(1.0, 2.0 * np.minimum(special.chdtr(dof, nis), p))
-    return p
+    return np.where(dof > 0, p, 1.0)
 
 
 class HealthMonitor:

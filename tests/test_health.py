@@ -125,6 +125,20 @@ def test_filter_level_reasons():
     assert info["fault"] and not any(s["fault"] for s in info["sensors"].values())
 
 
+def test_filter_window_without_its_largest_sample():
+    # a: NIS 2.5 a step (dim 1), b: 7.0 a step (dim 3), window 4 steps. Each sensor's
+    # window without its largest sample passes its 1 % test, the two summed (without the
+    # largest sample of all) fail theirs: the filter-level reason, no sensor flagged.
+    mon = _monitor()
+    for _ in range(4):
+        info = _feed(mon, [(0, 2.5, True), (1, 7.0, True)])
+    assert stats.chi2.sf(3 * 2.5, 3) > 0.01 and stats.chi2.sf(3 * 7.0, 9) > 0.01
+    assert stats.chi2.sf(4 * 2.5 + 3 * 7.0, 4 + 12 - 3) < 0.01
+    assert not any(d["fault"] for d in info["sensors"].values())
+    assert info["filter"]["reason"] == ("window NIS of the fused sensors above its "
+                                        "chi-square quantile")
+
+
 def test_frozen_output_flags_after_max_frozen_s():
     mon = _monitor(max_frozen_s=0.5)  # sensor a at 40 Hz: 20 equal samples
     idx = np.zeros(2, np.int32)

@@ -110,13 +110,14 @@ class HealthSettings:
     periods (at least one control step; None or 0: off). Isolated dropouts do not reach
     it: at the benchmark's 10 % dropout probability five in a row happen once in 1e5
     samples."""
-    settle_s: float = 3.0
+    settle_s: float = 4.0
     """No flag in the first ``settle_s`` seconds after a reset: the filter's start-up is
     not consistent. On the thesis suite under PID the compass NIS is 10-18 per dof
     while the vehicle first accelerates into its heading turn (about 2 s; the ``kf`` is
     overconfident while manoeuvring, issue 11 section 3), and the accelerometer's a few
-    per dof in the first second (initial estimate error). The counts and the window
-    still run."""
+    per dof in the first second (initial estimate error); on StationKeeping with the
+    positioning suite the compass window stays above its quantile until about 3.3 s.
+    The counts and the window still run."""
 
     @classmethod
     def from_config(cls, value) -> HealthSettings:
@@ -295,24 +296,24 @@ def _window_test(tab, nis, dof):
 @numba.njit(cache=True)
 def _sensor_flags(tab, st, i, settled):
     """(fault, isolate) of sensor ``i`` from its window, rejection run and frozen count;
-    returns the window NIS and dof of its samples too."""
+    returns the window NIS, dof and largest sample NIS of its samples too."""
     w, wd, wmax = 0.0, 0, 0.0
     for k in range(tab.K):
         w += st.ring_nis[k, i]
         wd += st.ring_dof[k, i]
         wmax = max(wmax, st.ring_max[k, i])
     if not settled:
-        return 0, 0, w, wd
+        return 0, 0, w, wd, wmax
     stuck = tab.max_frozen[i] > 0 and st.frozen[i] >= tab.max_frozen[i]
     hard = stuck or st.run[i] >= tab.max_run  # evidence against every recent sample
     if tab.max_silent[i] > 0 and st.silent[i] >= tab.max_silent[i]:
-        return 1, st.isolated[i], w, wd  # silent: nothing to fuse or to isolate
+        return 1, st.isolated[i], w, wd, wmax  # silent: nothing to fuse or to isolate
     if wd == 0 and not hard:  # no evidence: keep the flags
-        return st.fault[i], st.isolated[i], w, wd
+        return st.fault[i], st.isolated[i], w, wd, wmax
     # the window test leaves out the window's largest sample: one outlier (the USBL's
     # designed 2 % spikes, which the gate removes) is not a fault, two are evidence
     fault = hard or _window_test(tab, w - wmax, wd - tab.dims[i])
-    return (1 if fault else 0), (1 if hard and tab.isolate else 0), w, wd
+    return (1 if fault else 0), (1 if hard and tab.isolate else 0), w, wd, wmax
 
 
 @numba.njit(cache=True)
@@ -325,11 +326,11 @@ def health_update(tab, st, n, sensor_idx, values, snis, scode, resets, P, iso_ou
     s, K = tab.n_sensors, tab.K
     st.steps += 1
     settled = st.steps > tab.settle
-    n_flagged, tot, tot_dof, res = 0, 0.0, 0, 0
+    n_flagged, tot, tot_dof, res, big, big_dof = 0, 0.0, 0, 0, 0.0, 0
     for k in range(K):
         res += st.ring_res[k]
     for i in range(s):
-        fault, iso, w, wd = _sensor_flags(tab, st, i, settled)
+        fault, iso, w, wd, wmax = _sensor_flags(tab, st, i, settled)
         st.win_nis[i], st.win_dof[i] = w, wd
         st.transitions[i] += (fault != st.fault[i]) + (iso != st.isolated[i])
         st.fault[i], st.isolated[i] = fault, iso
@@ -339,6 +340,8 @@ def health_update(tab, st, n, sensor_idx, values, snis, scode, resets, P, iso_ou
         else:
             tot += w
             tot_dof += wd
+            if wmax > big:
+                big, big_dof = wmax, tab.dims[i]
     reason = 0
     if s > 0 and n_flagged == s:
         reason |= R_ALL_FLAGGED
@@ -348,7 +351,8 @@ def health_update(tab, st, n, sensor_idx, values, snis, scode, resets, P, iso_ou
             break
     if res > 0:
         reason |= R_RESET
-    if settled and tot_dof > 0 and tot > tab.hi[min(tot_dof, tab.hi.shape[0] - 1)]:
+    # as each sensor's test, without the largest sample (one gated outlier is no fault)
+    if settled and _window_test(tab, tot - big, tot_dof - big_dof):
         reason |= R_NIS
     st.reason = reason
     st.diverged = 1 if reason else 0

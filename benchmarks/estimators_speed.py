@@ -5,9 +5,11 @@ For each sensor suite (``thesis``: 16 samples per 0.05 s step, ``positioning``: 
 pre-sampled actions (reset on done). The three estimators' envs alternate in each of
 five rounds; each round times ``N_STEPS`` steps of each; the median round gives the
 microseconds per step and the ratio to the ``kf``'s. Issue 11 section 4's goals:
-``ekf`` <= 3x and ``ukf`` <= 6x the ``kf``'s step. Also printed: the Python reference
-path of the nonlinear filters (``use_compiled = False``, a few steps), and the compiled
-fusion kernel's share of the step (:meth:`StateEstimator.fuse_compiled` timed alone).
+``ekf`` <= 3x and ``ukf`` <= 6x the ``kf``'s step. All three run inside the env's one
+compiled step (``path``: ``step``; ``python`` where ``_compiled_why`` is set). Also
+printed: the load average, the Python reference path of the nonlinear filters
+(``use_compiled = False``, a few steps), and the compiled fusion kernel's share of the
+step (:meth:`StateEstimator.fuse_compiled` timed alone).
 
     OPENBLAS_NUM_THREADS=1 .venv/bin/python benchmarks/estimators_speed.py [--quick]
 """
@@ -78,13 +80,18 @@ def run(sensors: str, n_steps: int) -> None:
         for k in KINDS:
             rounds[k].append(time_steps(envs[k], actions))
     med = {k: statistics.median(v) for k, v in rounds.items()}
-    print(f"\nsensors = {sensors!r}: {n_steps} steps per round, median of {ROUNDS} rounds")
-    print(f"{'estimator':>10} {'us/step':>9} {'x kf':>6} {'goal':>6} {'fusion us':>10}")
+    load = ", ".join(f"{x:.1f}" for x in os.getloadavg())
+    print(f"\nsensors = {sensors!r}: {n_steps} steps per round, median of {ROUNDS} rounds "
+          f"(load average {load})")
+    print(f"{'estimator':>10} {'us/step':>9} {'x kf':>6} {'goal':>6} {'fusion us':>10} "
+          f"{'path':>7}")
     goals = {"kf": 1.0, "ekf": 3.0, "ukf": 6.0}
     for k in KINDS:
         ratio = med[k] / med["kf"]
         fuse = fusion_seconds(envs[k], 200) * 1e6
-        print(f"{k:>10} {med[k] * 1e6:9.1f} {ratio:6.2f} {goals[k]:6.1f} {fuse:10.1f}")
+        path = "python" if envs[k].unwrapped._compiled_why else "step"
+        print(f"{k:>10} {med[k] * 1e6:9.1f} {ratio:6.2f} {goals[k]:6.1f} {fuse:10.1f} "
+              f"{path:>7}")
     for k in ("ekf", "ukf"):
         py = make(k, sensors, compiled=False)
         t = time_steps(py, actions[:10])

@@ -64,11 +64,30 @@ def test_compiled_equals_single_envs_seeded():
                 break
 
 
+@pytest.mark.parametrize("kind", ["ekf", "ukf"])
+def test_compiled_nonlinear_filters_equal_the_python_loop(kind):
+    # the ekf/ukf run inside the one compiled step too (their records pick the filter)
+    kw = dict(task="DepthHeading", sensors="thesis", estimator=kind)
+    vec = KambaraVectorEnv(num_envs=2, max_episode_steps=15, **kw)
+    ref = KambaraVectorEnv(num_envs=2, max_episode_steps=15, compiled=False, **kw)
+    assert vec.compiled and not ref.compiled
+    vec.reset(seed=4)
+    ref.reset(seed=4)
+    rng = np.random.default_rng(1)
+    for k in range(20):  # one autoreset
+        a = rng.uniform(-0.5, 0.5, (2, 5)).astype(np.float32)
+        ra, rb = vec.step(a), ref.step(a)
+        for x, y in zip(ra[:4], rb[:4], strict=True):
+            np.testing.assert_array_equal(x, y, err_msg=f"step {k}")
+        _same_infos(ra[4], rb[4], k)
+        np.testing.assert_array_equal(vec.FP, np.stack([e.estimator.filter.P for e in ref.envs]))
+
+
 def test_fallback_where_the_compiled_path_does_not_apply():
-    assert not KambaraVectorEnv(num_envs=2, estimator="ekf").compiled
+    assert not KambaraVectorEnv(num_envs=2, estimator="complementary").compiled
     assert not KambaraVectorEnv(num_envs=2, observation="sensors").compiled
     with pytest.raises(ValueError, match="compiled vector path does not apply"):
-        KambaraVectorEnv(num_envs=2, estimator="ukf", compiled=True)
+        KambaraVectorEnv(num_envs=2, estimator="complementary", compiled=True)
 
 
 def test_poisoned_covariance_resets_like_the_single_env():

@@ -4,7 +4,7 @@
 (:func:`vehicle_dtype`) and re-binds every per-vehicle array of the given
 :class:`~kambara_env.envs.env.KambaraEnv` objects (plant state, thrusters, the sensor
 suite's packed buffers and random-number buffers) as views of its record, and points
-every ``kf`` fusion at its row of one array of fusion states
+every ``kf``/``ekf``/``ukf`` fusion at its row of one array of fusion states
 (:mod:`kambara_env.fusion.records`; the filter's ``x`` and ``P`` are views of that row)
 with one table set shared by all, and every hydrodynamic plant at its row of one array
 of plant records (:data:`~kambara_env.vehicle.hydro_plant.PLANT_DTYPE`), so the compiled
@@ -33,10 +33,10 @@ from kambara_env.fusion.compiled import (
     O_STEPS,
     CompiledFusion,
     account,
-    new_state,
     time_grid,
 )
 from kambara_env.fusion.estimation import StateEstimator
+from kambara_env.fusion.nonlinear import NonlinearFusion
 from kambara_env.sensors import _kernels as SK
 from kambara_env.vehicle.dynamics import N_STATE, N_THRUST, STATE_NAMES
 from kambara_env.vehicle.hydro_plant import N_CURRENT_NORMALS, PLANT_DTYPE
@@ -46,6 +46,9 @@ OBS_KIND = {"truth": SK_.OBS_TRUTH, "filtered": SK_.OBS_FILTERED,
 TASK_KIND = {"StationKeeping": SK_.TASK_SK, "DepthHeading": SK_.TASK_DH,
              "Waypoint": SK_.TASK_WP}
 PLANT_KIND = {"thesis": SK_.PLANT_THESIS, "hydrodynamic": SK_.PLANT_HYDRO}
+FUSIONS = {"kf": CompiledFusion, "ekf": NonlinearFusion, "ukf": NonlinearFusion}
+"""The compiled fusion of each estimator kind the step runs (its records pick the
+filter's predict and update inside :func:`~kambara_env.fusion.kernels.fuse_kernel`)."""
 
 
 def unsupported(env) -> str | None:
@@ -55,7 +58,7 @@ def unsupported(env) -> str | None:
         return f"plant = {s['plant']!r}"
     if s["observation"] not in OBS_KIND:
         return f"observation = {s['observation']!r}"
-    if not isinstance(env.estimator, StateEstimator) or env.estimator.kind != "kf":
+    if not isinstance(env.estimator, StateEstimator) or env.estimator.kind not in FUSIONS:
         return f"estimator = {env.settings['estimator']!r}"
     if env.estimator.filter.on_divergence != "reset":
         return "on_divergence != 'reset'"
@@ -87,7 +90,7 @@ def _fusion(env) -> CompiledFusion | None:
     est = env.estimator
     cached = est.__dict__.get("_fusion")
     if cached is None or cached[0] != env.dt:
-        cached = est._fusion = (env.dt, CompiledFusion.build(est, env.dt))
+        cached = est._fusion = (env.dt, FUSIONS[est.kind].build(est, env.dt))
     return cached[1]
 
 
@@ -132,7 +135,8 @@ class StepRows:
         fusions = [_fusion(env) for env in self.envs]
         self.tables = CompiledFusion.shared_tables(fusions)  # one table set for all
         cap = max([2 * len(e0.suite.out_t) + 2] + [f.cap for f in fusions])
-        self.fstate = new_state(len(self.envs), e0.estimator.n, cap, len(e0.suite.sensors))
+        self.fstate = type(fusions[0])._new_state(len(self.envs), e0.estimator.n, cap,
+                                                  len(e0.suite.sensors))
         self.htables = e0.health.tables
         for i, env in enumerate(self.envs[1:], start=1):
             for name in self.htables.dtype.names:

@@ -1,7 +1,10 @@
 """The compiled fusion step of :mod:`kambara_env.fusion.compiled`: one call of
 :func:`fuse_kernel` fuses one control step's samples of one vehicle for the ``kf``
 estimator (that module has the method; the update is in
-:mod:`kambara_env.fusion.update_kernels`).
+:mod:`kambara_env.fusion.update_kernels`), and for the ``ekf`` and ``ukf`` on their
+records (:mod:`kambara_env.fusion.nonlinear`): :func:`filter_predict` and
+:func:`filter_update` pick the filter's predict and update from the record type when
+numba compiles the step, so the sample loop is written once.
 
 The vehicle's state and the shared tables are the records of
 :mod:`kambara_env.fusion.records`; the predict uses the 1x1 / 2x2 block structure of
@@ -14,18 +17,20 @@ from __future__ import annotations
 import math
 
 import numba
+from numba.extending import overload
 
 from estimators import kernels as _k
 from estimators.angles import wrap_angle
 from kambara_env.fusion.health import S_NONE
 from kambara_env.fusion.linear_kf import body_thrust_gain
+from kambara_env.fusion.nonlinear_kernels import ekf_predict, ekf_update
 from kambara_env.fusion.records import (
     C_DELTA,
     C_INV_MASS,
     ERR_OFF_GRID,
     ERR_U_NONFINITE,
     ERR_Z_NONFINITE,
-    FASTMATH,  # noqa: F401  (re-exported)
+    FASTMATH,
     N_OUT,
     NIS_SUM,
     O_ROW,
@@ -34,6 +39,7 @@ from kambara_env.fusion.records import (
     record_reset,
     refresh_rotation,
 )
+from kambara_env.fusion.unscented_kernels import ukf_predict, ukf_update
 from kambara_env.fusion.update_kernels import update
 from kambara_env.vehicle.dynamics import N_THRUST
 
@@ -186,6 +192,47 @@ def predict(tab, st, k, thrust, checked):
     return True
 
 
+def filter_predict(tab, st, k, h, thrust, checked):
+    """The predict over ``h`` = ``k`` grid steps of the filter ``tab`` holds the tables
+    of: :func:`predict` (``kf`` records), or the ``ekf``'s / ``ukf``'s (records with the
+    nonlinear fields, by ``tab.kind``; nothing over h = 0). Compiled code only."""
+    raise NotImplementedError("filter_predict is called from compiled code only")
+
+
+@overload(filter_predict, jit_options={"fastmath": FASTMATH, "error_model": "numpy"})
+def _filter_predict(tab, st, k, h, thrust, checked):
+    if "kind" not in tab.fields:
+        return lambda tab, st, k, h, thrust, checked: predict(tab, st, k, thrust, checked)
+
+    def nonlinear(tab, st, k, h, thrust, checked):
+        if h == 0.0:  # the protocol's predict(thrust, 0) changes nothing
+            return True
+        if tab.kind == 0:
+            return ekf_predict(tab, st, k, h, thrust, checked)
+        return ukf_predict(tab, st, k, h, thrust, checked)
+    return nonlinear
+
+
+def filter_update(tab, st, i, values, r, thrust, checked):
+    """The update with sample row ``r`` of sensor ``i``, as :func:`filter_predict`
+    chooses: :func:`~kambara_env.fusion.update_kernels.update` or the ``ekf``'s /
+    ``ukf``'s. Compiled code only."""
+    raise NotImplementedError("filter_update is called from compiled code only")
+
+
+@overload(filter_update, jit_options={"fastmath": FASTMATH, "error_model": "numpy"})
+def _filter_update(tab, st, i, values, r, thrust, checked):
+    if "kind" not in tab.fields:
+        return lambda tab, st, i, values, r, thrust, checked: update(tab, st, i, values, r,
+                                                                     thrust, checked)
+
+    def nonlinear(tab, st, i, values, r, thrust, checked):
+        if tab.kind == 0:
+            return ekf_update(tab, st, i, values, r, thrust, checked)
+        return ukf_update(tab, st, i, values, r, thrust, checked)
+    return nonlinear
+
+
 @numba.njit(cache=True, fastmath=FASTMATH, error_model="numpy")
 def _on_grid(tab, t, dt, n_samples, times, valid):
     """True if every interval of the step is a multiple of the grid step."""
@@ -223,12 +270,12 @@ def _run(tab, st, t, dt, thrust, n_samples, sensor_idx, times, values, valid, he
         if not valid[r]:
             continue
         if times[r] > tf + 1e-12:
-            k = _grid_index(times[r] - tf, delta, kmax)
-            if not predict(tab, st, k, thrust, checked):
+            h = times[r] - tf
+            if not filter_predict(tab, st, _grid_index(h, delta, kmax), h, thrust, checked):
                 return ERR_U_NONFINITE if checked else TROUBLE
             tf = times[r]
         i = sensor_idx[r]
-        status = update(tab, st, i, values, r, thrust, checked)
+        status = filter_update(tab, st, i, values, r, thrust, checked)
         if status == TROUBLE:
             return TROUBLE
         if status == _k.STATUS_Z_NONFINITE:
@@ -239,8 +286,8 @@ def _run(tab, st, t, dt, thrust, n_samples, sensor_idx, times, values, valid, he
         if held.shape[0] > 0:
             for j in range(dims[i]):
                 held[hoff[i] + j] = values[r, j]
-    k = _grid_index(t + dt - tf, delta, kmax)
-    if not predict(tab, st, k, thrust, checked):
+    h = t + dt - tf
+    if not filter_predict(tab, st, _grid_index(h, delta, kmax), h, thrust, checked):
         return ERR_U_NONFINITE if checked else TROUBLE
     if not checked and checked_status(st, True) != _k.STATUS_OK:
         return TROUBLE
@@ -273,7 +320,8 @@ def fuse_kernel(tables, states, v, t, dt, thrust, n_samples, sensor_idx, times, 
     """Fuse vehicle ``v``'s step [t, t + dt): every valid sample of the rows
     ``[:n_samples]`` (sorted by time) at its own time, then a predict to ``t + dt``.
     ``tables`` is a one-element :data:`~kambara_env.fusion.records` tables array, ``states``
-    the vehicles' state array. Returns 0 or an ``ERR_*`` code; the counters are in
+    the vehicles' state array (or the ``ekf``/``ukf``'s extended records,
+    :mod:`kambara_env.fusion.nonlinear`). Returns 0 or an ``ERR_*`` code; the counters are in
     ``states[v].out``, ``.nis`` and ``.events``. ``held`` (length 0: none) receives the
     valid samples at each sensor's offset.
 

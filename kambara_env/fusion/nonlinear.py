@@ -1,11 +1,12 @@
-"""The compiled control step of the ``ekf`` and ``ukf`` estimators.
+"""The compiled control step of the ``ekf`` and ``ukf`` estimators: their records.
 
 :meth:`StateEstimator.fuse_compiled <kambara_env.fusion.estimation.StateEstimator.fuse_compiled>`
-runs a whole control step of predicts and updates in one call of
-:func:`nonlinear_fuse_kernel`, the way the ``kf``'s :mod:`kambara_env.fusion.compiled`
-does: every valid sample at its own time (predict to it, update), then a predict to the
-end of the step, with the predict and update of
-:mod:`kambara_env.fusion.nonlinear_kernels`. The result equals the Python reference
+runs a whole control step of predicts and updates in one call of the ``kf``'s
+:func:`~kambara_env.fusion.kernels.fuse_kernel` on the records built here: every valid
+sample at its own time (predict to it, update), then a predict to the end of the step;
+the kernel picks, from the record type, the predict and update of
+:mod:`kambara_env.fusion.nonlinear_kernels` (EKF) and
+:mod:`kambara_env.fusion.unscented_kernels` (UKF). The result equals the Python reference
 (:class:`estimators.ExtendedKalmanFilter` / :class:`estimators.UnscentedKalmanFilter` on
 the estimator's callables) to rounding, with the same gating, NIS sums and resets.
 
@@ -15,42 +16,20 @@ type parameters and angle outputs, and the UKF weights; in the state the scratch
 the Jacobians, RK4 and the sigma points. The tabulated F of the ``kf`` tables gives the
 bias states' decay, its Q the process noise of each grid interval (the estimator's own
 ``_augmented_interval``); RK4 and the EKF's Jacobian use the exact interval. The
-vehicle env hosts it from its Python step path (one compiled call per vehicle and
-step); the one compiled step of :mod:`kambara_env.envs.step_kernel` is the ``kf``'s.
+envs run it inside their one compiled step (:mod:`kambara_env.envs.step_kernel`, the
+single env and every vehicle of the vector env), like the ``kf``; the Python step path
+(``_compiled_why`` set) calls it through :meth:`fuse_compiled`.
 """
 
 from __future__ import annotations
 
-import math
 import warnings
 
 import numba
 import numpy as np
 
-from estimators import kernels as _k
 from kambara_env.fusion.compiled import CompiledFusion, build_tables
-from kambara_env.fusion.health import S_NONE
-from kambara_env.fusion.kernels import _grid_index, _on_grid, restore_estimate, save_estimate
-from kambara_env.fusion.nonlinear_kernels import (
-    ekf_predict,
-    ekf_update,
-    ukf_predict,
-    ukf_update,
-)
-from kambara_env.fusion.records import (
-    C_DELTA,
-    ERR_OFF_GRID,
-    ERR_U_NONFINITE,
-    ERR_Z_NONFINITE,
-    FASTMATH,
-    MAX_DIM,
-    N_OUT,
-    NIS_SUM,
-    O_ROW,
-    TROUBLE,
-    checked_status,
-    state_dtype,
-)
+from kambara_env.fusion.records import MAX_DIM, state_dtype
 from kambara_env.sensors import _kernels as SK
 from kambara_env.sensors import model_kernels as MK
 from kambara_env.vehicle.dynamics import N_STATE, N_THRUST
@@ -120,82 +99,11 @@ def build_nonlinear_tables(est, delta: float, k: int) -> np.ndarray:
     return tab
 
 
-@numba.njit(cache=True, fastmath=FASTMATH, error_model="numpy")
-def _predict(tab, st, k, h, thrust, checked):
-    if h == 0.0:  # the protocol's predict(thrust, 0) changes nothing
-        return True
-    if tab.kind == 0:
-        return ekf_predict(tab, st, k, h, thrust, checked)
-    return ukf_predict(tab, st, k, h, thrust, checked)
-
-
-@numba.njit(cache=True, fastmath=FASTMATH, error_model="numpy")
-def _run(tab, st, t, dt, thrust, n_samples, sensor_idx, times, values, valid, held,
-         checked):
-    """One pass over the step's samples; 0, an ``ERR_*`` code, or ``TROUBLE``."""
-    delta, kmax = tab.consts[C_DELTA], tab.ftab.shape[0] - 1
-    for j in range(N_OUT):
-        st.out[j] = 0
-    st.nis[NIS_SUM] = 0.0
-    for r in range(n_samples):
-        st.scode[r] = S_NONE
-        st.snis[r] = math.nan
-    tf = t
-    for r in range(n_samples):
-        if not valid[r]:
-            continue
-        if times[r] > tf + 1e-12:
-            h = times[r] - tf
-            if not _predict(tab, st, _grid_index(h, delta, kmax), h, thrust, checked):
-                return ERR_U_NONFINITE if checked else TROUBLE
-            tf = times[r]
-        i = sensor_idx[r]
-        if tab.kind == 0:
-            status = ekf_update(tab, st, i, values, r, thrust, checked)
-        else:
-            status = ukf_update(tab, st, i, values, r, thrust, checked)
-        if status == TROUBLE:
-            return TROUBLE
-        if status == _k.STATUS_Z_NONFINITE:
-            st.out[O_ROW] = r
-            return ERR_Z_NONFINITE
-        if status == _k.STATUS_U_NONFINITE:
-            return ERR_U_NONFINITE
-        if held.shape[0] > 0:
-            for j in range(tab.dims[i]):
-                held[tab.hoff[i] + j] = values[r, j]
-    h = t + dt - tf
-    if not _predict(tab, st, _grid_index(h, delta, kmax), h, thrust, checked):
-        return ERR_U_NONFINITE if checked else TROUBLE
-    if not checked and checked_status(st, True) != _k.STATUS_OK:
-        return TROUBLE
-    return 0
-
-
-@numba.njit(cache=True, fastmath=FASTMATH, error_model="numpy")
-def nonlinear_fuse_kernel(tables, states, v, t, dt, thrust, n_samples, sensor_idx, times,
-                          values, valid, held):
-    """:func:`kambara_env.fusion.kernels.fuse_kernel` for the ``ekf``/``ukf``: the same
-    arguments, codes and results; the same unchecked pass, undone and re-run checked at
-    any sign of trouble."""
-    tab, st = tables[0], states[v]
-    if not _on_grid(tab, t, dt, n_samples, times, valid):
-        return ERR_OFF_GRID
-    save_estimate(st)
-    code = _run(tab, st, t, dt, thrust, n_samples, sensor_idx, times, values, valid, held,
-                False)
-    if code != TROUBLE:
-        return code
-    restore_estimate(st)
-    return _run(tab, st, t, dt, thrust, n_samples, sensor_idx, times, values, valid, held,
-                True)
-
-
 class NonlinearFusion(CompiledFusion):
     """:class:`~kambara_env.fusion.compiled.CompiledFusion` for an ``ekf``/``ukf``
-    estimator: its tables and state records, and :func:`nonlinear_fuse_kernel`."""
+    estimator: its tables and state records (the kernel is the ``kf``'s
+    :func:`~kambara_env.fusion.kernels.fuse_kernel`, which dispatches on them)."""
 
-    kernel = staticmethod(nonlinear_fuse_kernel)
     _build_tables = staticmethod(build_nonlinear_tables)
 
     @staticmethod

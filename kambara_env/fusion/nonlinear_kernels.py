@@ -1,7 +1,9 @@
-"""The compiled EKF and UKF of :class:`~kambara_env.fusion.estimation.StateEstimator`
-(``ekf``, ``ukf``): one predict and one update each, on the records of
-:mod:`kambara_env.fusion.nonlinear` (the ``kf``'s records of
-:mod:`kambara_env.fusion.records` with the nonlinear model's fields added).
+"""The compiled EKF of :class:`~kambara_env.fusion.estimation.StateEstimator` (``ekf``)
+and what it shares with the UKF (:mod:`kambara_env.fusion.unscented_kernels`): one
+predict and one update, on the records of :mod:`kambara_env.fusion.nonlinear` (the
+``kf``'s records of :mod:`kambara_env.fusion.records` with the nonlinear model's fields
+added). The step driver that calls them is the ``kf``'s
+(:func:`kambara_env.fusion.kernels.fuse_kernel`, dispatching on the record type).
 
 They do what the Python reference does with :class:`estimators.ExtendedKalmanFilter`
 and :class:`estimators.UnscentedKalmanFilter` on the estimator's transition and
@@ -15,10 +17,7 @@ measurement callables:
   the update linearises each sensor's own h
   (:mod:`kambara_env.sensors.model_kernels`: analytic dh/ds where it exists, else
   central differences) and runs the Joseph-form Cholesky update of
-  :func:`~kambara_env.fusion.kalman_kernels.kalman_update` on the wrapped innovation;
-* UKF: scaled sigma points from the library's :func:`estimators.kernels._cholesky_lower`
-  of (n + lambda) P, each propagated by RK4 (heading mean circular) or through h (angle
-  outputs' mean circular); P <- P - K S K' with K = Pxz S^-1.
+  :func:`~kambara_env.fusion.kalman_kernels.kalman_update` on the wrapped innovation.
 
 Statuses, gating, NIS bookkeeping and resets follow :mod:`kambara_env.fusion.update_kernels`.
 Unchecked (``checked`` False) a call returns ``TROUBLE`` wherever the checked call could
@@ -30,7 +29,6 @@ from __future__ import annotations
 import math
 
 import numba
-import numpy as np
 
 from estimators import kernels as _k
 from estimators.angles import wrap_angle
@@ -54,7 +52,7 @@ from kambara_env.vehicle.dynamics import N_STATE, N_THRUST, PSI, jacobian_kernel
 
 
 @numba.njit(cache=True, fastmath=FASTMATH, error_model="numpy")
-def _thrust_ok(thrust):
+def thrust_ok(thrust):
     for j in range(N_THRUST):
         if not math.isfinite(thrust[j]):
             return False
@@ -62,7 +60,7 @@ def _thrust_ok(thrust):
 
 
 @numba.njit(cache=True, fastmath=FASTMATH, error_model="numpy")
-def _transition(tab, st, s, h, k, thrust):
+def transition(tab, st, s, h, k, thrust):
     """s <- f(s): RK4 of the vehicle states over ``h``, bias states decayed."""
     rk4_kernel(s, thrust, tab.c, h, st.rk)
     for i in range(N_STATE, s.shape[0]):
@@ -70,7 +68,7 @@ def _transition(tab, st, s, h, k, thrust):
 
 
 @numba.njit(cache=True, fastmath=FASTMATH, error_model="numpy")
-def _measured_state(tab, st, i, s):
+def measured_state(tab, st, i, s):
     """``st.sd`` = the vehicle state sensor ``i``'s sample was measured at: s[:12], or for
     a sensor delivered L s late e^{-A L} s[:12]
     (:meth:`~kambara_env.fusion.estimation.StateEstimator._measured_state`)."""
@@ -88,11 +86,17 @@ def _measured_state(tab, st, i, s):
 
 
 @numba.njit(cache=True, fastmath=FASTMATH, error_model="numpy")
-def _predicted(tab, st, i, s, thrust, out):
+def predicted(tab, st, i, s, thrust, out):
     """out[:m] = the sensor's h(s, u) at the measured state plus its bias states (sensor
     frame)."""
     MK.measurement(tab.typ[i], tab.sp[i], tab.fbias[i], tab.angle[i], tab.dims[i],
-                   _measured_state(tab, st, i, s), thrust, tab.c, st.mw, out)
+                   measured_state(tab, st, i, s), thrust, tab.c, st.mw, out)
+    add_bias_states(tab, i, s, out)
+
+
+@numba.njit(cache=True, fastmath=FASTMATH, error_model="numpy")
+def add_bias_states(tab, i, s, out):
+    """out += sensor ``i``'s bias states of ``s`` on their channels."""
     for c in range(tab.nb[i]):
         out[tab.bch[i, c]] += s[tab.bcol[i, c]]
 
@@ -113,7 +117,7 @@ def _finite_status(st):
 
 
 @numba.njit(cache=True, fastmath=FASTMATH, error_model="numpy")
-def _settle(st, step, status, checked, psd):
+def settle(st, step, status, checked, psd):
     """After a call: the health check of the filter's commit (``psd``: finite and
     positive semi-definite, else finite only; unchecked: every diagonal >= 0), then a
     non-OK status is a reset (checked) or ``TROUBLE`` (unchecked); heading wrapped."""
@@ -137,7 +141,7 @@ def ekf_predict(tab, st, k, h, thrust, checked):
     x, P, F, W, fnz = st.x, st.P, st.F, st.W, st.fnz
     A = st.A
     n = x.shape[0]
-    if not _thrust_ok(thrust):
+    if not thrust_ok(thrust):
         return False
     for i in range(n):
         st.xgood[i] = x[i]
@@ -172,7 +176,7 @@ def ekf_predict(tab, st, k, h, thrust, checked):
                 c = fnz[i, e]
                 s += F[i, c] * P[c, j]
             W[i, j] = s
-    _transition(tab, st, x, h, k, thrust)
+    transition(tab, st, x, h, k, thrust)
     Q = tab.qtab[k]
     for i in range(n):  # P = W F' + Q, upper triangle mirrored
         for j in range(i, n):
@@ -182,11 +186,11 @@ def ekf_predict(tab, st, k, h, thrust, checked):
                 s += W[i, c] * F[j, c]
             P[i, j] = s
             P[j, i] = s
-    return _settle(st, 0, _k.STATUS_OK, checked, True) == _k.STATUS_OK
+    return settle(st, 0, _k.STATUS_OK, checked, True) == _k.STATUS_OK
 
 
 @numba.njit(cache=True, fastmath=FASTMATH, error_model="numpy")
-def _book(st, l, nis, status, r):
+def book(st, l, nis, status, r):
     """The step's counters after an update of sample row ``r``, and the sample's NIS and
     health code (as :func:`update_kernels.update`)."""
     st.snis[r] = nis
@@ -204,7 +208,7 @@ def _book(st, l, nis, status, r):
 
 
 @numba.njit(cache=True, fastmath=FASTMATH, error_model="numpy")
-def _tested_only(st, r, nis):
+def tested_only(st, r, nis):
     """An isolated sensor's sample (``st.iso``): its NIS recorded, nothing fused, no
     filter counter changed (:mod:`kambara_env.fusion.health`)."""
     st.snis[r] = nis
@@ -213,7 +217,7 @@ def _tested_only(st, r, nis):
 
 
 @numba.njit(cache=True, fastmath=FASTMATH, error_model="numpy")
-def _sample_ok(tab, i, values, r):
+def sample_ok(tab, i, values, r):
     for p in range(tab.dims[i]):
         if not math.isfinite(values[r, p]):
             return False
@@ -226,16 +230,16 @@ def ekf_update(tab, st, i, values, r, thrust, checked):
     h and Jacobian (bias states appended); a status of :func:`update_kernels.update`."""
     x, H, z, zp, R = st.x, st.H, st.z, st.zp, st.R
     n, l = x.shape[0], tab.dims[i]
-    if not _sample_ok(tab, i, values, r):
+    if not sample_ok(tab, i, values, r):
         return _k.STATUS_Z_NONFINITE
     for c in range(n):
         st.xgood[c] = x[c]
-    _predicted(tab, st, i, x, thrust, zp)
+    predicted(tab, st, i, x, thrust, zp)
     for p in range(l):
         for c in range(n):
             H[p, c] = 0.0
     MK.jacobian(tab.typ[i], tab.sp[i], tab.fbias[i], tab.angle[i], l,
-                _measured_state(tab, st, i, x), thrust, tab.c, H, st.D, st.mw)
+                measured_state(tab, st, i, x), thrust, tab.c, H, st.D, st.mw)
     if tab.delayed[i] != 0:  # d h(D x) / dx = h'(D x) D
         D, row = tab.delay[i], st.hrow
         for p in range(l):
@@ -263,210 +267,15 @@ def ekf_update(tab, st, i, values, r, thrust, checked):
         nis, status = innovation_nis(st, l, thrust)
         if status == _k.STATUS_U_NONFINITE:
             return status
-        return _tested_only(st, r, nis)
+        return tested_only(st, r, nis)
     nis, status = kalman_update(st, l, thrust, st.gates[l], st.flags[FLAG_JOSEPH] != 0)
     if status == _k.STATUS_U_NONFINITE:
         return status
     if status != _k.STATUS_OK and status != _k.STATUS_GATED and not checked:
         return TROUBLE
-    _book(st, l, nis, status, r)
+    book(st, l, nis, status, r)
     if status == _k.STATUS_GATED:
         return status
-    if _settle(st, 1, status, checked, True) == TROUBLE:
+    if settle(st, 1, status, checked, True) == TROUBLE:
         return TROUBLE
     return status
-
-
-@numba.njit(cache=True, fastmath=FASTMATH, error_model="numpy")
-def _sigma_points(tab, st):
-    """The 2n + 1 scaled sigma points of N(x, P) into ``st.sig``: x, x + L[:, i],
-    x - L[:, i] with L L' = (n + lambda) P; False if P is not finite or that has no
-    Cholesky factor."""
-    x, P, L, X = st.x, st.P, st.W, st.sig
-    n = x.shape[0]
-    scale = tab.ukf[0]
-    for i in range(n):
-        for j in range(n):
-            if not math.isfinite(P[i, j]):
-                return False
-        for j in range(i + 1):
-            L[i, j] = scale * P[i, j]
-    if not _k._cholesky_lower(L, n):
-        return False
-    for j in range(n):
-        X[0, j] = x[j]
-    for i in range(n):
-        for j in range(n):
-            d = L[j, i] if j >= i else 0.0
-            X[1 + i, j] = x[j] + d
-            X[1 + n + i, j] = x[j] - d
-    return True
-
-
-@numba.njit(cache=True, fastmath=FASTMATH, error_model="numpy")
-def _sigmas_or_reset(tab, st, step, checked):
-    """Sigma points; a P without them is a reset (checked) or False (unchecked)."""
-    if _sigma_points(tab, st):
-        return True
-    if not checked:
-        return False
-    record_reset(st, step, _k.STATUS_P_NOT_PSD)
-    return _sigma_points(tab, st)
-
-
-@numba.njit(cache=True, fastmath=FASTMATH, error_model="numpy")
-def _weighted_mean(W, pts, count, j, angle, out):
-    """out[j] = sum_s W_s pts[s, j], or the circular mean atan2(sum W sin, sum W cos)."""
-    if angle:
-        sn = cs = 0.0
-        for s in range(count):
-            sn += W[s] * math.sin(pts[s, j])
-            cs += W[s] * math.cos(pts[s, j])
-        out[j] = math.atan2(sn, cs)
-    else:
-        m = 0.0
-        for s in range(count):
-            m += W[s] * pts[s, j]
-        out[j] = m
-
-
-@numba.njit(cache=True, fastmath=FASTMATH, error_model="numpy")
-def ukf_predict(tab, st, k, h, thrust, checked):
-    """UnscentedKalmanFilter.predict over ``h`` (grid index ``k``); False as
-    :func:`ekf_predict`."""
-    x, P, X, Wm, Wc = st.x, st.P, st.sig, tab.wm, tab.wc
-    n = x.shape[0]
-    ns = 2 * n + 1
-    if not _thrust_ok(thrust):
-        return False
-    for i in range(n):
-        st.xgood[i] = x[i]
-    if not _sigmas_or_reset(tab, st, 0, checked):
-        return False
-    _transition(tab, st, X[0], h, k, thrust)
-    for s in range(1, ns):
-        # L is lower triangular: the points of the bias columns (i >= 12) share x's
-        # vehicle states, so their RK4 is x's (the same numbers, not recomputed)
-        if (s - 1) % n >= N_STATE:
-            for j in range(N_STATE):
-                X[s, j] = X[0, j]
-            for j in range(N_STATE, n):
-                X[s, j] *= tab.ftab[k, j, j]
-        else:
-            _transition(tab, st, X[s], h, k, thrust)
-    for j in range(n):
-        _weighted_mean(Wm, X, ns, j, j == PSI, x)
-    for s in range(ns):  # residuals, heading wrapped
-        for j in range(n):
-            X[s, j] -= x[j]
-        X[s, PSI] = wrap_angle(X[s, PSI])
-    Q = tab.qtab[k]
-    for i in range(n):
-        for j in range(i, n):
-            v = 0.0
-            for s in range(ns):
-                v += (X[s, i] * Wc[s]) * X[s, j]
-            v += Q[i, j]
-            P[i, j] = v
-            P[j, i] = v
-    return _settle(st, 0, _k.STATUS_OK, checked, True) == _k.STATUS_OK
-
-
-@numba.njit(cache=True, fastmath=FASTMATH, error_model="numpy")
-def _ukf_moments(tab, st, i, thrust):
-    """Z = h(X) into ``st.sigz``, its mean, S (into st.S, symmetrised, plus R), Pxz
-    (into st.G, as Pxz'), and the residual y = z - zhat (angles wrapped) is left to the
-    caller; sigma-point residuals overwrite st.sig and st.sigz."""
-    x, X, Z, zp, Wm, Wc = st.x, st.sig, st.sigz, st.zp, tab.wm, tab.wc
-    n, l = x.shape[0], tab.dims[i]
-    ns = 2 * n + 1
-    ang = tab.angle[i]
-    for s in range(ns):
-        _predicted(tab, st, i, X[s], thrust, Z[s])
-    for p in range(l):
-        _weighted_mean(Wm, Z, ns, p, ang[p] != 0, zp)
-    for s in range(ns):
-        for p in range(l):
-            d = Z[s, p] - zp[p]
-            Z[s, p] = wrap_angle(d) if ang[p] != 0 else d
-        for j in range(n):
-            X[s, j] -= x[j]
-        X[s, PSI] = wrap_angle(X[s, PSI])
-    for p in range(l):
-        for q in range(p, l):
-            v = 0.0
-            for s in range(ns):
-                v += (Z[s, p] * Wc[s]) * Z[s, q]
-            v += tab.rbase[i, p, q]
-            st.S[p, q] = v
-            st.S[q, p] = v
-        for j in range(n):
-            v = 0.0
-            for s in range(ns):
-                v += (X[s, j] * Wc[s]) * Z[s, p]
-            st.G[p, j] = v
-
-
-@numba.njit(cache=True, fastmath=FASTMATH, error_model="numpy")
-def ukf_update(tab, st, i, values, r, thrust, checked):
-    """UnscentedKalmanFilter.update of sample row ``r`` of sensor ``i``:
-    S = L L', G = L^-1 Pxz', w = L^-1 y, NIS = w'w, x <- x + G' w, P <- P - G' G
-    (= P - K S K' with K = Pxz S^-1); a status of :func:`update_kernels.update`."""
-    x, P, L, G, y, zp = st.x, st.P, st.L, st.G, st.y, st.zp
-    n, l = x.shape[0], tab.dims[i]
-    if not _sample_ok(tab, i, values, r):
-        return _k.STATUS_Z_NONFINITE
-    if not _thrust_ok(thrust):
-        return _k.STATUS_U_NONFINITE
-    for c in range(n):
-        st.xgood[c] = x[c]
-    if not _sigmas_or_reset(tab, st, 1, checked):
-        return TROUBLE
-    _ukf_moments(tab, st, i, thrust)
-    for p in range(l):
-        d = values[r, p] - zp[p]
-        y[p] = wrap_angle(d) if tab.angle[i, p] != 0 else d
-        for q in range(p + 1):
-            L[p, q] = st.S[p, q]
-    if not _k._cholesky_lower(L, l):
-        if not checked:
-            return TROUBLE
-        if st.iso[i] != 0:
-            return _tested_only(st, r, np.nan)
-        _book(st, l, np.nan, _k.STATUS_S_NOT_PD, r)
-        _settle(st, 1, _k.STATUS_S_NOT_PD, checked, False)
-        return _k.STATUS_S_NOT_PD
-    nis = 0.0
-    for p in range(l):  # w = L^-1 y, G = L^-1 Pxz'
-        v = y[p]
-        for q in range(p):
-            v -= L[p, q] * y[q]
-        v /= L[p, p]
-        y[p] = v
-        nis += v * v
-        for j in range(n):
-            g = G[p, j]
-            for q in range(p):
-                g -= L[p, q] * G[q, j]
-            G[p, j] = g / L[p, p]
-    if st.iso[i] != 0:
-        return _tested_only(st, r, nis)
-    if nis > st.gates[l]:
-        _book(st, l, nis, _k.STATUS_GATED, r)
-        return _k.STATUS_GATED
-    for j in range(n):
-        v = 0.0
-        for p in range(l):
-            v += G[p, j] * y[p]
-        x[j] += v
-    for a in range(n):
-        for b in range(a, n):
-            v = P[a, b]
-            for p in range(l):
-                v -= G[p, a] * G[p, b]
-            P[a, b] = v
-            P[b, a] = v
-    _book(st, l, nis, _k.STATUS_OK, r)
-    if _settle(st, 1, _k.STATUS_OK, checked, False) == TROUBLE:
-        return TROUBLE
-    return _k.STATUS_OK

@@ -95,13 +95,14 @@ def _weighted_mean(W, pts, count, j, angle, out):
 
 @numba.njit(cache=True, fastmath=FASTMATH, error_model="numpy")
 def _weighted_outer(Wc, X, ns, n, P):
-    """P[:n, :n] += sum_s Wc_s X[s]' X[s] on the upper triangle, mirrored (row by row, so
-    the inner loop runs along contiguous memory)."""
+    """P[:n, :n] += sum_s Wc_s X[s]' X[s], the upper triangle mirrored. Whole rows (the
+    lower half is overwritten by the mirror): a fixed-length inner loop along contiguous
+    memory takes under half the time of the triangle's."""
     for s in range(ns):
         w = Wc[s]
         for i in range(n):
             a = X[s, i] * w
-            for j in range(i, n):
+            for j in range(n):
                 P[i, j] += a * X[s, j]
     for i in range(n):
         for j in range(i + 1, n):
@@ -138,7 +139,7 @@ def ukf_predict(tab, st, k, h, thrust, checked):
         X[s, PSI] = wrap_angle(X[s, PSI])
     Q = tab.qtab[k]
     for i in range(n):
-        for j in range(i, n):
+        for j in range(n):
             P[i, j] = Q[i, j]
     _weighted_outer(Wc, X, ns, n, P)
     return settle(st, 0, _k.STATUS_OK, checked, True) == _k.STATUS_OK
@@ -242,10 +243,10 @@ def ukf_update(tab, st, i, values, r, thrust, checked):
         for p in range(l):
             v += G[p, j] * y[p]
         x[j] += v
-    for p in range(l):  # P -= G' G, upper triangle row by row, then mirrored
+    for p in range(l):  # P -= G' G, whole rows (as _weighted_outer), upper one mirrored
         for a in range(n):
             g = G[p, a]
-            for b in range(a, n):
+            for b in range(n):
                 P[a, b] -= g * G[p, b]
     for a in range(n):
         for b in range(a + 1, n):

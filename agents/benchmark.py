@@ -32,6 +32,8 @@ from kambara_env._config import config_names
 from kambara_env._io import atomic_write_text, partial_dir, publish_dir, run_names
 
 RESULT_FILE = "benchmark.json"       # written last in a run folder: the run is complete
+DEFAULT_OUT = "results/memory"       # not results/benchmark: `kambara record --benchmark`
+                                     # writes results/benchmark/<name>
 
 
 @dataclass(frozen=True)
@@ -82,7 +84,7 @@ _OTHER_LAYOUT = {"filtered": "truth", "truth": "filtered"}   # the same 14-entry
 
 PROFILES = {  # training seeds, env steps per run, paired evaluation seeds, curve points
     "default": dict(seeds=10, timesteps=200_000, eval_seeds=10, curve_points=10),
-    "quick": dict(seeds=2, timesteps=8192, eval_seeds=4, curve_points=4),
+    "quick": dict(seeds=2, timesteps=8192, eval_seeds=4, curve_points=2),
 }
 CURVE_EPISODES = 1                   # EvalCallback episodes per learning-curve point
 EVAL_SEED_BASE = 5000                # evaluation seeds: 5000, 5001, ... (paired)
@@ -108,12 +110,13 @@ class RunSpec:
 
 
 def check_grid(methods=None, tasks=None, seeds: int = 1, timesteps: int = 1,
-               eval_seeds: int = 1) -> tuple[list[Method], list[Task], list[str]]:
+               eval_seeds: int = 1, curve_points: int = 1
+               ) -> tuple[list[Method], list[Task], list[str]]:
     """The methods and tasks asked for, with every name and number checked. With
     ``methods=None`` every method whose train configs exist is taken, and the others are
     returned as notes (a memory agent whose config is not shipped yet)."""
     for name, value in (("seeds", seeds), ("timesteps", timesteps),
-                        ("eval_seeds", eval_seeds)):
+                        ("eval_seeds", eval_seeds), ("curve_points", curve_points)):
         if isinstance(value, bool) or not isinstance(value, int) or value < 1:
             raise ValueError(f"benchmark {name} = {value!r}; expected an integer >= 1")
     task_names = list(TASKS) if tasks is None else list(tasks)
@@ -184,6 +187,9 @@ def plan(methods: list[Method], tasks: list[Task], seeds: int, timesteps: int,
                                         if m.observation in _OTHER_LAYOUT else ())
             specs += [RunSpec(task.name, m.name, s, cfg, m.observation, evals, list(eval_seeds),
                               str(runs_root), dict(cfg["env_kwargs"])) for s in range(seeds)]
+    # seed by seed (stable within a seed): an interrupted grid has whole seeds complete,
+    # which `--resume` with fewer --seeds turns into a smaller complete grid
+    specs.sort(key=lambda spec: spec.seed)
     return specs, jobs
 
 
@@ -300,7 +306,7 @@ def _bar(total: int, enabled: bool):
     return tqdm(total=total, desc="benchmark runs", unit="run")
 
 
-def benchmark(out: str | Path = "results/benchmark", quick: bool = False,
+def benchmark(out: str | Path = DEFAULT_OUT, quick: bool = False,
               seeds: int | None = None, timesteps: int | None = None,
               eval_seeds: int | None = None, methods=None, tasks=None, workers: int = 2,
               backend: str = "local", address: str | None = None,
@@ -318,7 +324,8 @@ def benchmark(out: str | Path = "results/benchmark", quick: bool = False,
     timesteps = prof["timesteps"] if timesteps is None else timesteps
     eval_seeds = prof["eval_seeds"] if eval_seeds is None else eval_seeds
     curve_points = prof["curve_points"] if curve_points is None else curve_points
-    picked, picked_tasks, notes = check_grid(methods, tasks, seeds, timesteps, eval_seeds)
+    picked, picked_tasks, notes = check_grid(methods, tasks, seeds, timesteps, eval_seeds,
+                                             curve_points)
     for n in notes:
         log(f"benchmark: {n}")
     t0 = time.time()

@@ -64,7 +64,7 @@ def _parser() -> argparse.ArgumentParser:
 
 
 def _benchmark_parser(sub) -> None:
-    from agents.benchmark import METHODS, TASKS
+    from agents.benchmark import DEFAULT_OUT, METHODS, TASKS
 
     b = sub.add_parser("benchmark", help="learned memory vs the Kalman filter: the grid of "
                        "learners x observations with reliable statistics",
@@ -82,6 +82,9 @@ def _benchmark_parser(sub) -> None:
                    help="env steps per training run (default: 200000, --quick 8192)")
     b.add_argument("--eval-seeds", type=int, default=None,
                    help="paired evaluation episodes per run (default: 10, --quick 4)")
+    b.add_argument("--curve-points", type=int, default=None,
+                   help="learning-curve evaluations per run, one episode each (default: 10, "
+                   "--quick 2)")
     b.add_argument("--methods", nargs="+", default=None, metavar="METHOD",
                    help=f"methods of the grid (default: every one whose train configs are "
                    f"shipped): {' '.join(METHODS)}")
@@ -91,7 +94,7 @@ def _benchmark_parser(sub) -> None:
     b.add_argument("--backend", default="local", choices=("local", "ray"),
                    help="local processes or a Ray cluster (default: %(default)s)")
     b.add_argument("--address", default=None, help="Ray cluster address (backend ray)")
-    b.add_argument("--out", default="results/benchmark", help=_OUT_HELP)
+    b.add_argument("--out", default=DEFAULT_OUT, help=_OUT_HELP)
     b.add_argument("--resume", default=None, metavar="PARTIAL",
                    help="the <out>.partial-<pid> folder of an interrupted benchmark: its "
                    "complete runs are reused, the others are trained")
@@ -336,7 +339,8 @@ def main(argv: list[str] | None = None) -> int:
             benchmark(args.out, quick=args.quick, seeds=args.seeds, timesteps=args.timesteps,
                       eval_seeds=args.eval_seeds, methods=args.methods, tasks=args.tasks,
                       workers=args.workers, backend=args.backend, address=args.address,
-                      resume=args.resume, progress=not args.no_progress)
+                      resume=args.resume, progress=not args.no_progress,
+                      curve_points=args.curve_points)
         elif args.command == "faults":
             _faults(sub, args)
         elif args.command == "compare":

@@ -108,6 +108,22 @@ def test_cli_bad_input_exits_2(capsys):
         assert text in capsys.readouterr().err
 
 
+def test_default_out_is_apart_from_the_recorded_benchmarks():
+    """`kambara record --benchmark NAME` writes results/benchmark/NAME: the memory grid's
+    default folder must be neither that folder nor inside it."""
+    from pathlib import PurePath
+
+    from agents.cli import _parser
+
+    args = _parser().parse_args(["benchmark"])
+    out = PurePath(args.out)
+    assert out == PurePath("results/memory")
+    recorded = PurePath("results/benchmark")
+    assert out != recorded and recorded not in out.parents
+    # the partial and numbered siblings (results/memory.partial-<pid>, -2) stay apart too
+    assert not str(out).startswith("results/benchmark")
+
+
 def _fake_results():
     """Two tasks; KF + MLP (3 runs), the oracle (4 runs, also on filtered), PID (one)."""
     def rows(task, method, seed, obs, ret, tol):

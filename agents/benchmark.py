@@ -82,9 +82,16 @@ BASELINE = "mlp_filtered"            # the probability of improvement is over KF
 ORACLE = "mlp_truth"
 _OTHER_LAYOUT = {"filtered": "truth", "truth": "filtered"}   # the same 14-entry layout
 
-PROFILES = {  # training seeds, env steps per run, paired evaluation seeds, curve points
-    "default": dict(seeds=10, timesteps=200_000, eval_seeds=10, curve_points=10),
-    "quick": dict(seeds=2, timesteps=8192, eval_seeds=4, curve_points=2),
+# training seeds, env steps per run (rounded up to whole rollouts), paired evaluation
+# seeds, learning-curve points, episode length (None: the task's 600 steps), bootstrap
+# resamples. --quick is the CI-sized check of the pipeline, not of the learning: one PPO
+# rollout per run, 200-step (10 s) episodes (evaluation had been most of a quick run's
+# time) and 500 resamples (the statistics took minutes at 2000).
+PROFILES = {
+    "default": dict(seeds=10, timesteps=200_000, eval_seeds=10, curve_points=10,
+                    episode_steps=None, reps=N_REPS),
+    "quick": dict(seeds=2, timesteps=2048, eval_seeds=2, curve_points=2,
+                  episode_steps=200, reps=500),
 }
 CURVE_EPISODES = 1                   # EvalCallback episodes per learning-curve point
 EVAL_SEED_BASE = 5000                # evaluation seeds: 5000, 5001, ... (paired)
@@ -110,13 +117,14 @@ class RunSpec:
 
 
 def check_grid(methods=None, tasks=None, seeds: int = 1, timesteps: int = 1,
-               eval_seeds: int = 1, curve_points: int = 1
+               eval_seeds: int = 1, curve_points: int = 1, episode_steps: int | None = None
                ) -> tuple[list[Method], list[Task], list[str]]:
     """The methods and tasks asked for, with every name and number checked. With
     ``methods=None`` every method whose train configs exist is taken, and the others are
     returned as notes (a memory agent whose config is not shipped yet)."""
     for name, value in (("seeds", seeds), ("timesteps", timesteps),
-                        ("eval_seeds", eval_seeds), ("curve_points", curve_points)):
+                        ("eval_seeds", eval_seeds), ("curve_points", curve_points),
+                        ("episode_steps", 1 if episode_steps is None else episode_steps)):
         if isinstance(value, bool) or not isinstance(value, int) or value < 1:
             raise ValueError(f"benchmark {name} = {value!r}; expected an integer >= 1")
     task_names = list(TASKS) if tasks is None else list(tasks)
@@ -168,8 +176,8 @@ def plan(methods: list[Method], tasks: list[Task], seeds: int, timesteps: int,
          eval_seeds: list[int], curve_points: int, runs_root: Path,
          episode_steps: int | None = None):
     """(learner runs, classical evaluations: a list of jobs, one per observation) of the
-    grid. ``episode_steps`` shortens
-    every episode (``gym.make``'s ``max_episode_steps``; tests only)."""
+    grid. ``episode_steps`` shortens every episode, training and evaluation
+    (``gym.make``'s ``max_episode_steps``; --quick and tests)."""
     specs, jobs = [], []
     limit = {} if episode_steps is None else {"max_episode_steps": int(episode_steps)}
     for task in tasks:
@@ -312,10 +320,10 @@ def benchmark(out: str | Path = DEFAULT_OUT, quick: bool = False,
               backend: str = "local", address: str | None = None,
               resume: str | Path | None = None, seed: int = 0, progress: bool = True,
               curve_points: int | None = None, episode_steps: int | None = None,
-              reps: int = N_REPS, log=print) -> Path:
+              reps: int | None = None, log=print) -> Path:
     """Run the grid and write the report; returns the published folder. ``seeds``,
-    ``timesteps``, ``eval_seeds`` and ``curve_points`` default to the profile's
-    (:data:`PROFILES`)."""
+    ``timesteps``, ``eval_seeds``, ``curve_points``, ``episode_steps`` and ``reps``
+    default to the profile's (:data:`PROFILES`)."""
     from agents.benchmark_report import write_benchmark_report
 
     require_rl("kambara benchmark (it trains PPO)")
@@ -324,8 +332,10 @@ def benchmark(out: str | Path = DEFAULT_OUT, quick: bool = False,
     timesteps = prof["timesteps"] if timesteps is None else timesteps
     eval_seeds = prof["eval_seeds"] if eval_seeds is None else eval_seeds
     curve_points = prof["curve_points"] if curve_points is None else curve_points
+    episode_steps = prof["episode_steps"] if episode_steps is None else episode_steps
+    reps = prof["reps"] if reps is None else reps
     picked, picked_tasks, notes = check_grid(methods, tasks, seeds, timesteps, eval_seeds,
-                                             curve_points)
+                                             curve_points, episode_steps)
     for n in notes:
         log(f"benchmark: {n}")
     t0 = time.time()
@@ -344,7 +354,8 @@ def benchmark(out: str | Path = DEFAULT_OUT, quick: bool = False,
                 "eval_seeds": seed_list, "workers": workers, "backend": backend,
                 "methods": [m.name for m in picked], "tasks": [t.name for t in picked_tasks],
                 "skipped": notes, "wall_s": time.time() - t0, "resumed": resume is not None,
-                "reused_runs": len(specs) - len(todo), "reps": reps}
+                "reused_runs": len(specs) - len(todo), "reps": reps,
+                "curve_points": curve_points, "episode_steps": episode_steps}
     t_stats = time.time()
     write_benchmark_report(folder, results, settings, seed=seed, reps=reps)
     log(f"benchmark: statistics and plots in {time.time() - t_stats:.0f} s")

@@ -215,9 +215,11 @@ def write_benchmark_report(out: Path, results: list[dict], settings: dict,
 
 def _markdown(table, price, runs, settings, baseline_label, labels) -> str:
     n_eval = len(settings["eval_seeds"])
+    steps = settings.get("episode_steps")
+    episodes = "" if steps is None else f" of {steps} steps (shortened)"
     return (f"# kambara benchmark{' --quick' if settings['quick'] else ''}\n\n"
             f"{settings['seeds']} training seeds per learner, {settings['timesteps']} env "
-            f"steps per run, {n_eval} paired evaluation episodes per run (seeds "
+            f"steps per run, {n_eval} paired evaluation episodes{episodes} per run (seeds "
             f"{settings['eval_seeds'][0]}..{settings['eval_seeds'][-1]}). A run's score is "
             "its mean over those episodes; IQM over runs with 95 % stratified bootstrap "
             f"CIs (rliable, {settings.get('reps', bs.N_REPS)} resamples). Success: no early "

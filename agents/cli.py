@@ -75,13 +75,14 @@ def _benchmark_parser(sub) -> None:
                        "with stratified bootstrap CIs, probabilities of improvement over "
                        "KF + MLP, performance profiles and learning curves (rliable).")
     b.add_argument("--quick", action="store_true",
-                   help="2 training seeds, 8192 env steps per run, 4 evaluation seeds")
+                   help="the CI-sized check: 2 training seeds, one PPO rollout (2048 env steps) "
+                   "per run, 2 evaluation seeds, 200-step episodes, 500 bootstrap resamples")
     b.add_argument("--seeds", type=int, default=None,
                    help="training seeds per learner (default: 10, --quick 2)")
     b.add_argument("--timesteps", type=int, default=None,
-                   help="env steps per training run (default: 200000, --quick 8192)")
+                   help="env steps per training run (default: 200000, --quick 2048)")
     b.add_argument("--eval-seeds", type=int, default=None,
-                   help="paired evaluation episodes per run (default: 10, --quick 4)")
+                   help="paired evaluation episodes per run (default: 10, --quick 2)")
     b.add_argument("--curve-points", type=int, default=None,
                    help="learning-curve evaluations per run, one episode each (default: 10, "
                    "--quick 2)")

@@ -90,6 +90,10 @@ def test_bad_scores_and_grid_names_are_refused():
         check_grid(seeds=0)
     with pytest.raises(ValueError, match="eval_seeds = -1"):
         check_grid(eval_seeds=-1)
+    with pytest.raises(ValueError, match="curve_points = 0; expected an integer >= 1"):
+        check_grid(curve_points=0)
+    with pytest.raises(ValueError, match="episode_steps = 0"):
+        check_grid(episode_steps=0)
     methods, tasks, notes = check_grid()
     assert "mlp_filtered" in [m.name for m in methods]
     assert len(methods) + len(notes) == len(METHODS)
@@ -122,6 +126,30 @@ def test_default_out_is_apart_from_the_recorded_benchmarks():
     assert out != recorded and recorded not in out.parents
     # the partial and numbered siblings (results/memory.partial-<pid>, -2) stay apart too
     assert not str(out).startswith("results/benchmark")
+
+
+def test_quick_plan_is_one_rollout_short_episodes_seed_by_seed(tmp_path):
+    """The quick profile's runs: PPO's n_steps x n_envs = 512 x 4 = 2048 steps, i.e. one
+    rollout, on 200-step episodes (training and evaluation); curve evaluations every
+    2048 / 2 steps; the runs of seed 0 all come before those of seed 1."""
+    from agents.benchmark import PROFILES, plan
+
+    q = PROFILES["quick"]
+    methods, tasks, _ = check_grid(["mlp_filtered", "lstm_sensors", "pid_filtered"])
+    specs, jobs = plan(methods, tasks, q["seeds"], q["timesteps"], [5000, 5001],
+                       q["curve_points"], tmp_path, q["episode_steps"])
+    assert len(specs) == 2 * 2 * 2 and len(jobs) == 2
+    for s in specs:
+        assert s.config["n_timesteps"] == 512 * 4 == s.config["n_steps"] * s.config["n_envs"]
+        assert s.config["eval_freq"] == 1024
+        assert s.env_kwargs["max_episode_steps"] == 200
+    assert all(j.env_kwargs["max_episode_steps"] == 200 for cell in jobs for j in cell)
+    seeds = [s.seed for s in specs]
+    assert seeds == sorted(seeds) and seeds[:4] == [0, 0, 0, 0]
+    # 5000 steps on a 2048-step rollout: rounded up to 3 rollouts
+    specs, _ = plan(methods[:1], tasks[:1], 1, 5000, [5000], 5, tmp_path)
+    assert specs[0].config["n_timesteps"] == 3 * 2048 and specs[0].config["eval_freq"] == 1228
+    assert "max_episode_steps" not in specs[0].env_kwargs
 
 
 def _fake_results():

@@ -202,13 +202,29 @@ def plan(methods: list[Method], tasks: list[Task], seeds: int, timesteps: int,
 
 
 def finished_run(spec: RunSpec) -> dict | None:
-    """The result of a complete run folder of ``spec`` (``name``, ``name-2``, ...)."""
+    """The result of a complete run folder of ``spec`` (``name``, ``name-2``, ...),
+    checked to be of the same budget and evaluation seeds as ``spec``."""
     for path in run_names(spec.runs_root, spec.name):
         if not path.exists():
             return None
         if (path / RESULT_FILE).is_file():
-            return json.loads((path / RESULT_FILE).read_text())
+            done = json.loads((path / RESULT_FILE).read_text())
+            _check_reusable(spec, done, path)
+            return done
     return None
+
+
+def _check_reusable(spec: RunSpec, done: dict, path: Path) -> None:
+    """A run on disk trained for another budget, or scored on other episodes, would
+    mix into the statistics unnoticed (the run names hold neither): refuse it."""
+    want = int(spec.config["n_timesteps"])
+    seeds = sorted({int(r["seed"]) for r in done["rows"]})
+    if done["timesteps"] != want or seeds != sorted(spec.eval_seeds):
+        raise ValueError(
+            f"--resume: {path} holds a run of {done['timesteps']} env steps evaluated on "
+            f"seeds {seeds}; this benchmark asks for {want} steps and seeds "
+            f"{sorted(spec.eval_seeds)} (resume with the interrupted run's --timesteps, "
+            "--eval-seeds and --quick)")
 
 
 def _curve(run: Path) -> tuple[list[int], list[float]]:

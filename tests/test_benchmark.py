@@ -152,6 +152,27 @@ def test_quick_plan_is_one_rollout_short_episodes_seed_by_seed(tmp_path):
     assert "max_episode_steps" not in specs[0].env_kwargs
 
 
+def test_resume_refuses_a_run_of_another_budget_or_other_episodes(tmp_path):
+    """A run folder on disk is reused only if its budget and evaluation seeds are the
+    ones asked for (the folder names hold neither)."""
+    from agents.benchmark import RESULT_FILE, finished_run, plan
+
+    methods, tasks, _ = check_grid(["mlp_filtered"], ["DepthHeading"])
+    specs, _ = plan(methods, tasks, 1, 2048, [5000, 5001], 2, tmp_path)
+    run = tmp_path / specs[0].name
+    run.mkdir()
+    assert finished_run(specs[0]) is None               # no benchmark.json: not complete
+    rows = [{"seed": s, "observation": "filtered"} for s in (5000, 5001)]
+    (run / RESULT_FILE).write_text(json.dumps({"timesteps": 2048, "rows": rows}))
+    assert finished_run(specs[0])["timesteps"] == 2048
+    longer, _ = plan(methods, tasks, 1, 4096, [5000, 5001], 2, tmp_path)
+    with pytest.raises(ValueError, match="2048 env steps.*asks for 4096 steps"):
+        finished_run(longer[0])
+    other, _ = plan(methods, tasks, 1, 2048, [5000, 5001, 5002], 2, tmp_path)
+    with pytest.raises(ValueError, match=r"seeds \[5000, 5001\]; .*seeds \[5000, 5001, 5002\]"):
+        finished_run(other[0])
+
+
 def _fake_results():
     """Two tasks; KF + MLP (3 runs), the oracle (4 runs, also on filtered), PID (one)."""
     def rows(task, method, seed, obs, ret, tol):
@@ -266,3 +287,47 @@ def test_tiny_benchmark_end_to_end_and_resume(tmp_path):
     assert json.loads((again / "settings.json").read_text())["reused_runs"] == 1
     with pytest.raises(ValueError, match="--resume"):
         benchmark(tmp_path / "again", methods=["mlp_filtered"], resume=again, **kw)
+
+
+@pytest.mark.skipif(not os.environ.get("KAMBARA_BENCHMARK_QUICK"),
+                    reason="the whole --quick grid (<= 10 min on two idle cores); set "
+                    "KAMBARA_BENCHMARK_QUICK=1")
+def test_quick_benchmark_files_and_statistics(tmp_path):
+    """`kambara benchmark --quick` end to end: every shipped method on both tasks, its
+    files, and its table recomputed by hand from its own runs.csv and episodes.csv (a
+    run's score is the mean of its episodes on its own observation; with 2 runs the IQM
+    is their mean; the probability of improvement is a count of pairs)."""
+    pytest.importorskip("stable_baselines3")
+    import csv
+
+    from agents.benchmark import BASELINE, benchmark, check_grid
+
+    out = benchmark(tmp_path / "memory", quick=True, progress=False, log=lambda *a: None)
+    methods, tasks, _ = check_grid()
+    for t in tasks:
+        for f in (f"profiles_{t.name}.png", f"curves_{t.name}.png"):
+            assert (out / f).stat().st_size > 0, f
+    settings = json.loads((out / "settings.json").read_text())
+    assert settings["episode_steps"] == 200 and settings["reps"] == 500
+    episodes = list(csv.DictReader((out / "episodes.csv").open()))
+    assert episodes and all(int(e["steps"]) <= 200 for e in episodes)
+    runs = list(csv.DictReader((out / "runs.csv").open()))
+    table = {(r["task"], r["method"]): r for r in csv.DictReader((out / "table.csv").open())}
+    assert set(table) == {(t.name, m.name) for t in tasks for m in methods}
+    for r in runs:
+        own = [float(e["return"]) for e in episodes
+               if (e["task"], e["method"], e["observation"]) == (r["task"], r["method"],
+                                                                 r["observation"])
+               and int(e["train_seed"]) == int(r["seed"])]
+        assert len(own) == 2 and float(r["return"]) == pytest.approx(np.mean(own))
+    for (task, method), row in table.items():
+        mine = [float(r["return"]) for r in runs if (r["task"], r["method"]) == (task, method)]
+        base = [float(r["return"]) for r in runs if (r["task"], r["method"]) == (task, BASELINE)]
+        assert int(row["runs"]) == len(mine) == (1 if method.startswith(("pid", "lqg")) else 2)
+        assert float(row["return"]) == pytest.approx(_hand_iqm(mine))
+        assert float(row["return_lo"]) <= float(row["return"]) <= float(row["return_hi"])
+        if method != BASELINE:
+            wins = sum(1.0 if a > b else 0.5 if a == b else 0.0 for a in mine for b in base)
+            assert float(row["p_improve"]) == pytest.approx(wins / (len(mine) * len(base)))
+    price = {(p["task"], p["method"]) for p in csv.DictReader((out / "price.csv").open())}
+    assert {(t.name, m) for t in tasks for m in (BASELINE, "mlp_truth")} <= price

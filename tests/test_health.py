@@ -21,13 +21,23 @@ from kambara_env.fusion.health import (
     HealthMonitor,
     HealthSettings,
 )
+from kambara_env.fusion.health_settings import design_dropout, silence_periods
+from kambara_env.sensors._kernels import L_DROP_P, L_DROP_T0, L_DROP_T1, N_LVL
 
 DT = 0.05
 
 
-def _monitor(**kw):
+def _lvl(dropout: float, window=(0.0, math.inf)) -> np.ndarray:
+    """A sensor's level row with only its dropout probability and window set."""
+    lvl = np.zeros(N_LVL)
+    lvl[L_DROP_P], (lvl[L_DROP_T0], lvl[L_DROP_T1]) = dropout, window
+    return lvl
+
+
+def _monitor(dropout_b: float = 0.0, **kw):
     suite = SimpleNamespace(sensors=[SimpleNamespace(name="a", dim=1, rate_hz=40.0),
-                                     SimpleNamespace(name="b", dim=3, rate_hz=20.0)])
+                                     SimpleNamespace(name="b", dim=3, rate_hz=20.0,
+                                                     lvl=_lvl(dropout_b))])
     settings = HealthSettings(**{"window_s": 0.2, "false_alarm": 0.01, "settle_s": 0.0,
                                  "max_frozen_s": None, **kw})
     return HealthMonitor(settings, suite, DT, 0.99)
@@ -152,9 +162,36 @@ def test_frozen_output_flags_after_max_frozen_s():
     assert flags == [False] * 10 + [True, True]
 
 
+@pytest.mark.parametrize("dropout, cap, steps", [
+    (0.2, 3.0, 3),   # 0.2^3 = 0.008 <= 0.01 < 0.2^2: m = 3, 3.5 periods, capped at 3
+    (0.0, 3.0, 2),   # never drops: m = 1, 1.5 periods (2 steps of one period each)
+    (0.5, 10.0, 8),  # 0.5^7 = 0.0078 <= 0.01 < 0.5^6: m = 7, 7.5 periods -> 8 steps
+])
+def test_silence_limit_from_the_design_dropout_rate(dropout, cap, steps):
+    """Sensor b at 20 Hz (one sample a step, dt 0.05 s) falls silent from step 2: it is
+    flagged at the step where its silence reaches the limit (false_alarm 0.01)."""
+    mon = _monitor(dropout_b=dropout, max_silent_periods=cap)
+    assert silence_periods(mon.settings, dropout) == min(cap, {0.2: 3, 0.0: 1, 0.5: 7}[
+        dropout] + 0.5)
+    flags = []
+    for k in range(12):
+        info = _feed(mon, [(0, 0.5, True)] + ([] if k >= 2 else [(1, 3.0, True)]))
+        flags.append(info["sensors"]["b"]["fault"])
+    # after step k >= 2 the silence is k - 1 steps
+    assert flags == [k - 1 >= steps for k in range(12)]
+
+
+def test_design_dropout_ignores_a_windowed_dropout():
+    """A dropout with a window (a burst: an injected fault) is not the sensor's null."""
+    assert design_dropout(SimpleNamespace(lvl=_lvl(0.1))) == 0.1
+    assert design_dropout(SimpleNamespace(lvl=_lvl(1.0, (15.0, 20.0)))) == 0.0
+    assert design_dropout(SimpleNamespace(name="no levels")) == 0.0
+
+
 def test_a_silent_sensor_is_flagged_after_max_silent_periods():
-    # sensor b at 20 Hz with dt 0.05 s: one sample a step, so 3 periods = 3 steps of silence
-    mon = _monitor(max_silent_periods=3.0)
+    # sensor b at 20 Hz with dt 0.05 s: one sample a step, so 3 periods = 3 steps of
+    # silence (its design dropout 0.2 would allow 3.5 periods at false_alarm 0.01)
+    mon = _monitor(dropout_b=0.2, max_silent_periods=3.0)
     flags = []
     for k in range(10):
         silent = 2 <= k <= 6  # steps 2..6 deliver nothing from b

@@ -26,8 +26,11 @@ steps (a time window of ``window_s`` seconds at step granularity):
   (``chi2.ppf(gate_probability, dim)``; the filter's ``gate_probability``, 0.9999 where it
   has none), whether the filter rejected them or they were only tested.
 * ``fault``: the test failed, or ``consecutive_rejections >= max_rejections``, or the
-  sensor has delivered no valid sample for ``max_silent_periods`` of its sample periods
-  (a dropout burst, a TCM2 field out of range: silence is a fault the NIS cannot show).
+  sensor has delivered no valid sample for its silence limit (a dropout burst, a TCM2
+  field out of range: silence is a fault the NIS cannot show): ``m + 0.5`` sample
+  periods, ``m`` the fewest lost samples in a row as rare as ``false_alarm`` at the
+  sensor's design dropout rate, at most ``max_silent_periods``
+  (:func:`~kambara_env.fusion.health_settings.silence_periods`).
   A window with no sample keeps the previous flag otherwise: no evidence, no change. No flag is
   raised in the first ``settle_s`` seconds after a reset (the filter's start-up
   transient, :class:`HealthSettings`).
@@ -56,16 +59,20 @@ Settings: ``estimator_config={"health": {...}}`` with the fields of
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, fields
 
 import numba
 import numpy as np
 from scipy import special, stats
 
+from kambara_env.fusion.health_settings import (  # noqa: F401 (re-exported)
+    HEALTH_KEY,
+    HealthSettings,
+    design_dropout,
+    silence_periods,
+    split_config,
+)
 from kambara_env.sensors._kernels import MAX_DIM
 
-HEALTH_KEY = "health"
-"""The ``estimator_config`` key of the monitor's settings."""
 DEFAULT_GATE = 0.9999
 """Per-sample gate probability of ``consecutive_rejections`` when the filter has none."""
 
@@ -82,97 +89,6 @@ REASONS = ((R_ALL_FLAGGED, "every sensor is flagged"),
 SENSOR_KEYS = ("accepted", "rejected", "nis_window", "window_dof", "p_value",
                "consecutive_rejections", "fault", "isolated", "transitions")
 """The keys of ``info["health"]["sensors"][name]``."""
-
-
-@dataclass(frozen=True)
-class HealthSettings:
-    """The monitor's settings (``estimator_config["health"]``)."""
-
-    window_s: float = 1.0
-    """Length of the NIS window [s] (rounded to whole control steps, at least one)."""
-    false_alarm: float = 1e-5
-    """Two-sided false-alarm probability of each window test."""
-    max_rejections: int = 25
-    """Consecutive per-sample gate failures that flag a sensor on their own."""
-    isolate: bool = True
-    """Stop fusing a flagged sensor (False: flag only)."""
-    lower_tail: bool = False
-    """Also flag a window NIS below its lower quantile (two-sided test). Off by default:
-    a quantised sensor at rest (the TCM2's 0.2 deg steps) reads nearly constant, so its
-    NIS falls far below what its R predicts without any fault."""
-    max_frozen_s: float | None = 1.5
-    """Flag a sensor whose every output has stayed bit for bit the same for this long
-    (a stuck output; None or 0: off). A stuck compass on a vehicle at rest leaves no
-    mark on the NIS (the filter follows it, the truth drifts slowly), but a live
-    sensor's noise and quantisation change its reading within a few samples."""
-    max_silent_periods: float | None = 5.0
-    """Flag a sensor that has delivered no valid sample for this many of its sample
-    periods (at least one control step; None or 0: off). Isolated dropouts do not reach
-    it: at the benchmark's 10 % dropout probability five in a row happen once in 1e5
-    samples."""
-    settle_s: float = 4.0
-    """No flag in the first ``settle_s`` seconds after a reset: the filter's start-up is
-    not consistent. On the thesis suite under PID the compass NIS is 10-18 per dof
-    while the vehicle first accelerates into its heading turn (about 2 s; the ``kf`` is
-    overconfident while manoeuvring, issue 11 section 3), and the accelerometer's a few
-    per dof in the first second (initial estimate error); on StationKeeping with the
-    positioning suite the compass window stays above its quantile until about 3.3 s.
-    The counts and the window still run."""
-
-    @classmethod
-    def from_config(cls, value) -> HealthSettings:
-        """From the ``health`` mapping (None: defaults); errors name the key, the value
-        and what was expected."""
-        if value is None:
-            return cls()
-        if not isinstance(value, dict):
-            raise ValueError(f"estimator_config.health = {value!r}; expected a mapping "
-                             f"with keys {[f.name for f in fields(cls)]}")
-        bad = sorted(set(value) - {f.name for f in fields(cls)}, key=str)
-        if bad:
-            raise ValueError(f"estimator_config.health has unknown key(s) {bad}; valid: "
-                             f"{[f.name for f in fields(cls)]}")
-        out = cls(**value)
-        out.check()
-        return out
-
-    def check(self) -> None:
-        w, p, m = self.window_s, self.false_alarm, self.max_rejections
-        if not (_real(w) and 0.0 < w <= 600.0):
-            raise ValueError(f"estimator_config.health.window_s = {w!r}; expected a number "
-                             "of seconds in (0, 600]")
-        if not (_real(p) and 0.0 < p < 1.0):
-            raise ValueError(f"estimator_config.health.false_alarm = {p!r}; expected a "
-                             "probability in (0, 1)")
-        if isinstance(m, bool) or not isinstance(m, (int, np.integer)) or m < 1:
-            raise ValueError(f"estimator_config.health.max_rejections = {m!r}; expected an "
-                             "integer >= 1")
-        for name in ("isolate", "lower_tail"):
-            if not isinstance(getattr(self, name), (bool, np.bool_)):
-                raise ValueError(f"estimator_config.health.{name} = "
-                                 f"{getattr(self, name)!r}; expected true or false")
-        f = self.max_frozen_s
-        if f is not None and not (_real(f) and 0.0 <= f <= 3600.0):
-            raise ValueError(f"estimator_config.health.max_frozen_s = {f!r}; expected a "
-                             "number of seconds in [0, 3600] or null (off)")
-        q = self.max_silent_periods
-        if q is not None and not (_real(q) and 0.0 <= q <= 1e6):
-            raise ValueError(f"estimator_config.health.max_silent_periods = {q!r}; expected "
-                             "a number of sample periods in [0, 1e6] or null (off)")
-        if not (_real(self.settle_s) and 0.0 <= self.settle_s <= 3600.0):
-            raise ValueError(f"estimator_config.health.settle_s = {self.settle_s!r}; "
-                             "expected a number of seconds in [0, 3600]")
-
-
-def _real(v) -> bool:
-    return (isinstance(v, (int, float, np.integer, np.floating)) and not isinstance(v, bool)
-            and math.isfinite(float(v)))
-
-
-def split_config(config: dict) -> tuple[dict, HealthSettings]:
-    """``estimator_config`` without its ``health`` key, and the monitor's settings."""
-    cfg = dict(config)
-    return cfg, HealthSettings.from_config(cfg.pop(HEALTH_KEY, None))
 
 
 def tables_dtype(n_sensors: int, n_dof: int) -> np.dtype:
@@ -204,10 +120,11 @@ def state_dtype(n_sensors: int, k: int) -> np.dtype:
 
 
 def build_tables(settings: HealthSettings, dims, rates_hz, dt: float,
-                 gate_probability: float | None) -> np.ndarray:
+                 gate_probability: float | None, dropout=None) -> np.ndarray:
     """The one-record tables for sensors of ``dims`` sampled at ``rates_hz`` with control
-    period ``dt`` (quantiles from scipy's chi-square, up to the most dof a window of
-    every sensor can hold)."""
+    period ``dt`` and design dropout probabilities ``dropout`` (None: none drop; the
+    silence limits, :func:`silence_periods`); quantiles from scipy's chi-square, up to
+    the most dof a window of every sensor can hold."""
     k = max(1, int(round(settings.window_s / dt)))
     per_step = [int(d) * (int(math.ceil(r * dt)) + 2) for d, r in zip(dims, rates_hz,
                                                                       strict=True)]
@@ -221,9 +138,10 @@ def build_tables(settings: HealthSettings, dims, rates_hz, dt: float,
     frozen = settings.max_frozen_s
     t["max_frozen"] = [0 if not frozen else max(2, int(math.ceil(frozen * r)))
                        for r in rates_hz]
-    quiet = settings.max_silent_periods
-    t["max_silent"] = [0 if not quiet else max(1, int(math.ceil(quiet / (r * dt) - 1e-9)))
-                       for r in rates_hz]
+    drops = [0.0] * len(dims) if dropout is None else dropout
+    quiet = [silence_periods(settings, p) for p in drops]
+    t["max_silent"] = [0 if not q else max(1, int(math.ceil(q / (r * dt) - 1e-9)))
+                       for q, r in zip(quiet, rates_hz, strict=True)]
     d = np.arange(1, n_dof + 1)
     t["hi"][0], t["lo"] = math.inf, -math.inf
     if settings.lower_tail:
@@ -385,7 +303,8 @@ class HealthMonitor:
         self.settings = settings
         self.names = [s.name for s in sensors]
         self.tables = build_tables(settings, [s.dim for s in sensors],
-                                   [s.rate_hz for s in sensors], dt, gate_probability)
+                                   [s.rate_hz for s in sensors], dt, gate_probability,
+                                   [design_dropout(s) for s in sensors])
         self.state = np.zeros(1, state_dtype(len(sensors), int(self.tables[0]["K"])))
         self._snis, self._scode = np.zeros(64), np.full(64, S_NONE, np.int64)
         self._iso = np.zeros(len(sensors), np.int64)

@@ -92,13 +92,35 @@ def test_flags_isolation_readmission_and_transitions():
         states.append((a["fault"], a["isolated"]))
     # bad samples in steps 2-4: the window (4 steps) without its largest sample fails
     # while it holds two bad ones (steps 3-6); the run of gate failures reaches 3 at step
-    # 4 (isolated), and the first good sample (step 5) ends the run and re-admits it
+    # 4 (isolated); the first good sample (step 5) ends the run, but the window (steps
+    # 2-5: 400 + 400 + 0.5 without the largest, 3 dof) still fails, and so does steps
+    # 3-6's (400.5 + 0.5): re-admitted at step 7 (0.5 * 3 on 3 dof passes), with the flag
     assert [f for f, _ in states] == [False, False, False, True, True, True, True, False,
                                       False, False, False, False, False, False]
-    assert [i for _, i in states] == [False, False, False, False, True, False, False, False,
+    assert [i for _, i in states] == [False, False, False, False, True, True, True, False,
                                       False, False, False, False, False, False]
     assert info["sensors"]["a"]["transitions"] == 4  # fault and isolated, on and off
     assert np.array_equal(mon.isolated, [0, 0])
+
+
+def test_readmission_needs_the_window_to_pass_not_one_sample():
+    """A bias the isolated sensor keeps: the filter's P grows, its samples' NIS falls
+    under the per-sample gate (5.0 < chi2.ppf(0.99, 1) = 6.63), but the window without
+    its largest sample (3 x 5.0 = 15 on 3 dof) stays above chi2.isf(0.01, 3) = 11.34:
+    it stays isolated (one passing sample used to re-admit it, and fused, the bias was
+    absorbed). Samples at NIS 2.0 (the fault is over) re-admit it at the first step
+    whose window passes: 5 + 5 + 2 (= 12) fails, 5 + 2 + 2 (= 9) passes."""
+    gate, hi = stats.chi2.ppf(0.99, 1), stats.chi2.isf(0.01, 3)
+    assert 5.0 < gate and 15.0 > hi and 12.0 > hi and 9.0 < hi
+    mon = _monitor(max_rejections=3)
+    nis = [400.0] * 4 + [5.0] * 6 + [2.0] * 4
+    iso = []
+    for v in nis:
+        info = _feed(mon, [(0, v, v <= gate), (1, 3.0, True)])
+        iso.append(info["sensors"]["a"]["isolated"])
+    # run of 3 at step 2; NIS 5.0 from step 4 on, 2.0 from step 10: window 8-11 passes
+    assert iso == [False, False] + [True] * 9 + [False] * 3
+    assert info["sensors"]["a"]["consecutive_rejections"] == 0
 
 
 def test_one_outlier_in_the_window_is_not_a_fault():

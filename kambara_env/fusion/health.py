@@ -40,8 +40,12 @@ of step k apply from step k + 1. A sensor is isolated when the evidence is again
 recent samples one by one, not only against the window: ``consecutive_rejections >=
 max_rejections`` (a bias step) or a frozen output (stuck). Its samples are still given
 to the filter's test (the innovation and NIS at the current estimate) but not fused; it
-is re-admitted at the end of the first step where neither holds (a sample passes the
-gate). A window failure alone (outliers the gate already removes, or a model mismatch
+is re-admitted at the end of the first step where neither holds and its window test
+passes: one sample inside the gate is not enough, because while the sensor is out the
+covariance of the states only it observes grows until a bias that persists passes the
+gate, and fusing it then would absorb the bias (the filter follows it, its NIS looks
+fine, the estimate sits hundreds of sigma off with no flag). A window failure alone
+(outliers the gate already removes, or a model mismatch
 such as a weak thruster, which makes the compass disagree with the filter's yaw model)
 flags the sensor but keeps it fused: isolating the only heading sensor for that would
 leave the heading to the wrong model. Every change of ``fault`` or ``isolated`` counts
@@ -230,8 +234,12 @@ def _sensor_flags(tab, st, i, settled):
         return st.fault[i], st.isolated[i], w, wd, wmax
     # the window test leaves out the window's largest sample: one outlier (the USBL's
     # designed 2 % spikes, which the gate removes) is not a fault, two are evidence
-    fault = hard or _window_test(tab, w - wmax, wd - tab.dims[i])
-    return (1 if fault else 0), (1 if hard and tab.isolate else 0), w, wd, wmax
+    failed = _window_test(tab, w - wmax, wd - tab.dims[i])
+    # an isolated sensor stays out until its whole window passes, not only one sample
+    # the gate: while it is out, P of the states only it observes grows, so a persisting
+    # bias soon passes the per-sample gate and, fused, would be absorbed unflagged
+    iso = tab.isolate and (hard or (st.isolated[i] != 0 and failed))
+    return (1 if hard or failed else 0), (1 if iso else 0), w, wd, wmax
 
 
 @numba.njit(cache=True)

@@ -13,8 +13,11 @@ recovery margin ``m`` of the scenario; ``flag`` is ``info["health"]["fault"]`` (
 ``detected``            1 if the flag is up at some step at or after the onset and
                         before ``end + m``, else 0
 ``detect_delay_s``      time of that first step - onset (NaN if not detected)
-``false_alarms_10min``  rising edges of the flag outside [onset, end + m), per 10 minutes
-                        of that fault-free time (a flag already up at t = 0 is an edge)
+``false_alarms_10min``  rising edges of the flag outside [onset, end + max(m, recover_s)),
+                        per 10 minutes of that fault-free time (a flag already up at t = 0
+                        is an edge): after the fault, time counts as fault-free only once
+                        the estimate has recovered (no recovery: none), since a flag while
+                        the estimate is still beyond 3 sigma is not false
 ``recover_s``           after the fault ends: the first time from which the pose error in
                         sigma (``sigma_err``) stays <= 3 for 1 s, minus ``end`` (NaN: the
                         fault lasts to the end, or no recovery in the episode)
@@ -81,19 +84,20 @@ def episode_fault_metrics(t, flag, sigma_err, onset: float, end: float, margin: 
     """Detection, false alarms, recovery and unflagged divergence of one episode (module
     docstring) from its per-step times ``t`` (end of each step), flags and sigma errors."""
     t, flag, z = np.asarray(t, float), np.asarray(flag, bool), np.asarray(sigma_err, float)
-    quiet_end = end + margin
-    hit = np.flatnonzero(flag & (t >= onset - 1e-9) & (t < quiet_end))
+    recover = math.nan
+    if math.isfinite(end):
+        first = _first_hold(t, z <= RECOVER_SIGMA, end, RECOVER_HOLD_S)
+        recover = first - end if math.isfinite(first) else math.nan
+    hit = np.flatnonzero(flag & (t >= onset - 1e-9) & (t < end + margin))
     delay = float(t[hit[0]] - onset) if hit.size else math.nan
+    # fault-free again once the margin has passed and the estimate has recovered
+    quiet_end = end + max(margin, recover if math.isfinite(recover) else math.inf)
     rising = flag & ~np.concatenate([[False], flag[:-1]])
     outside = (t < onset - 1e-9) | (t >= quiet_end)
     t_end = float(t[-1]) if t.size else 0.0
     inside = max(0.0, min(quiet_end, t_end) - min(onset, t_end))
     free = t_end - inside
     alarms = (int(np.sum(rising & outside)) / free * 600.0) if free > 0 else math.nan
-    recover = math.nan
-    if math.isfinite(end):
-        first = _first_hold(t, z <= RECOVER_SIGMA, end, RECOVER_HOLD_S)
-        recover = first - end if math.isfinite(first) else math.nan
     bad = _first_hold(t, (z > UNFLAGGED_SIGMA) & ~flag, -math.inf, UNFLAGGED_S + dt)
     return {"detected": float(hit.size > 0), "detect_delay_s": delay,
             "false_alarms_10min": alarms, "recover_s": recover,

@@ -136,6 +136,13 @@ def test_episode_metrics_on_hand_made_flag_sequences():
     z2[(t >= 12.0) & (t < 14.5)] = 50.0           # 2.5 s > 10 sigma, no flag
     m2 = episode_fault_metrics(t, flag, z2, 5.0, 10.0, 2.0, DT)
     assert m2["unflagged_10sigma"] == 1.0 and m2["recover_s"] == pytest.approx(4.5)
+    # not fault-free again until the recovery at 14.5 s: 20 - 9.5 s, the same 2 alarms
+    assert m2["false_alarms_10min"] == pytest.approx(2 / 10.5 * 600)
+    z3 = z.copy()
+    z3[t >= 10.0] = 50.0                          # never recovers: only [0, 5) counts
+    m3 = episode_fault_metrics(t, flag, z3, 5.0, 10.0, 2.0, DT)
+    assert math.isnan(m3["recover_s"]) and m3["detected"] == 1.0
+    assert m3["false_alarms_10min"] == pytest.approx(1 / 5.0 * 600)
     none = episode_fault_metrics(t, np.zeros(400, bool), z, 5.0, math.inf, 2.0, DT)
     assert none["detected"] == 0.0 and math.isnan(none["detect_delay_s"])
     assert math.isnan(none["recover_s"]) and none["false_alarms_10min"] == 0.0

@@ -363,6 +363,11 @@ def reason_text(code: int) -> str:
     return "; ".join(text for bit, text in REASONS if code & bit)
 
 
+REASON_TEXT = np.array([reason_text(code) for code in range(sum(b for b, _ in REASONS) + 1)],
+                       object)
+"""``reason_text`` of every reason bit set, indexed by the set (for N vehicles at once)."""
+
+
 def p_values(nis, dof, lower_tail: bool = False) -> np.ndarray:
     """Chi-square p-values of window sums ``nis`` with ``dof``: the upper tail, or with
     ``lower_tail`` the two-sided ``2 min(F, 1 - F)``; 1 where the window holds no dof (no
@@ -373,6 +378,11 @@ def p_values(nis, dof, lower_tail: bool = False) -> np.ndarray:
     if lower_tail:
         p = np.minimum(1.0, 2.0 * np.minimum(special.chdtr(dof, nis), p))
     return np.where(dof > 0, p, 1.0)
+
+
+_INFO_FIELDS = ("accepted", "rejected", "win_nis", "win_dof", "run", "fault", "isolated",
+                "transitions", "diverged", "reason")
+"""The state fields ``info["health"]`` reads (:meth:`HealthMonitor.info`)."""
 
 
 class HealthMonitor:
@@ -390,6 +400,29 @@ class HealthMonitor:
         self._snis, self._scode = np.zeros(64), np.full(64, S_NONE, np.int64)
         self._iso = np.zeros(len(sensors), np.int64)
         self.reset()
+
+    @property
+    def state(self) -> np.ndarray:
+        """The one-row state (:func:`state_dtype`); assigning a row (the vector env's)
+        points the views :meth:`info` reads at it."""
+        return self._state
+
+    @state.setter
+    def state(self, value: np.ndarray) -> None:
+        self._state = value
+        self._fields = tuple(value[name][0] if value.dtype[name].shape else value[name]
+                             for name in _INFO_FIELDS)  # (n_sensors,) views; (1,) scalars
+        self._step = (value["step_nis"], value["step_dof"])
+
+    def __getstate__(self):
+        state = self.__dict__.copy()
+        # views: a copy (deepcopy, pickle) points its own at its own state
+        del state["_fields"], state["_step"]
+        return state
+
+    def __setstate__(self, state) -> None:
+        self.__dict__.update(state)
+        self.state = state["_state"]
 
     @property
     def isolated(self) -> np.ndarray:
@@ -415,24 +448,27 @@ class HealthMonitor:
                       int(resets), np.asarray(P, np.float64),
                       self._iso if iso_out is None else iso_out)
 
+    def step_nis(self) -> tuple[float, int]:
+        """The last step's NIS sum over every sample (gated and isolated ones included)
+        and its degrees of freedom (``info["nis_all"]``, ``info["nis_all_dof"]``)."""
+        return self._step[0].item(), self._step[1].item()
+
     def info(self) -> dict:
         """``info["health"]`` of this vehicle (the keys: module docstring and the env
-        docstring); :func:`health_batch` is the same for N vehicles in the vector layout."""
-        st = self.state
-        wd = st["win_dof"][0].tolist()
-        win = st["win_nis"][0].tolist()
-        p = p_values(st["win_nis"][0], st["win_dof"][0], self.settings.lower_tail).tolist()
-        acc, rej = st["accepted"][0].tolist(), st["rejected"][0].tolist()
-        run, trans = st["run"][0].tolist(), st["transitions"][0].tolist()
-        fault, iso = st["fault"][0].tolist(), st["isolated"][0].tolist()
+        docstring), new dicts of Python scalars read from the state's views;
+        :func:`health_batch` is the same for N vehicles in the vector layout."""
+        acc, rej, win, wd, run, fault, iso, trans, div, reason = self._fields
+        p = p_values(win, wd, self.settings.lower_tail).tolist()
+        acc, rej, win, wd = acc.tolist(), rej.tolist(), win.tolist(), wd.tolist()
+        run, fault, iso, trans = run.tolist(), fault.tolist(), iso.tolist(), trans.tolist()
         sensors = {name: {"accepted": acc[i], "rejected": rej[i], "nis_window": win[i],
                           "window_dof": wd[i], "p_value": p[i],
                           "consecutive_rejections": run[i], "fault": fault[i] != 0,
                           "isolated": iso[i] != 0, "transitions": trans[i]}
                    for i, name in enumerate(self.names)}
-        div, reason = bool(st["diverged"][0]), int(st["reason"][0])
+        div, reason = div.item() != 0, reason.item()
         return {"sensors": sensors,
-                "filter": {"diverged": div, "reason": reason_text(reason) if reason else ""},
+                "filter": {"diverged": div, "reason": REASON_TEXT[reason]},
                 "fault": div or any(fault)}
 
 
@@ -464,7 +500,7 @@ def health_batch(states: np.ndarray, names, active: np.ndarray,
             "isolated": states["isolated"][:, i] != 0,
             "transitions": states["transitions"][:, i].copy()})
     diverged = states["diverged"] != 0
-    reason = np.array([reason_text(int(c)) for c in states["reason"].tolist()], object)
+    reason = REASON_TEXT[states["reason"]]
     fault = diverged | (states["fault"] != 0).any(axis=1)
     return masked({"sensors": masked(sensors),
                    "filter": masked({"diverged": diverged, "reason": reason}),

@@ -189,7 +189,7 @@ def replay_episode(log: Log, ep: int, est, names, dims,
         t0 = float(S["t_start"][r])
         if not est.fuse_compiled(t0, dt, thrust[k], b - a, idx_all[a:b], t_all[a:b],
                                  values_all[a:b], valid_all[a:b], None,
-                                 health):  # as KambaraEnv._fuse
+                                 health):  # as kambara_env.envs.python_step.fuse
             fuse_step(est, k + 1, t0, dt, thrust[k], b - a, idx_all[a:b], t_all[a:b],
                       values_all[a:b], valid_all[a:b], names, dims, health=health)
         f = est.filter

@@ -76,44 +76,40 @@ def first_step_seconds() -> float:
     return float(out.strip().splitlines()[-1])
 
 
-def breakdown(n: int = 3000) -> dict[str, float]:
-    """Microseconds per step spent in the compiled step, in the Python around it
-    (command check, random-number refill, filter bookkeeping, info) and in the
-    wrappers, by timing wrappers on one env."""
-    from kambara_env.envs import env as env_module
-
+def breakdown(n: int = 3000, clock=time.perf_counter) -> dict[str, float]:
+    """Microseconds per step spent in the compiled step (its call included), in the
+    Python around it (command check, random-number refill, filter bookkeeping, info) and
+    in the wrappers, by timing wrappers on one env; ``clock=time.process_time``: CPU
+    time of this process only."""
     env = gym.make(ENV_ID)
     inner = env.unwrapped
     totals: dict[str, float] = {}
 
     def timed(name, fn):
         def wrapper(*args, **kwargs):
-            t = time.perf_counter()
+            t = clock()
             out = fn(*args, **kwargs)
-            totals[name] = totals.get(name, 0.0) + time.perf_counter() - t
+            totals[name] = totals.get(name, 0.0) + clock() - t
             return out
         return wrapper
 
-    kernel = env_module.step_serial
-    env_module.step_serial = timed("kernel", kernel)
+    rng = np.random.default_rng(1)
+    actions = rng.uniform(-1, 1, (N_ACTIONS, 5)).astype(np.float32)
+    env.reset(seed=1)
+    env.step(actions[0])  # binds the records (inner._views)
+    inner._views.run = timed("kernel", inner._views.run)
     inner.step = timed("env.step", inner.step)
-    try:
-        rng = np.random.default_rng(1)
-        actions = rng.uniform(-1, 1, (N_ACTIONS, 5)).astype(np.float32)
-        env.reset(seed=1)
-        for k in range(200):
-            _, _, te, tr, _ = env.step(actions[k])
-            if te or tr:
-                env.reset()
-        totals.clear()
-        start = time.perf_counter()
-        for k in range(n):
-            _, _, te, tr, _ = env.step(actions[k % N_ACTIONS])
-            if te or tr:
-                env.reset()
-        total = time.perf_counter() - start
-    finally:
-        env_module.step_serial = kernel
+    for k in range(200):
+        _, _, te, tr, _ = env.step(actions[k])
+        if te or tr:
+            env.reset()
+    totals.clear()
+    start = clock()
+    for k in range(n):
+        _, _, te, tr, _ = env.step(actions[k % N_ACTIONS])
+        if te or tr:
+            env.reset()
+    total = clock() - start
     us = {k: v / n * 1e6 for k, v in totals.items()}
     return {"compiled step (plant, sensors, fusion, task, observation)": us["kernel"],
             "Python in KambaraEnv.step (check, refill, bookkeeping, info)":
@@ -125,20 +121,17 @@ def breakdown(n: int = 3000) -> dict[str, float]:
 def python_overhead(n: int = 5000) -> float:
     """CPU microseconds per step of the unwrapped env with the compiled step replaced by
     a no-op: the Python around the kernel (the numbers it returns are meaningless)."""
-    from kambara_env.envs import env as env_module
+    from kambara_env.envs.env import KambaraEnv
 
-    env = env_module.KambaraEnv(task="StationKeeping", observation="filtered")
+    env = KambaraEnv(task="StationKeeping", observation="filtered")
     actions = np.random.default_rng(0).uniform(-1, 1, (N_ACTIONS, 5)).astype(np.float32)
     env.reset(seed=0)
     env.step(actions[0])
-    kernel, env_module.step_serial = env_module.step_serial, lambda *args: None
-    try:
-        start = time.process_time()
-        for k in range(n):
-            env.step(actions[k % N_ACTIONS])
-        return (time.process_time() - start) / n * 1e6
-    finally:
-        env_module.step_serial = kernel
+    env._views._kernel = lambda *args: None
+    start = time.process_time()
+    for k in range(n):
+        env.step(actions[k % N_ACTIONS])
+    return (time.process_time() - start) / n * 1e6
 
 
 def main() -> int:
@@ -165,9 +158,10 @@ def main() -> int:
     print("first step in a fresh interpreter (import kambara_env + make + reset + step): "
           f"{first_step_seconds():.2f} s (goal < 3 s)")
     print(f"Python around a no-op compiled step (unwrapped, CPU): {python_overhead():.1f} us")
-    print("breakdown of one step [us]:")
-    for name, us in breakdown().items():
-        print(f"  {name:50s} {us:8.1f}")
+    for label, clock in (("wall clock", time.perf_counter), ("CPU", time.process_time)):
+        print(f"breakdown of one step [us], {label}:")
+        for name, us in breakdown(clock=clock).items():
+            print(f"  {name:50s} {us:8.1f}")
     return 0
 
 

@@ -31,7 +31,8 @@ FULL_EVERY = 12
 
 
 def _python_step(est, t, thrust, idx, times, values, valid):
-    """The readable reference: KambaraEnv._fuse's Python loop (up to the last sample)."""
+    """The readable reference: the Python loop of kambara_env.envs.python_step.fuse
+    (up to the last sample)."""
     for r in range(len(idx)):
         if not valid[r]:
             continue

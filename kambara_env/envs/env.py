@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from typing import Any
 
 import gymnasium as gym
 import numpy as np
@@ -12,27 +11,16 @@ from gymnasium import spaces
 
 from estimators.angles import wrap_angle
 from kambara_env.envs import config as env_config
-from kambara_env.envs import step_buffers
-from kambara_env.envs.observation import estimate_info_kernel, task_bounds, task_observation
-from kambara_env.envs.step_kernel import step_serial
+from kambara_env.envs import python_step, step_buffers, step_info
+from kambara_env.envs.observation import task_bounds
 from kambara_env.envs.tasks import make_task, out_of_bounds
 from kambara_env.fusion.estimation import StateEstimator
 from kambara_env.fusion.health import HealthMonitor, split_config
-from kambara_env.fusion.hosted import build_estimator, fuse_step
-from kambara_env.sensors._kernels import K_DROPOUTS as _K_DROPOUTS
-from kambara_env.sensors._kernels import K_INVALID as _K_INVALID
-from kambara_env.sensors._kernels import K_SPIKES as _K_SPIKES
-from kambara_env.vehicle.dynamics import (
-    N_STATE,
-    N_THRUST,
-    PSI,
-    STATE_NAMES,
-    integrate_nodes_kernel,
-)
-from kambara_env.vehicle.thrusters import Thrusters, check_command
+from kambara_env.fusion.hosted import build_estimator
+from kambara_env.vehicle.dynamics import N_STATE, N_THRUST, PSI
+from kambara_env.vehicle.thrusters import Thrusters
 
 RESET_OPTIONS = ("initial_state", "target", "initial_estimate", "initial_std")
-_ONE = np.ones(1, np.bool_)
 
 
 class KambaraEnv(gym.Env):
@@ -287,59 +275,38 @@ class KambaraEnv(gym.Env):
         if self.render_mode is not None:
             self._get_renderer().reset()
             self._renderer.record()
-        return self._observation(), self._info()
+        return step_info.observation(self), step_info.python_info(self)
 
     def step(self, action):
         if self._episode_over is not False:
             self._after_episode()
-        command = check_command(action, "action")
         if self._compiled_why is None and self.estimator.use_compiled:
-            return self._step_compiled(command)
-        n_clip = self.plant_thrusters.set_checked_command(command, self.t)
-        self.filter_thrusters.set_checked_command(command, self.t)
-        if n_clip:
-            self.counters["clipped_actions"] += n_clip
-        self._integrate()
-        n = self.suite.step_arrays(self.t, self.dt, self._nodes, self._derivs,
-                                   self.plant_thrusters.thrust, self.np_random)
-        self._fuse(n)
-        self.t += self.dt
-        self.n_steps += 1
-        self.task.update(self.state)
-        applied = np.clip(command, -1.0, 1.0) if n_clip else command
-        reward = float(self.task.reward(self.state, applied))
-        terminated = self._terminated() or self.task.done_success
-        self._note_terminated(terminated)
-        if self._rows is not None:  # this step bypassed the records: bring them up to date
-            self._rows.load(self._row)
-        self._render_step()
-        return self._observation(), reward, terminated, False, self._info()
+            return self._step_compiled(action)
+        return python_step.step(self, action)
 
-    def _step_compiled(self, command):
+    def _step_compiled(self, action):
         """:meth:`step` through the compiled step (:mod:`kambara_env.envs.step_kernel`),
         the vector env's with N = 1: the same arithmetic, the same info."""
         rows = self._rows
         if rows is None:
             rows = step_buffers.StepRows([self])
-        v = self._views
-        rows.refill_one(self._row)
-        self._cmd1[0] = command
-        step_serial(self._rec1, rows.setup, rows.tables, self._fst1, rows.htables,
-                    self.health.state, self._hyd1, self._cmd1, _ONE)
-        if v.code[0]:
-            self._raise_code(int(v.code[0]))
-        rows.account(self._row)
+        v, i = self._views, self._row
+        v.set_command(action)
+        rows.refill_one(i)
+        v.run()
+        if v.code.item():
+            self._raise_code(v.code.item())
+        rows.account(i)
         self._nis = self.estimator.step_nis()
         self.n_steps += 1
-        self.t = float(v.t[0])
-        self._last_samples, self._last_n = None, int(v.n_out[0])
-        self.counters = rows.counters(self._row)
-        rows.sync_task(self._row)
-        terminated = bool(v.terminated[0])
+        self.t = v.t.item()
+        self._last_samples, self._last_n = None, v.n_out.item()
+        self.counters = rows.counters(i)
+        rows.sync_task(i)
+        terminated = v.terminated.item()
         self._note_terminated(terminated)
         self._render_step()
-        info = self._info((v.est_x.copy(), v.est_std.copy(), v.est_err.copy()), v.within[0])
-        return v.obs.copy(), float(v.reward[0]), terminated, False, info
+        return v.obs.copy(), v.reward.item(), terminated, False, step_info.compiled_info(self)
 
     def _raise_code(self, code: int) -> None:
         step_buffers.raise_step_error(self, code)
@@ -363,104 +330,10 @@ class KambaraEnv(gym.Env):
                             "first (the vehicle keeps moving, the task no longer scores it)")
             self._episode_over = "warned"
 
-    def _integrate(self) -> None:
-        """RK4 over the control period with the thrust held (the lag is advanced once per
-        control step), so the node derivatives the sensors interpolate are continuous."""
-        s = self.state
-        thrust = self.plant_thrusters.advance(self.dt)
-        self._filter_thrust[0] = self.filter_thrusters.advance(self.dt)
-        if self.hydro_plant is None:
-            integrate_nodes_kernel(s, thrust, self._c, self.h, self._nodes, self._derivs,
-                                   self._work)
-        else:
-            self.hydro_plant.integrate_nodes(s, thrust, self.h, self._nodes, self._derivs,
-                                             self._work)
-            self.hydro_plant.advance_current(self.dt, self._plant_rng)
-        if not math.isfinite(s.sum()) and not np.all(np.isfinite(s)):
-            raise ValueError(f"the plant state became non-finite at t = {self.t:.3f} s: "
-                             f"{dict(zip(STATE_NAMES, s.tolist()))}")
-        s[PSI] = wrap_angle(s[PSI])
-
-    def _fuse(self, n: int) -> None:
-        """Fuse every valid sample at its own time: predict to it, update, and finally
-        predict to the end of the control step (``kf``: one compiled kernel,
-        :meth:`StateEstimator.fuse_compiled`, where the sensor clocks share a grid)."""
-        suite, est = self.suite, self.estimator
-        idx, times = suite.out_sensor[:n], suite.out_t[:n]
-        values, valid = suite.out_value[:n], suite.out_valid[:n]
-        self._last_samples = None  # copied from the suite's rows on demand
-        self._last_n = n
-        counters = self.counters
-        counters["sensor_samples"] += n
-        resets_before, gated_before = est.n_resets, est.n_gated
-        thrust = self._filter_thrust[0]
-        t_filter, hold = self.t, self.settings["observation"] == "sensors"
-        if not est.fuse_compiled(t_filter, self.dt, thrust, n, suite.out_sensor, suite.out_t,
-                                 suite.out_value, suite.out_valid,
-                                 self._held if hold else None, self.health):
-            names = self.__dict__.get("_sensor_names")
-            if names is None:
-                names = self._sensor_names = ([s.name for s in suite.sensors],
-                                              [s.dim for s in suite.sensors])
-            fuse_step(est, self.n_steps + 1, t_filter, self.dt, thrust, n, idx, times, values,
-                      valid, *names, self._held if hold else None,
-                      self._sensor_slices if hold else None, self.health)
-        counters["gated_updates"] += est.n_gated - gated_before
-        counters["divergence_resets"] += est.n_resets - resets_before
-        self._nis = est.step_nis()
-        # the suite's raw counter rows (suite.counters builds dicts): dropouts, spikes,
-        # invalid (TCM2 field out of range)
-        rows = suite._counters.tolist()
-        counters["dropouts"] = sum(row[_K_DROPOUTS] for row in rows)
-        counters["spikes"] = sum(row[_K_SPIKES] for row in rows)
-        compass = self.__dict__.get("_compass_rows")
-        if compass is None:
-            compass = self._compass_rows = [i for i, s in enumerate(suite.sensors)
-                                            if s.TYPE == "tcm2"]
-        counters["invalid_compass"] = sum(rows[i][_K_INVALID] for i in compass)
-
     def _terminated(self) -> bool:
         return bool(out_of_bounds(self.state, self.max_depth, self.attitude_limit))
 
     # ---- outputs -------------------------------------------------------------------
-    def _observation(self) -> np.ndarray:
-        source = self.settings["observation"]
-        ref = self.task.reference()
-        if source == "truth":
-            return task_observation(self.state, ref)
-        if source == "filtered":
-            return task_observation(self.estimator.filter.x, ref)  # the first 12 states
-        if source == "filtered_uncertainty":
-            return task_observation(self.estimator.filter.x, ref, self.estimator.std)
-        obs = np.concatenate([self._held, self.task.target_vector()])
-        return np.clip(obs, self._sensor_low, self._sensor_high).astype(np.float32)
-
-    def _info(self, estimate=None, within=None) -> dict[str, Any]:
-        """The info dict; ``estimate`` (x, std, error) and ``within`` as the compiled
-        step computed them, else computed here."""
-        if estimate is None:
-            f = self.estimator.filter
-            estimate = estimate_info_kernel(f.x, f.P, self.state)
-            within = self.task.within_tolerance(self.state)
-        nis_sum, dof = self._nis
-        h = self.health.state[0]
-        all_dof = int(h["step_dof"])
-        return {
-            "state": self.state.copy(),
-            "estimate": estimate[0],
-            "estimate_std": estimate[1],
-            "estimation_error": estimate[2],
-            "nis": nis_sum if dof else float("nan"),
-            "nis_dof": dof,
-            "nis_all": float(h["step_nis"]) if all_dof else float("nan"),
-            "nis_all_dof": all_dof,
-            "health": self.health.info(),
-            "thrust": self.plant_thrusters.thrust.copy(),
-            "time": self.t,
-            "within_tolerance": bool(within),
-            "counters": dict(self.counters),
-        }
-
     def last_samples(self):
         """The sensor samples of the last step: (sensor index, time, values, valid)."""
         if self._last_samples is None:
@@ -486,7 +359,7 @@ class KambaraEnv(gym.Env):
         # The matplotlib figure is not picklable; a copy draws its own frames.
         state = self.__dict__.copy()
         state["_renderer"] = None
-        for key in ("_rows", "_rec1", "_fst1", "_hyd1", "_views"):  # the copy binds its own records
+        for key in ("_rows", "_views"):  # the copy binds its own records
             state[key] = None
         return state
 

@@ -18,11 +18,11 @@ replaces theirs.
 from __future__ import annotations
 
 import math
-from types import SimpleNamespace
 
 import numpy as np
 
 from kambara_env.envs import step_kernel as SK_
+from kambara_env.envs.bound_step import BoundStep
 from kambara_env.fusion.compiled import (
     ERR_U_NONFINITE,
     ERR_Z_NONFINITE,
@@ -238,15 +238,7 @@ class StepRows:
         if f is not None and "_c" in env.__dict__:
             fusion.bind(f)  # f.x, f.P become views of the row (their values are the row's)
         env._rows, env._row = self, i
-        env._rec1, env._fst1 = r[i:i + 1], self.fstate[i:i + 1]
-        env._hyd1 = self.hydro[i:i + 1]
-        env._cmd1 = np.zeros((1, N_THRUST))
-        env._views = SimpleNamespace(  # record i's fields (scalars as 1-element views)
-            fu_out=self.fstate["out"][i], fu_nis=self.fstate["nis"][i], **{
-                name: r[name][i] if r.dtype[name].shape else r[name][i:i + 1]
-                for name in ("t", "code", "n_out", "reward", "terminated", "within", "nis",
-                             "nis_dof", "obs", "est_x", "est_std", "est_err", "counters",
-                             "tpar", "widx", "wlast", "wpos", "wdone")})
+        env._views = BoundStep(self, i, env.health.state)
 
     def load(self, i: int) -> bool:
         """After ``envs[i].reset()``: copy what the reset made new into record ``i``;
@@ -301,9 +293,9 @@ class StepRows:
     def account(self, i: int) -> None:
         """The filter object's step, gate, reset and NIS bookkeeping of vehicle ``i``'s
         step (:func:`kambara_env.fusion.compiled.account`, as the fusion's own step)."""
-        st = self.fstate[i]
-        account(self.envs[i].estimator, st["out"].tolist(), float(st["nis"][NIS_SUM]),
-                float(st["nis"][NIS_LAST]), st["events"])
+        v = self.envs[i]._views
+        out, nis = v.fu_out.tolist(), v.fu_nis.tolist()
+        account(self.envs[i].estimator, out, nis[NIS_SUM], nis[NIS_LAST], v.events)
 
     def refill_one(self, i: int) -> None:
         """:meth:`refill_rng` for vehicle ``i`` alone (the single env)."""
@@ -311,13 +303,13 @@ class StepRows:
         if env.hydro_plant is not None:
             env.hydro_plant.refill(env._plant_rng)
         su, (nn, nu) = env.suite, self.need
-        pos = su._pos
-        if pos[0] + nn > len(su._normals):
-            self.envs[i].np_random.standard_normal(out=su._normals)
-            pos[0] = 0
-        if pos[1] + nu > len(su._unif):
-            self.envs[i].np_random.random(out=su._unif)
-            pos[1] = 0
+        p_normals, p_unif = su._pos.tolist()
+        if p_normals + nn > len(su._normals):
+            env.np_random.standard_normal(out=su._normals)
+            su._pos[0] = 0
+        if p_unif + nu > len(su._unif):
+            env.np_random.random(out=su._unif)
+            su._pos[1] = 0
 
     def counters(self, i: int) -> dict[str, int]:
         """Record ``i``'s counters as the env's ``counters`` dict."""

@@ -1,6 +1,6 @@
 """One compiled kernel per control step for the ``kf`` estimator.
 
-:meth:`KambaraEnv._fuse <kambara_env.envs.env.KambaraEnv._fuse>` with the ``kf`` kind fuses
+:func:`kambara_env.envs.python_step.fuse` with the ``kf`` kind fuses
 every valid sample of the step at its own time: predict to it, update with the
 attitude-compensated measurement of its sensor type, and finally predict to the end of
 the control step (:meth:`StateEstimator.predict`, :meth:`StateEstimator._kf_update`).

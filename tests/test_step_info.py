@@ -18,7 +18,7 @@ from kambara_env.vehicle.thrusters import check_command
 FAULTY = {"include": "positioning", "sensors": {
     "accelerometer": {"dropout_prob": 0.1, "spike_prob": 0.05, "spike_magnitude": 2.0},
     "depth": {"dropout_prob": 0.05, "spike_prob": 0.05, "spike_magnitude": 0.5}}}
-KW = dict(task="DepthHeading", sensors=FAULTY, observation="filtered_uncertainty",
+KW = dict(task="DepthHeading", sensors=FAULTY, observation="filtered",
           estimator_config={"health": {"settle_s": 0.5}})
 
 
@@ -30,6 +30,10 @@ def _same(a, b, path=""):
         assert list(a) == list(b), path
         for k in a:
             _same(a[k], b[k], f"{path}/{k}")
+    elif isinstance(a, tuple):  # a step's or a reset's outputs
+        assert len(a) == len(b), path
+        for k, (x, y) in enumerate(zip(a, b)):
+            _same(x, y, f"{path}[{k}]")
     elif isinstance(a, np.ndarray):
         assert a.dtype == b.dtype and a.shape == b.shape, path
         np.testing.assert_allclose(a, b, rtol=1e-7, atol=1e-9, err_msg=path)

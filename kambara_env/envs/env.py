@@ -83,7 +83,7 @@ class KambaraEnv(gym.Env):
     * ``sensors[name]``: ``accepted`` / ``rejected`` samples (fused / not fused: gated,
       isolated, reset); ``nis_window``, ``window_dof``: the NIS sum of all its samples
       over the last ``window_s`` seconds and its dof; ``p_value``: the chi-square upper
-      tail of that sum (NaN: no sample in the window); ``consecutive_rejections``:
+      tail of that sum (1: no sample in the window); ``consecutive_rejections``:
       samples in a row above the per-sample gate; ``fault``: the window test failed
       (``p_value < false_alarm``), or the rejection run reached ``max_rejections``, or
       the output has been frozen for ``max_frozen_s``; ``isolated``: not fused from the
@@ -97,7 +97,7 @@ class KambaraEnv(gym.Env):
 
     Settings: ``estimator_config={"health": {window_s: 1.0, false_alarm: 1e-5,
     max_rejections: 25, isolate: true, lower_tail: false, max_frozen_s: 1.5,
-    settle_s: 3.0}}`` (:class:`~kambara_env.fusion.health.HealthSettings`; no flag in
+    settle_s: 4.0}}`` (:class:`~kambara_env.fusion.health.HealthSettings`; no flag in
     the first ``settle_s`` seconds of an episode).
 
     ## Arguments

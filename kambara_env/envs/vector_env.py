@@ -237,7 +237,7 @@ class KambaraVectorEnv(VectorEnv):
     def _infos(self, active) -> dict[str, Any]:
         r = self._rows.rec
         nis = np.where(active & (r["nis_dof"] > 0), r["nis"], np.nan)
-        counters = r["counters"]
+        counters = np.ascontiguousarray(r["counters"])  # one pass over the records
         h = self._rows.hstate
         e0 = self.envs[0]
         info = {

@@ -486,22 +486,26 @@ def health_batch(states: np.ndarray, names, active: np.ndarray,
             out[k], out["_" + k] = v, mask.copy()
         return out
 
-    p = p_values(states["win_nis"], states["win_dof"], lower_tail)
+    # each field gathered from the records once (one pass over N records, not one per
+    # sensor), then split into per-sensor arrays
+    f = {name: np.ascontiguousarray(states[name]) for name in _INFO_FIELDS}
+    p = p_values(f["win_nis"], f["win_dof"], lower_tail)
+    flagged, iso = f["fault"] != 0, f["isolated"] != 0
     sensors = {}
     for i, name in enumerate(names):
         sensors[name] = masked({
-            "accepted": states["accepted"][:, i].copy(),
-            "rejected": states["rejected"][:, i].copy(),
-            "nis_window": states["win_nis"][:, i].copy(),
-            "window_dof": states["win_dof"][:, i].copy(),
+            "accepted": f["accepted"][:, i].copy(),
+            "rejected": f["rejected"][:, i].copy(),
+            "nis_window": f["win_nis"][:, i].copy(),
+            "window_dof": f["win_dof"][:, i].copy(),
             "p_value": p[:, i].copy(),
-            "consecutive_rejections": states["run"][:, i].copy(),
-            "fault": states["fault"][:, i] != 0,
-            "isolated": states["isolated"][:, i] != 0,
-            "transitions": states["transitions"][:, i].copy()})
-    diverged = states["diverged"] != 0
-    reason = REASON_TEXT[states["reason"]]
-    fault = diverged | (states["fault"] != 0).any(axis=1)
+            "consecutive_rejections": f["run"][:, i].copy(),
+            "fault": flagged[:, i].copy(),
+            "isolated": iso[:, i].copy(),
+            "transitions": f["transitions"][:, i].copy()})
+    diverged = f["diverged"] != 0
+    reason = REASON_TEXT[f["reason"]]
+    fault = diverged | flagged.any(axis=1)
     return masked({"sensors": masked(sensors),
                    "filter": masked({"diverged": diverged, "reason": reason}),
                    "fault": fault})

@@ -44,3 +44,39 @@ def test_the_delayed_usbl_fix_no_longer_makes_the_kf_overconfident_in_y():
     ratio_old, nees_old = _per_state_nees("Waypoint", "positioning", 300, seed=0,
                                           undelayed=True)
     assert ratio_old[2] > 5.0 and nees_old > 1.25, (ratio_old, nees_old)
+
+
+def _matched_settings(q):
+    """Small initial attitude sigmas (a tenth of the default): the matched-model runs
+    test the filter and its scoring, not the first accelerometer update at a large
+    attitude error (README, *Consistency*: the KF's heading transient)."""
+    from kambara_env.fusion.estimation import EstimatorSettings
+
+    std = list(EstimatorSettings().initial_std)
+    for i in (6, 8, 10):
+        std[i] *= 0.1
+    return EstimatorSettings(q_linear=q, q_angular=q, initial_std=tuple(std))
+
+
+def test_the_kf_on_a_plant_that_is_its_own_model_has_nees_chi_square_with_12_dof():
+    # Issue 11 section 3 step (a): truth from the kf's own F and Q, samples from its own
+    # h plus N(0, R) at their own time stamps, initial error from N(0, P0). The final-step
+    # NEES of independent seeds sums to a chi-square with 12 x seeds dof (Bar-Shalom et
+    # al. 2001, 5.4.2): its 99.9 % interval from scipy is the tolerance. A process noise
+    # 100x the default makes P Q-dominated, so the test could fail both ways: with the
+    # plant's noise switched off (the env's fault-free plant) the same filter is
+    # pessimistic by about half, far below the interval.
+    from scipy.stats import chi2
+
+    from agents.consistency import matched_model_run
+
+    settings = _matched_settings(4e-2)
+    seeds = 8  # 1 s each: 0.4 s of CPU per run
+    final = [matched_model_run("positioning", s, 1.0, 1.0, settings)[0][-1]
+             for s in range(seeds)]
+    dof = 12 * seeds
+    lo, hi = chi2.ppf([0.0005, 0.9995], dof)
+    assert lo <= sum(final) <= hi, (sum(final) / dof, lo / dof, hi / dof)  # 0.95
+    quiet = [matched_model_run("positioning", s, 1.0, 0.0, settings)[0][-1]
+             for s in range(6)]
+    assert sum(quiet) < chi2.ppf(0.01, 12 * 6), sum(quiet) / 72  # 0.59 < 0.66

@@ -19,6 +19,17 @@ Run from the checkout root::
         --estimators kf --seeds 3 --per-state
 
 ``--steps 0`` runs full episodes. The controllers act on the filtered observation.
+
+The diagnosis by elimination (README, *Consistency*) uses three more options:
+``--diagnose`` prints step (a), the matched-model runs of :mod:`agents.consistency`
+(the plant is the ``kf``'s own model, with and without its process noise, from the
+default and from a tenfold smaller attitude P0); ``--sensor-set compass.resolution_deg=0``
+(repeatable) changes one sensor of the suite (step b: the real sensors one at a time);
+``--q 1e-12 1e-12`` takes the process noise away (step c: the real plant has none at rest)::
+
+    python scripts/consistency.py --diagnose --seeds 10
+    python scripts/consistency.py --tasks StationKeeping --suites thesis --controllers zero \
+        --estimators kf --q 1e-12 1e-12 --sensor-set compass.resolution_deg=0 --per-state
 """
 
 from __future__ import annotations
@@ -39,14 +50,16 @@ ESTIMATORS = ("kf", "ekf", "ukf", "complementary")
 UNOBSERVABLE = {"thesis": (0, 2)}  # x, y: no thesis sensor reads them
 
 
-def episode(task, suite, controller, estimator, seed, steps, config=None):
+def episode(task, suite, controller, estimator, seed, steps, config=None,
+            overrides=None):
     """(nees_obs, nees_all, nis, per-state e_i^2/P_ii) means over one episode."""
     import gymnasium as gym
 
     import kambara_env  # noqa: F401
     from agents.registry import make_controller
 
-    env = gym.make(f"Kambara-{task}-v0", sensors=suite, estimator=estimator,
+    sensors = suite if not overrides else {"include": suite, "sensors": overrides}
+    env = gym.make(f"Kambara-{task}-v0", sensors=sensors, estimator=estimator,
                    observation="filtered", estimator_config=config)
     ctrl = make_controller(controller, env)
     u = env.unwrapped
@@ -72,6 +85,43 @@ def episode(task, suite, controller, estimator, seed, steps, config=None):
     return sums[0] / n, sums[1] / n, nis / max(n_nis, 1), per_state / n
 
 
+def _sensor_sets(items):
+    """``["compass.resolution_deg=0", ...]`` -> ``{"compass": {"resolution_deg": 0.0}}``."""
+    import yaml
+
+    out: dict = {}
+    for item in items:
+        key, sep, value = item.partition("=")
+        name, dot, field = key.partition(".")
+        if not (sep and dot and name and field):
+            raise SystemExit(f"--sensor-set {item!r}: expected SENSOR.KEY=VALUE")
+        out.setdefault(name, {})[field] = yaml.safe_load(value)
+    return out
+
+
+def diagnose(seeds: int, duration_s: float = 10.0) -> None:
+    """Step (a): per-state e_i^2 / P_ii of the matched-model runs, mean over the
+    control steps and ``seeds`` seeds (:func:`agents.consistency.matched_model_run`)."""
+    from agents.consistency import matched_model_run
+    from kambara_env.fusion.estimation import EstimatorSettings
+
+    small = list(EstimatorSettings().initial_std)
+    for i in (6, 8, 10):
+        small[i] *= 0.1
+    print(f"matched model, {seeds} seeds x {duration_s} s; per state e^2/P "
+          "(x dx y dy z dz phi dphi theta dtheta psi dpsi) and NEES/dof")
+    for suite in SUITES:
+        for p0 in ("default", "small"):
+            st = EstimatorSettings(initial_std=tuple(small)) if p0 == "small" else None
+            for scale in (1.0, 0.0):
+                runs = [matched_model_run(suite, s, duration_s, scale, st)
+                        for s in range(seeds)]
+                ratio = np.mean([r[1].mean(axis=0) for r in runs], axis=0)
+                nees = np.mean([r[0].mean() for r in runs]) / 12
+                print(f"  {suite:11s} P0 {p0:7s} plant Q x{scale:.0f}: "
+                      + " ".join(f"{v:.2f}" for v in ratio) + f" | {nees:.2f}", flush=True)
+
+
 def _cell(values, rng):
     from agents.stats import bootstrap_ci
 
@@ -90,9 +140,17 @@ def main(argv=None) -> int:
     ap.add_argument("--per-state", action="store_true")
     ap.add_argument("--q", type=float, nargs=2, metavar=("Q_LINEAR", "Q_ANGULAR"),
                     help="estimator_config q_linear, q_angular (default: the settings')")
+    ap.add_argument("--sensor-set", action="append", default=[], metavar="SENSOR.KEY=VALUE",
+                    help="change one key of one sensor of the suite (repeatable)")
+    ap.add_argument("--diagnose", action="store_true",
+                    help="print the matched-model runs (step a) and exit")
     a = ap.parse_args(argv)
     if a.seeds < 1 or a.steps < 0:
         ap.error(f"--seeds {a.seeds} must be >= 1 and --steps {a.steps} >= 0")
+    if a.diagnose:
+        diagnose(a.seeds)
+        return 0
+    overrides = _sensor_sets(a.sensor_set)
     rng = np.random.default_rng(0)
     config = None if a.q is None else {"q_linear": a.q[0], "q_angular": a.q[1]}
     print(f"seeds 0..{a.seeds - 1}, steps per episode: {a.steps or 'full'}")
@@ -103,7 +161,7 @@ def main(argv=None) -> int:
         for suite in a.suites:
             for ctrl in a.controllers:
                 for est in a.estimators:
-                    res = [episode(task, suite, ctrl, est, s, a.steps, config)
+                    res = [episode(task, suite, ctrl, est, s, a.steps, config, overrides)
                            for s in range(a.seeds)]
                     cols = [_cell([r[k] for r in res], rng) for k in range(3)]
                     print(f"| {task} | {suite} | {ctrl} | {est} | " + " | ".join(cols) + " |",

@@ -80,3 +80,36 @@ def test_the_kf_on_a_plant_that_is_its_own_model_has_nees_chi_square_with_12_dof
     quiet = [matched_model_run("positioning", s, 1.0, 0.0, settings)[0][-1]
              for s in range(6)]
     assert sum(quiet) < chi2.ppf(0.01, 12 * 6), sum(quiet) / 72  # 0.59 < 0.66
+
+
+def _rest_rate_ratio(q, seeds):
+    """Mean e_i^2 / P_ii of dz and the three rates over 300 steps at rest (zero thrust,
+    StationKeeping, thesis suite: the plant does not move) and ``seeds`` seeds."""
+    import gymnasium as gym
+
+    out = []
+    for seed in range(seeds):
+        env = gym.make("Kambara-StationKeeping-v0", observation="filtered",
+                       estimator_config=None if q is None else {"q_linear": q,
+                                                                "q_angular": q})
+        u = env.unwrapped
+        env.reset(seed=seed)
+        ratio = np.zeros(12)
+        for _ in range(300):
+            info = env.step(np.zeros(5))[4]
+            ratio += info["estimation_error"] ** 2 / np.diag(u.estimator.P)
+        out.append(ratio[[5, 7, 9, 11]] / 300)
+    return float(np.mean(out))
+
+
+def test_at_rest_the_kfs_pessimism_is_its_process_noise_the_plant_has_none():
+    # Step (c) of the diagnosis: the fault-free thesis plant at rest has no process noise,
+    # so the default q (4e-4) only inflates P; dz and the rates read 0.2-0.3 of their
+    # variance (the matched model with its plant noise off gives the same 0.26-0.37).
+    # With q -> 0 the same filter on the same samples is consistent: a chi-square(1)
+    # mean of 1 (0.9 measured over 10 seeds; the heading transient of the first
+    # accelerometer update makes dpsi 1.6 of it).
+    default = _rest_rate_ratio(None, 6)
+    assert default < 0.4, default
+    quiet = _rest_rate_ratio(1e-12, 10)
+    assert 0.7 < quiet < 1.5, quiet

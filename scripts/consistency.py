@@ -20,11 +20,13 @@ Run from the checkout root::
 
 ``--steps 0`` runs full episodes. The controllers act on the filtered observation.
 
-The diagnosis by elimination (README, *Consistency*) uses three more options:
+The diagnosis by elimination (README, *Consistency*) uses four more options:
 ``--diagnose`` prints step (a), the matched-model runs of :mod:`agents.consistency`
 (the plant is the ``kf``'s own model, with and without its process noise, from the
 default and from a tenfold smaller attitude P0); ``--sensor-set compass.resolution_deg=0``
-(repeatable) changes one sensor of the suite (step b: the real sensors one at a time);
+(repeatable) changes one sensor of the suite (step b: the real sensors one at a time),
+``--first compass`` lists one sensor first (samples of equal time stamps are fused in
+suite order);
 ``--q 1e-12 1e-12`` takes the process noise away (step c: the real plant has none at rest)::
 
     python scripts/consistency.py --diagnose --seeds 10
@@ -51,7 +53,7 @@ UNOBSERVABLE = {"thesis": (0, 2)}  # x, y: no thesis sensor reads them
 
 
 def episode(task, suite, controller, estimator, seed, steps, config=None,
-            overrides=None):
+            overrides=None, first=None):
     """(nees_obs, nees_all, nis, per-state e_i^2/P_ii) means over one episode."""
     import gymnasium as gym
 
@@ -59,6 +61,8 @@ def episode(task, suite, controller, estimator, seed, steps, config=None,
     from agents.registry import make_controller
 
     sensors = suite if not overrides else {"include": suite, "sensors": overrides}
+    if first:
+        sensors = _listed_first(sensors, first)
     env = gym.make(f"Kambara-{task}-v0", sensors=sensors, estimator=estimator,
                    observation="filtered", estimator_config=config)
     ctrl = make_controller(controller, env)
@@ -97,6 +101,20 @@ def _sensor_sets(items):
             raise SystemExit(f"--sensor-set {item!r}: expected SENSOR.KEY=VALUE")
         out.setdefault(name, {})[field] = yaml.safe_load(value)
     return out
+
+
+def _listed_first(suite, name: str) -> dict:
+    """The suite as a mapping with sensor ``name`` first: samples with the same time
+    stamp are fused in suite order (the kf's heading transient, README)."""
+    from kambara_env._config import load_yaml_mapping
+    from kambara_env.sensors.suite import _load, resolve_config
+
+    cfg = suite if isinstance(suite, dict) else load_yaml_mapping(resolve_config(suite))
+    noise_scale, specs = _load(cfg, "consistency.py")
+    if name not in specs:
+        raise SystemExit(f"--first {name!r}: the suite has {list(specs)}")
+    order = [name] + [k for k in specs if k != name]
+    return {"noise_scale": noise_scale, "sensors": {k: specs[k][0] for k in order}}
 
 
 def diagnose(seeds: int, duration_s: float = 10.0) -> None:
@@ -142,6 +160,8 @@ def main(argv=None) -> int:
                     help="estimator_config q_linear, q_angular (default: the settings')")
     ap.add_argument("--sensor-set", action="append", default=[], metavar="SENSOR.KEY=VALUE",
                     help="change one key of one sensor of the suite (repeatable)")
+    ap.add_argument("--first", metavar="SENSOR",
+                    help="list this sensor first in the suite (fused first at equal times)")
     ap.add_argument("--diagnose", action="store_true",
                     help="print the matched-model runs (step a) and exit")
     a = ap.parse_args(argv)
@@ -161,7 +181,8 @@ def main(argv=None) -> int:
         for suite in a.suites:
             for ctrl in a.controllers:
                 for est in a.estimators:
-                    res = [episode(task, suite, ctrl, est, s, a.steps, config, overrides)
+                    res = [episode(task, suite, ctrl, est, s, a.steps, config, overrides,
+                                   a.first)
                            for s in range(a.seeds)]
                     cols = [_cell([r[k] for r in res], rng) for k in range(3)]
                     print(f"| {task} | {suite} | {ctrl} | {est} | " + " | ".join(cols) + " |",

@@ -44,3 +44,72 @@ def test_the_delayed_usbl_fix_no_longer_makes_the_kf_overconfident_in_y():
     ratio_old, nees_old = _per_state_nees("Waypoint", "positioning", 300, seed=0,
                                           undelayed=True)
     assert ratio_old[2] > 5.0 and nees_old > 1.25, (ratio_old, nees_old)
+
+
+def _matched_settings(q):
+    """Small initial attitude sigmas (a tenth of the default): the matched-model runs
+    test the filter and its scoring, not the first accelerometer update at a large
+    attitude error (README, *Consistency*: the KF's heading transient)."""
+    from kambara_env.fusion.estimation import EstimatorSettings
+
+    std = list(EstimatorSettings().initial_std)
+    for i in (6, 8, 10):
+        std[i] *= 0.1
+    return EstimatorSettings(q_linear=q, q_angular=q, initial_std=tuple(std))
+
+
+def test_the_kf_on_a_plant_that_is_its_own_model_has_nees_chi_square_with_12_dof():
+    # Issue 11 section 3 step (a): truth from the kf's own F and Q, samples from its own
+    # h plus N(0, R) at their own time stamps, initial error from N(0, P0). The final-step
+    # NEES of independent seeds sums to a chi-square with 12 x seeds dof (Bar-Shalom et
+    # al. 2001, 5.4.2): its 99.9 % interval from scipy is the tolerance. A process noise
+    # 100x the default makes P Q-dominated, so the test could fail both ways: with the
+    # plant's noise switched off (the env's fault-free plant) the same filter is
+    # pessimistic by about half, far below the interval.
+    from scipy.stats import chi2
+
+    from agents.consistency import matched_model_run
+
+    settings = _matched_settings(4e-2)
+    seeds = 8  # 1 s each: 0.4 s of CPU per run
+    final = [matched_model_run("positioning", s, 1.0, 1.0, settings)[0][-1]
+             for s in range(seeds)]
+    dof = 12 * seeds
+    lo, hi = chi2.ppf([0.0005, 0.9995], dof)
+    assert lo <= sum(final) <= hi, (sum(final) / dof, lo / dof, hi / dof)  # 0.95
+    quiet = [matched_model_run("positioning", s, 1.0, 0.0, settings)[0][-1]
+             for s in range(6)]
+    assert sum(quiet) < chi2.ppf(0.01, 12 * 6), sum(quiet) / 72  # 0.59 < 0.66
+
+
+def _rest_rate_ratio(q, seeds):
+    """Mean e_i^2 / P_ii of dz and the three rates over 300 steps at rest (zero thrust,
+    StationKeeping, thesis suite: the plant does not move) and ``seeds`` seeds."""
+    import gymnasium as gym
+
+    out = []
+    for seed in range(seeds):
+        env = gym.make("Kambara-StationKeeping-v0", observation="filtered",
+                       estimator_config=None if q is None else {"q_linear": q,
+                                                                "q_angular": q})
+        u = env.unwrapped
+        env.reset(seed=seed)
+        ratio = np.zeros(12)
+        for _ in range(300):
+            info = env.step(np.zeros(5))[4]
+            ratio += info["estimation_error"] ** 2 / np.diag(u.estimator.P)
+        out.append(ratio[[5, 7, 9, 11]] / 300)
+    return float(np.mean(out))
+
+
+def test_at_rest_the_kfs_pessimism_is_its_process_noise_the_plant_has_none():
+    # Step (c) of the diagnosis: the fault-free thesis plant at rest has no process noise,
+    # so the default q (4e-4) only inflates P; dz and the rates read 0.2-0.3 of their
+    # variance (the matched model with its plant noise off gives the same 0.26-0.37).
+    # With q -> 0 the same filter on the same samples is consistent: a chi-square(1)
+    # mean of 1 (0.9 measured over 10 seeds; the heading transient of the first
+    # accelerometer update makes dpsi 1.6 of it).
+    default = _rest_rate_ratio(None, 6)
+    assert default < 0.4, default
+    quiet = _rest_rate_ratio(1e-12, 10)
+    assert 0.7 < quiet < 1.5, quiet

@@ -18,6 +18,7 @@ import os
 os.environ["OPENBLAS_NUM_THREADS"] = "1"
 
 import sys  # noqa: E402
+import time  # noqa: E402
 from pathlib import Path  # noqa: E402
 
 import numba  # noqa: E402
@@ -25,8 +26,8 @@ import numpy as np  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from benchmarks._timing import per_call_seconds  # noqa: E402
-from kambara_env.envs.env import KambaraEnv  # noqa: E402
+from benchmarks._capture import capture  # noqa: E402
+from benchmarks._timing import median_per_call, per_call_seconds  # noqa: E402
 from kambara_env.fusion.compiled import FLAG_JOSEPH  # noqa: E402
 from kambara_env.fusion.kernels import fuse_kernel  # noqa: E402
 from kambara_env.vehicle.dynamics import rotation_matrix  # noqa: E402
@@ -34,26 +35,17 @@ from kambara_env.vehicle.dynamics import rotation_matrix  # noqa: E402
 WARM_STEPS = 60
 
 
-def capture():
-    """(env, the step's fusion arguments, x and P before it)."""
-    env = KambaraEnv(sensors="thesis", estimator="kf")
-    env.reset(seed=0)
-    rng = np.random.default_rng(0)
-    for _ in range(WARM_STEPS):
-        env.step(rng.uniform(-0.5, 0.5, 5).astype(np.float32))
-    est, seen = env.estimator, {}
-    inner = est.fuse_compiled
-
-    def spy(t, dt, thrust, n, idx, times, values, valid, held=None):
-        seen.update(args=(t, dt, thrust.copy(), n, idx[:n].copy(), times[:n].copy(),
-                          values[:n].copy(), valid[:n].copy()),
-                    x=est.filter.x.copy(), P=est.filter.P.copy())
-        return inner(t, dt, thrust, n, idx, times, values, valid, held)
-
-    est.fuse_compiled = spy
-    env.step(rng.uniform(-0.5, 0.5, 5).astype(np.float32))
-    est.fuse_compiled = inner
-    return env, seen
+def captured_inputs():
+    """(env, the step's fusion arguments, x and P before it): the compiled env step's
+    samples as :func:`~kambara_env.fusion.kernels.fuse_kernel` received them."""
+    cap = capture(WARM_STEPS)
+    v, n = cap.vehicles[0], cap.n
+    args = (cap.t, cap.dt, v["thrust_f"].copy(), n, v["out_sensor"][:n].copy(),
+            v["out_t"][:n].copy(), v["out_value"][:n].copy(),
+            v["out_valid"][:n].view(bool).copy())
+    fb = cap.before_fstates[0]
+    return cap.env, {"args": args, "x": fb["x"].copy(), "P": fb["P"].copy(),
+                     "tables": cap.tables, "fstates": cap.fstates}
 
 
 @numba.njit(cache=True)
@@ -101,7 +93,7 @@ def numpy_step(est, fusion, x, P, args):
 
 
 def main():
-    env, seen = capture()
+    env, seen = captured_inputs()
     est = env.estimator
     fusion = est._fusion[1]
     args = seen["args"]
@@ -109,16 +101,18 @@ def main():
     n_pred = len({round(float(s), 9) for s, ok in zip(times, valid) if ok and s > t + 1e-12}) + 1
     print(f"one control step: {int(valid.sum())} updates, {n_pred} predicts, "
           f"{est.n} states (thesis suite)")
-    tab, st = fusion.tables, fusion.state
+    tab, st = seen["tables"], seen["fstates"]  # the env's own records (gates, flags set)
     held = np.zeros(0)
     x0, P0 = seen["x"], seen["P"]
     reps = 2000
     res = {}
+    cpu = {}
     for joseph in (1, 0):
         st["flags"][0, FLAG_JOSEPH] = joseph
-        per = per_call_seconds(lambda: _kernel_loop(tab, st, x0, P0, t, dt, thrust, n, idx,
-                                                    times, values, valid, held, reps), 1)
-        res[joseph] = per / reps * 1e6
+        for clock, into in ((time.perf_counter, res), (time.process_time, cpu)):
+            into[joseph] = median_per_call(
+                lambda r: _kernel_loop(tab, st, x0, P0, t, dt, thrust, n, idx, times, values,
+                                       valid, held, r), reps, clock=clock) * 1e6
     st["flags"][0, FLAG_JOSEPH] = 1
     f = est.filter
 
@@ -128,8 +122,10 @@ def main():
 
     py = per_call_seconds(python_call, 500) * 1e6
     base = per_call_seconds(lambda: numpy_step(est, fusion, x0, P0, args), 200) * 1e6
-    print(f"(a) fuse_kernel in a numba loop, Joseph form : {res[1]:8.2f} us/step")
-    print(f"(a) fuse_kernel in a numba loop, simple form : {res[0]:8.2f} us/step")
+    print(f"(a) fuse_kernel in a numba loop, Joseph form : {res[1]:8.2f} us/step "
+          f"(CPU {cpu[1]:.2f}; median of 7)")
+    print(f"(a) fuse_kernel in a numba loop, simple form : {res[0]:8.2f} us/step "
+          f"(CPU {cpu[0]:.2f}; median of 7)")
     print(f"(b) CompiledFusion.fuse from Python          : {py:8.2f} us/step")
     print(f"(c) numpy dense baseline (Joseph)            : {base:8.2f} us/step")
     print(f"ratio (c)/(a) Joseph: {base / res[1]:.0f}x, simple: {base / res[0]:.0f}x; "

@@ -158,6 +158,60 @@ def _joseph_terms(st, l):
 
 
 @numba.njit(cache=True, fastmath=FASTMATH, error_model="numpy")
+def _downdate(st, l, joseph):
+    """P <- P - G' G (+ E' K' in the Joseph form) on the rows of the touched columns
+    (``G[:, i] = 0`` leaves row and column i as they are), one pass per row: each upper
+    entry is accumulated over the ``l`` rows of G in order and written to both halves,
+    so P stays exactly symmetric. One and three rows (depth, the vector sensors) keep
+    the row's coefficients in registers; the stores into P may alias G for all the
+    compiler knows, so in the general loop it reloads them for every entry."""
+    x = st.x
+    cols = st.cols
+    G = st.G
+    P = st.P
+    E = st.HP  # E = L G - H P, after _joseph_terms
+    Kt = st.Kt
+    n = x.shape[0]
+    for a in range(cols[n]):
+        i = cols[a]
+        if l == 1:
+            g0 = G[0, i]
+            e0 = E[0, i] if joseph else 0.0
+            for j in range(i, n):
+                s = P[i, j] - g0 * G[0, j]
+                if joseph:
+                    s += e0 * Kt[0, j]
+                P[i, j] = s
+                P[j, i] = s
+        elif l == 3:
+            g0, g1, g2 = G[0, i], G[1, i], G[2, i]
+            e0 = E[0, i] if joseph else 0.0
+            e1 = E[1, i] if joseph else 0.0
+            e2 = E[2, i] if joseph else 0.0
+            for j in range(i, n):
+                s = P[i, j] - g0 * G[0, j]
+                if joseph:
+                    s += e0 * Kt[0, j]
+                s -= g1 * G[1, j]
+                if joseph:
+                    s += e1 * Kt[1, j]
+                s -= g2 * G[2, j]
+                if joseph:
+                    s += e2 * Kt[2, j]
+                P[i, j] = s
+                P[j, i] = s
+        else:
+            for j in range(i, n):
+                s = P[i, j]
+                for p in range(l):
+                    s -= G[p, i] * G[p, j]
+                    if joseph:
+                        s += E[p, i] * Kt[p, j]
+                P[i, j] = s
+                P[j, i] = s
+
+
+@numba.njit(cache=True, fastmath=FASTMATH, error_model="numpy")
 def innovation_nis(st, l, thrust):
     """y, S, its Cholesky factor, w and G of the loaded z, H, R, D (``l`` rows), nothing
     fused: (nis, status) with :func:`estimators.kernels.kf_update`'s codes (the test of
@@ -184,9 +238,6 @@ def kalman_update(st, l, thrust, gate, joseph):
     cols = st.cols
     G = st.G
     y = st.y
-    P = st.P
-    HP = st.HP
-    Kt = st.Kt
     n = x.shape[0]
     nis, status = innovation_nis(st, l, thrust)
     if status != _k.STATUS_OK:
@@ -202,20 +253,5 @@ def kalman_update(st, l, thrust, gate, joseph):
         x[j] += s
     if joseph:
         _joseph_terms(st, l)
-    # upper triangle of the rows of the touched columns (G[:, i] = 0 leaves row i as it
-    # is), then mirrored
-    for p in range(l):
-        for a in range(m):
-            i = cols[a]
-            g = G[p, i]
-            for j in range(i, n):
-                P[i, j] -= g * G[p, j]
-            if joseph:
-                e = HP[p, i]
-                for j in range(i, n):
-                    P[i, j] += e * Kt[p, j]
-    for a in range(m):
-        i = cols[a]
-        for j in range(i + 1, n):
-            P[j, i] = P[i, j]
+    _downdate(st, l, joseph)
     return nis, _k.STATUS_OK

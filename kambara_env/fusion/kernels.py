@@ -56,6 +56,28 @@ def _grid_index(h, delta, kmax):
 
 
 @numba.njit(cache=True, fastmath=FASTMATH, error_model="numpy")
+def _block_transition(tab, k, x, xn):
+    """xn <- F x for F made of 1x1 / 2x2 diagonal blocks (tab.blocks, a < b): each row
+    sums over its block's columns in ascending order, skipping zeros, as the dense sum."""
+    ftab = tab.ftab
+    blocks = tab.blocks
+    for bi in range(tab.nblocks):
+        a, b = blocks[bi, 0], blocks[bi, 1]
+        for i in (a, b):
+            if i < 0:
+                continue
+            s = 0.0
+            f = ftab[k, i, a]
+            if f != 0.0:
+                s += f * x[a]
+            if b >= 0:
+                f = ftab[k, i, b]
+                if f != 0.0:
+                    s += f * x[b]
+            xn[i] = s
+
+
+@numba.njit(cache=True, fastmath=FASTMATH, error_model="numpy")
 def _state_predict(tab, st, k, thrust):
     """x <- F x + Gamma (b_nd + B_rot(R(x_hat))) u; False if the thrust is not finite."""
     consts = tab.consts
@@ -77,12 +99,19 @@ def _state_predict(tab, st, k, thrust):
         acc0 += body_thrust_gain(rot[0, 0, 0], rot[0, 0, 2], j, inv_m) * u
         acc1 += body_thrust_gain(rot[0, 1, 0], rot[0, 1, 2], j, inv_m) * u
         acc2 += body_thrust_gain(rot[0, 2, 0], rot[0, 2, 2], j, inv_m) * u
-    for i in range(n):  # x_new in the scratch row W[0]
-        s = 0.0
-        for c in range(n):
-            f = ftab[k, i, c]
-            if f != 0.0:
-                s += f * x[c]
+    xn = W[0]  # x_new in the scratch row W[0]
+    if tab.nblocks > 0:
+        _block_transition(tab, k, x, xn)
+    else:
+        for i in range(n):
+            s = 0.0
+            for c in range(n):
+                f = ftab[k, i, c]
+                if f != 0.0:
+                    s += f * x[c]
+            xn[i] = s
+    for i in range(n):
+        s = xn[i]
         for j in range(N_THRUST):
             s += gb0[k, i, j] * thrust[j]
         s += gd[k, i, 0] * acc0 + gd[k, i, 1] * acc1 + gd[k, i, 2] * acc2

@@ -11,16 +11,9 @@ import pytest
 
 from kambara_env.envs.env import KambaraEnv
 from kambara_env.fusion.health import S_REJECTED
+from tests.data.make_step_fixture import EPISODES, FULL_EVERY  # the recorded episodes
 
 DATA = np.load(Path(__file__).parent / "data" / "step_episodes.npz")
-FAULTY = {"include": "positioning", "sensors": {
-    "accelerometer": {"dropout_prob": 0.1, "spike_prob": 0.05, "spike_magnitude": 2.0},
-    "depth": {"dropout_prob": 0.05, "spike_prob": 0.02, "spike_magnitude": 0.5},
-    "compass": {"dropout_prob": 0.1}}}
-EPISODES = {"thesis": ("StationKeeping", "thesis", 21),
-            "positioning": ("Waypoint", "positioning", 22),
-            "faulty": ("DepthHeading", FAULTY, 23)}
-FULL_EVERY = 10
 
 
 @pytest.mark.parametrize("name", list(EPISODES))
@@ -33,7 +26,7 @@ def test_compiled_step_equals_the_recorded_step(name):
     start = 0
     for k in range(len(d["n"])):
         obs, reward, _, _, info = env.step(rng.uniform(-0.6, 0.6, 5).astype(np.float32))
-        fs = env._fst1[0]
+        fs = env._rows.fstate[env._row]
         n = int(env._views.n_out[0])
         assert n == d["n"][k], k
         # the gate decisions: each sample's code (fused, rejected), the counters

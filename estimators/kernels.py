@@ -62,7 +62,7 @@ import math
 import numba
 import numpy as np
 
-_FM = {"reassoc", "contract"}  # allow vectorised sums; keeps NaN/inf semantics
+_FM = False  # IEEE semantics: the same bits whether compiled now or loaded from the cache
 
 STATUS_OK = 0
 STATUS_GATED = -1

@@ -178,19 +178,7 @@ def test_ray_backend_matches_local():
         remote = run_jobs(jobs, backend="ray", progress=False)   # a local Ray instance
     finally:
         ray.shutdown()
-    # Same jobs, same rows. Compared to 1e-9 rather than bit for bit: in the full suite's
-    # process the compiled kf step gives results that differ from a fresh worker's in the
-    # last bits (a known, open determinism defect: the compiled code depends on what the
-    # process compiled before; alone, this test is bit-identical).
-    for a, b in zip(local, remote, strict=True):
-        assert len(a["rows"]) == len(b["rows"])
-        for ra, rb in zip(a["rows"], b["rows"]):
-            assert ra.keys() == rb.keys()
-            for key, va in ra.items():
-                if isinstance(va, float):
-                    assert va == pytest.approx(rb[key], rel=1e-9, abs=1e-12), key
-                else:
-                    assert va == rb[key], key
+    assert [r["rows"] for r in local] == [r["rows"] for r in remote]
 
 
 def test_every_sweep_factor_builds_a_working_env():

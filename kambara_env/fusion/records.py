@@ -24,9 +24,12 @@ from kambara_env.sensors import _kernels as SK
 from kambara_env.vehicle.dynamics import N_STATE, N_THRUST, rotation_partials_kernel
 
 MAX_DIM = SK.MAX_DIM
-FASTMATH = {"reassoc", "contract"}
-"""LLVM may reassociate sums and fuse multiply-adds (vectorised loops); NaN and inf keep
-their IEEE semantics, which the health checks rely on."""
+FASTMATH = False
+"""IEEE semantics in the fusion kernels: no reassociation, no fused multiply-adds. With
+``{"reassoc", "contract"}`` the result depended on whether a callee was compiled in this
+process (its LLVM IR inlined) or loaded from numba's cache (object code linked): the same
+seed gave other last bits with a warm cache than with a cold one (the recorded benchmark's
+checksum differed)."""
 TROUBLE = 100
 """Unchecked pass: something may differ from the checked path (re-run the step)."""
 

@@ -42,13 +42,14 @@ def capture(warm: int = 60, sensors="thesis", seed: int = 0) -> CapturedStep:
     for _ in range(warm):
         env.step(rng.uniform(-0.5, 0.5, 5).astype(np.float32))
     rows = env._rows
+    assert rows is not None, "the compiled step must have run"
     rows.refill_one(env._row)  # the refill the next step would do, before the copies
-    before = (env._rec1.copy(), env._fst1.copy(), env.health.state.copy())
+    before = (rows.rec.copy(), rows.fstate.copy(), env.health.state.copy())
     command = rng.uniform(-0.5, 0.5, 5).astype(np.float32)
     env.step(command)
     assert env._rows is rows, "the compiled step must have run"
-    v = env._rec1[0]
-    return CapturedStep(env, rows.setup, rows.tables, rows.htables, env._rec1, env._fst1,
-                        env.health.state, env._hyd1, *before,
+    v = rows.rec[0]
+    return CapturedStep(env, rows.setup, rows.tables, rows.htables, rows.rec, rows.fstate,
+                        env.health.state, rows.hydro, *before,
                         command=np.asarray(command, np.float64), t=float(v["t"]) - env.dt,
                         dt=env.dt, n=int(v["n_out"]))

@@ -299,11 +299,17 @@ def p_values(nis, dof, lower_tail: bool = False) -> np.ndarray:
     ``lower_tail`` the two-sided ``2 min(F, 1 - F)``; 1 where the window holds no dof (no
     evidence against the sensor; a number, not NaN, so that equal steps give equal
     ``info`` dicts, as Gymnasium's determinism check compares them)."""
-    dof = np.asarray(dof, np.float64)
-    p = special.chdtrc(dof, nis)  # NaN at dof 0 (no window), without a warning
+    dof = np.asarray(dof)
+    return np.where(dof > 0, _test_p(nis, dof, lower_tail), 1.0)
+
+
+def _test_p(nis, dof, lower_tail: bool) -> np.ndarray:
+    """:func:`p_values` before the 1 of the empty windows (NaN at dof 0, without a
+    warning); the ufuncs cast int64 ``dof`` to float64 as they take it."""
+    p = special.chdtrc(dof, nis)
     if lower_tail:
         p = np.minimum(1.0, 2.0 * np.minimum(special.chdtr(dof, nis), p))
-    return np.where(dof > 0, p, 1.0)
+    return p
 
 
 _INFO_FIELDS = ("accepted", "rejected", "win_nis", "win_dof", "run", "fault", "isolated",
@@ -385,17 +391,19 @@ class HealthMonitor:
         docstring), new dicts of Python scalars read from the state's views;
         :func:`health_batch` is the same for N vehicles in the vector layout."""
         acc, rej, win, wd, run, fault, iso, trans, div, reason = self._fields
-        p = p_values(win, wd, self.settings.lower_tail).tolist()
-        acc, rej, win, wd = acc.tolist(), rej.tolist(), win.tolist(), wd.tolist()
-        run, fault, iso, trans = run.tolist(), fault.tolist(), iso.tolist(), trans.tolist()
-        sensors = {name: {"accepted": acc[i], "rejected": rej[i], "nis_window": win[i],
-                          "window_dof": wd[i], "p_value": p[i],
-                          "consecutive_rejections": run[i], "fault": fault[i] != 0,
-                          "isolated": iso[i] != 0, "transitions": trans[i]}
-                   for i, name in enumerate(self.names)}
-        div, reason = div.item() != 0, reason.item()
+        wd_list = wd.tolist()
+        p = _test_p(win, wd, self.settings.lower_tail).tolist()  # p_values, on lists:
+        p = [pv if d > 0 else 1.0 for pv, d in zip(p, wd_list)]  # (numpy's where costs more)
+        fault = list(map(bool, fault.tolist()))  # (int64 flags: 0 or 1)
+        sensors = {name: {"accepted": a, "rejected": r, "nis_window": w, "window_dof": d,
+                          "p_value": pv, "consecutive_rejections": c, "fault": f,
+                          "isolated": i != 0, "transitions": tr}
+                   for name, a, r, w, d, pv, c, f, i, tr in zip(
+                       self.names, acc.tolist(), rej.tolist(), win.tolist(), wd_list, p,
+                       run.tolist(), fault, iso.tolist(), trans.tolist())}
+        div = div.item() != 0
         return {"sensors": sensors,
-                "filter": {"diverged": div, "reason": REASON_TEXT[reason]},
+                "filter": {"diverged": div, "reason": REASON_TEXT[reason.item()]},
                 "fault": div or any(fault)}
 
 

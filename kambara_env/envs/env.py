@@ -13,6 +13,7 @@ from estimators.angles import wrap_angle
 from kambara_env.envs import config as env_config
 from kambara_env.envs import python_step, step_buffers, step_info
 from kambara_env.envs.observation import task_bounds
+from kambara_env.envs.step_kernel import COUNTER_NAMES, TASK_SK
 from kambara_env.envs.tasks import make_task, out_of_bounds
 from kambara_env.fusion.estimation import StateEstimator
 from kambara_env.fusion.health import HealthMonitor, split_config
@@ -301,11 +302,14 @@ class KambaraEnv(gym.Env):
         self.n_steps += 1
         self.t = v.t.item()
         self._last_samples, self._last_n = None, v.n_out.item()
-        self.counters = rows.counters(i)
-        rows.sync_task(i)
+        self.counters = dict(zip(COUNTER_NAMES, v.counters.tolist()))  # (rows.counters(i))
+        if rows.task_kind != TASK_SK:  # StationKeeping's task has no progress to write
+            rows.sync_task(i)
         terminated = v.terminated.item()
-        self._note_terminated(terminated)
-        self._render_step()
+        if terminated and self._episode_over is False:  # (_note_terminated, inline)
+            self._episode_over = True
+        if self._renderer is not None:
+            self._render_step()
         return v.obs.copy(), v.reward.item(), terminated, False, step_info.compiled_info(self)
 
     def _raise_code(self, code: int) -> None:

@@ -12,6 +12,13 @@ timed too and subtracted. Medians of 7 repeats, wall clock and this process's CP
 (``time.process_time``: other load on a shared machine not counted).
 
     OPENBLAS_NUM_THREADS=1 .venv/bin/python benchmarks/step_stages.py
+
+With ``--perf STAGE REPS`` it runs stage STAGE (1-6 as listed, 7 the whole step) REPS
+times after writing the numba functions' names for perf (:mod:`benchmarks._perf_map`),
+to profile inside it:
+
+    perf record -o /tmp/fuse.data .venv/bin/python benchmarks/step_stages.py --perf 4 300000
+    perf report -i /tmp/fuse.data --no-children --sort symbol
 """
 
 import os
@@ -132,7 +139,24 @@ def _restore_loop(reps, what, vehicles, before, fstates, fbefore):
         _restore(vehicles, before, fstates, fbefore, what)
 
 
+def profile(which: int, reps: int) -> int:
+    """Stage ``which`` ``reps`` times, its functions named for perf; prints CPU us/call."""
+    from benchmarks._perf_map import write_perf_map
+
+    cap = capture()
+    args = (cap.vehicles, cap.before_vehicles, cap.fstates, cap.before_fstates, cap.setup,
+            cap.tables, cap.htables, cap.hstates, cap.hydro, cap.command, cap.t)
+    _stage(which, 10, *args)  # loads every overload the loop calls
+    print(f"perf map: {write_perf_map()} functions")
+    start = time.process_time()
+    _stage(which, reps, *args)
+    print(f"stage {which}: {(time.process_time() - start) / reps * 1e6:.2f} us CPU per call")
+    return 0
+
+
 def main() -> int:
+    if sys.argv[1:2] == ["--perf"]:
+        return profile(int(sys.argv[2]), int(sys.argv[3]))
     cap = capture()
     print(f"one control step, thesis suite, kf: {cap.n} sensor samples "
           f"({int(cap.vehicles[0]['out_valid'][:cap.n].sum())} valid), "

@@ -31,6 +31,7 @@ from typing import Any
 import yaml
 
 from agents.config import (
+    RECURRENT,
     ConfigError,
     algo_class,
     algo_hyperparameters,
@@ -41,6 +42,7 @@ from agents.config import (
     resolve_block,
 )
 from agents.learned import require_rl
+from agents.recurrent import SEGMENTED
 from kambara_env._io import atomic_write_text, run_names
 
 
@@ -188,6 +190,8 @@ def _make_model(cfg: dict, venv, run: Path, tensorboard: bool):
 
         policy = asymmetric_policy_class()
         pk["actor_dims"] = int(venv.observation_space.shape[0]) - 14
+    elif cfg["algo"] in RECURRENT and policy in SEGMENTED:
+        policy = SEGMENTED[policy]()     # the same LSTM policy, trained segment-wise
     return algo_class(cfg["algo"])(policy, venv, seed=cfg["seed"], policy_kwargs=pk,
                                    device="cpu",
                                    tensorboard_log=str(run / "tb") if tensorboard else None,

@@ -90,3 +90,36 @@ def test_segmented_policy_saves_and_loads_by_name(tmp_path):
     a1, _ = model.predict(obs, episode_start=np.array([True]), deterministic=True)
     a2, _ = loaded.predict(obs, episode_start=np.array([True]), deterministic=True)
     np.testing.assert_array_equal(a1, a2)
+
+
+@pytest.mark.parametrize("name,observation", [("recurrent_ppo_depth_heading", "sensors"),
+                                              ("ppo_depth_heading", "filtered")])
+def test_training_is_deterministic_in_its_seed(tmp_path, name, observation):
+    """Two trainings with one seed end with the same weights bit for bit (the LSTM's
+    segment-wise pass included); another seed ends elsewhere."""
+    from stable_baselines3.common.callbacks import BaseCallback
+
+    from agents.config import load_train_config
+    from agents.train import train
+
+    def weights(seed: int) -> dict:
+        store = {}
+
+        class Keep(BaseCallback):
+            def _on_step(self) -> bool:
+                return True
+
+            def _on_training_end(self) -> None:
+                store.update({k: v.clone() for k, v in self.model.policy.state_dict().items()})
+
+        cfg = {**load_train_config(name), "n_timesteps": 256, "n_envs": 2, "n_steps": 64,
+               "batch_size": 32, "n_epochs": 2}
+        train(cfg, observation=observation, runs_root=tmp_path / f"{seed}", seed=seed,
+              progress=False, evaluate=False, tensorboard=False, callbacks=[Keep()])
+        return store
+
+    a, b, c = weights(0), weights(0), weights(1)
+    assert a.keys() == b.keys()
+    for k in a:
+        assert th.equal(a[k], b[k]), k
+    assert any(not th.equal(a[k], c[k]) for k in a)

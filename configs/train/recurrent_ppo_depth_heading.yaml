@@ -6,7 +6,9 @@
 # its keys other than rl-zoo3's own are keyword arguments of sb3_contrib.RecurrentPPO
 # (batch_size counts steps; the minibatches are whole sequences). The PPO settings are
 # those of ppo_depth_heading.yaml; the policy puts one 64-unit LSTM (actor and critic
-# each) before a 64-unit layer. `kambara train` reads the `kambara` block too.
+# each) before a 64-unit layer. `kambara train` reads the `kambara` block too, and trains
+# MlpLstmPolicy segment-wise (agents/recurrent.py: the same recurrence with one LSTM call
+# between episode starts instead of one per time step; 4.6x less update time, README).
 Kambara-DepthHeading-v0:
   n_timesteps: 200000
   policy: MlpLstmPolicy

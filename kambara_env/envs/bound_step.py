@@ -23,7 +23,7 @@ from kambara_env.vehicle.thrusters import check_command
 
 RECORD_FIELDS = ("t", "state", "thrust_p", "code", "n_out", "reward", "terminated",
                  "within", "nis", "nis_dof", "obs", "est_x", "est_std", "est_err",
-                 "counters", "tpar", "widx", "wlast", "wpos", "wdone")
+                 "counters", "tpar", "sidx", "widx", "wlast", "wpos", "wdone")
 """The vehicle record's fields a :class:`BoundStep` holds views of (same names)."""
 _ONE = np.ones(1, np.bool_)
 _SHAPE = (N_THRUST,)

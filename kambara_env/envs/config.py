@@ -16,6 +16,7 @@ from typing import Any
 import numpy as np
 
 from kambara_env._config import is_real, load_yaml_mapping, resolve_config
+from kambara_env.envs.target_schedule import check_schedule
 from kambara_env.envs.tasks import TASKS
 from kambara_env.fusion import hosted
 from kambara_env.fusion.estimation import ESTIMATORS, EstimatorSettings
@@ -43,6 +44,7 @@ DEFAULTS: dict[str, Any] = {
     "plant": "thesis",
     "hydro": "default",
     "current": {},
+    "target_schedule": [],
 }
 PLANTS = ("thesis", "hydrodynamic")
 PLANT_RANDOMIZE_KEYS = ("current_speed", "current_direction_deg", "hydro")
@@ -276,6 +278,7 @@ def validate(s: dict[str, Any], source: str) -> None:
                          "{thruster, mode, value}")
     for entry in failures:
         check_failure(entry, source)
+    check_schedule(s["target_schedule"], s["task"], source)
 
 
 FAILURE_KEYS = ("thruster", "mode", "value", "onset_s", "duration_s")
@@ -366,3 +369,15 @@ def load_suite(spec, params: VehicleParams):
     if isinstance(spec, dict):
         return SensorSuite(spec, source="sensors kwargs", params=params)
     return SensorSuite.from_yaml(resolve_config("sensors", spec), params=params)
+
+
+def check_target_option(value) -> np.ndarray:
+    """The reset option ``target`` as float64 (its shape is the task's to check)."""
+    arr = real_array(value)
+    if arr is None or not np.all(np.isfinite(arr)) or np.any(np.abs(arr) > MAX_TARGET):
+        raise ValueError(f"reset option 'target' = {value!r}; expected finite numbers with "
+                         f"|entry| <= {MAX_TARGET:g} (the task's target)")
+    return arr
+
+
+MAX_TARGET = STATE_LIMITS["position"]

@@ -12,6 +12,7 @@ from gymnasium import spaces
 from estimators.angles import wrap_angle
 from kambara_env.envs import config as env_config
 from kambara_env.envs import python_step, step_buffers, step_info
+from kambara_env.envs import target_schedule as schedules
 from kambara_env.envs.observation import task_bounds
 from kambara_env.envs.tasks import make_task, out_of_bounds
 from kambara_env.fusion.estimation import StateEstimator
@@ -20,7 +21,8 @@ from kambara_env.fusion.hosted import build_estimator
 from kambara_env.vehicle.dynamics import N_STATE, N_THRUST, PSI
 from kambara_env.vehicle.thrusters import Thrusters
 
-RESET_OPTIONS = ("initial_state", "target", "initial_estimate", "initial_std")
+RESET_OPTIONS = ("initial_state", "target", "initial_estimate", "initial_std",
+                 "target_schedule")
 
 
 class KambaraEnv(gym.Env):
@@ -140,8 +142,9 @@ class KambaraEnv(gym.Env):
                  control_period=None, substeps=None, randomize=None, estimator_mismatch=None,
                  estimator_config=None, thruster_failures=None, max_depth=None,
                  attitude_limit_deg=None, config=None, render_mode=None, plant=None,
-                 hydro=None, current=None):
-        given = dict(task=task, observation=observation, estimator=estimator, sensors=sensors,
+                 hydro=None, current=None, target_schedule=None):
+        given = dict(target_schedule=target_schedule, task=task, observation=observation,
+                     estimator=estimator, sensors=sensors,
                      vehicle=vehicle, control_period=control_period, substeps=substeps,
                      randomize=randomize, estimator_mismatch=estimator_mismatch,
                      estimator_config=estimator_config, thruster_failures=thruster_failures,
@@ -155,6 +158,8 @@ class KambaraEnv(gym.Env):
         rnd = s["randomize"]
         self.task = make_task(s["task"], **{k: rnd[k] for k in ("initial_position_m",
                                                                 "initial_heading_deg") if k in rnd})
+        self._schedule = schedules.check_schedule(s["target_schedule"], s["task"],
+                                                        "KambaraEnv kwargs")
         self.params = env_config.load_vehicle(s["vehicle"])
         self.hydro_plant = env_config.load_plant(s)  # None for the thesis plant
         self.dt = float(s["control_period"])
@@ -236,7 +241,11 @@ class KambaraEnv(gym.Env):
         if self.hydro_plant is not None:  # its own stream: the sensors' draws stay paired
             self._plant_rng = rng.spawn(1)[0]
             self.hydro_plant.reset(self.plant_params, self._plant_rng)
-        self.task.reset(rng, _target_option(options["target"]) if "target" in options else None)
+        self.task.reset(rng, env_config.check_target_option(options["target"])
+                        if "target" in options else None)
+        self.task.start_schedule(self._schedule if "target_schedule" not in options else
+                                 schedules.check_schedule(options["target_schedule"],
+                                                                self.task.name, "reset option"))
         if "initial_state" in options:
             self.state = env_config.check_state(options["initial_state"],
                                                 "reset option 'initial_state'")
@@ -276,6 +285,18 @@ class KambaraEnv(gym.Env):
             self._get_renderer().reset()
             self._renderer.record()
         return step_info.observation(self), step_info.python_info(self)
+
+    def set_target(self, **fields) -> None:
+        """Change the task's target from the next step on, e.g. ``set_target(depth_m=2.0,
+        heading_deg=90)`` (the fields of :mod:`kambara_env.envs.target_schedule`; the
+        ones left out keep their value). Raises ``ValueError`` naming a bad field."""
+        if self._episode_over is None:
+            raise gym.error.ResetNeeded("KambaraEnv.set_target() before reset(): call "
+                                        "reset() first")
+        self.task.change_target(schedules.target_row(fields, self.task.name,
+                                                           "set_target", timed=False))
+        if self._rows is not None:
+            self._rows.load_target(self._row)
 
     def step(self, action):
         if self._episode_over is not False:
@@ -368,14 +389,3 @@ class KambaraEnv(gym.Env):
             self._renderer.close()
             self._renderer = None
 
-
-def _target_option(value) -> np.ndarray:
-    """The reset option ``target`` as float64 (its shape is the task's to check)."""
-    arr = env_config.real_array(value)
-    if arr is None or not np.all(np.isfinite(arr)) or np.any(np.abs(arr) > _MAX_TARGET):
-        raise ValueError(f"reset option 'target' = {value!r}; expected finite numbers with "
-                         f"|entry| <= {_MAX_TARGET:g} (the task's target)")
-    return arr
-
-
-_MAX_TARGET = env_config.STATE_LIMITS["position"]

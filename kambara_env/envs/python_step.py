@@ -37,6 +37,7 @@ def step(env, action):
     fuse(env, n)
     env.t += env.dt
     env.n_steps += 1
+    env.task.advance_schedule(env.t)
     env.task.update(env.state)
     applied = np.clip(command, -1.0, 1.0) if n_clip else command
     reward = float(env.task.reward(env.state, applied))

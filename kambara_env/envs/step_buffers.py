@@ -23,6 +23,8 @@ import numpy as np
 
 from kambara_env.envs import step_kernel as SK_
 from kambara_env.envs.bound_step import BoundStep
+from kambara_env.envs.target_schedule import FIELDS, MAX_CHANGES
+from kambara_env.envs.target_schedule import WIDTH as SCHEDULE_WIDTH
 from kambara_env.fusion.compiled import (
     ERR_U_NONFINITE,
     ERR_Z_NONFINITE,
@@ -111,7 +113,8 @@ def vehicle_dtype(env, n_waypoints: int, len_n: int, len_u: int) -> np.dtype:
         ("out_sensor", "i4", (out_len,)), ("out_t", f8, (out_len,)),
         ("out_value", f8, (out_len, SK.MAX_DIM)), ("out_valid", "u1", (out_len,)),
         ("n_out", "i8"), ("code", "i8"),
-        ("tpar", f8, (4,)), ("wps", f8, (n_waypoints, 3)), ("nwp", "i8"), ("widx", "i8"),
+        ("tpar", f8, (4,)), ("sched", f8, (MAX_CHANGES, SCHEDULE_WIDTH)), ("nsched", "i8"),
+        ("sidx", "i8"), ("wps", f8, (n_waypoints, 3)), ("nwp", "i8"), ("widx", "i8"),
         ("wlast", f8), ("wpos", f8, (3,)), ("wdone", "?"),
         ("obs", "f4", env.observation_space.shape), ("reward", f8), ("terminated", "?"),
         ("within", "?"), ("est_x", f8, (N_STATE,)), ("est_std", f8, (N_STATE,)),
@@ -257,10 +260,12 @@ class StepRows:
         env.estimator._fusion[1].bind(env.estimator.filter)  # its x, P: views of row i
         self.fstate["iso"][i] = env.health.isolated  # the monitor was reset too
         task, kind = env.task, TASK_KIND[env.task.name]
-        if kind == SK_.TASK_SK:
-            r["tpar"][i] = (*task.position, task.heading)
-        elif kind == SK_.TASK_DH:
-            r["tpar"][i] = (task.depth, task.heading, *task._xy)
+        if kind != SK_.TASK_WP:
+            r["tpar"][i] = task.target_params()
+            n = len(task.schedule)
+            r["sched"][i] = 0.0
+            r["sched"][i, :n] = task.schedule
+            r["nsched"][i], r["sidx"][i] = n, task.schedule_index
         else:
             wps = task.waypoints
             if len(wps) > r["wps"].shape[1]:
@@ -271,6 +276,12 @@ class StepRows:
             r["wpos"][i], r["wdone"][i] = task._pos, task.done_success
         r["counters"][i] = [env.counters[k] for k in SK_.COUNTER_NAMES]
         return True
+
+    def load_target(self, i: int) -> None:
+        """After ``envs[i].set_target()``: copy the task's new target into record ``i``."""
+        task = self.envs[i].task
+        k = len(FIELDS[task.name])
+        self.rec["tpar"][i, :k] = task.target_params()[:k]
 
     def refill_rng(self, active) -> None:
         """Refill the random-number rows that would run short this step, each from its
@@ -357,9 +368,10 @@ class StepRows:
     def sync_task(self, i: int) -> None:
         """Write record ``i``'s task progress (DepthHeading, Waypoint) to its task."""
         kind = self.task_kind
-        if kind == SK_.TASK_SK:
-            return
         task, view = self.envs[i].task, self.envs[i]._views
+        if kind != SK_.TASK_WP and len(task.schedule):  # its target may have changed
+            task.set_target_params(view.tpar)
+            task.schedule_index = int(view.sidx[0])
         if kind == SK_.TASK_DH:
             task._xy = view.tpar[2:4].copy()
         elif kind == SK_.TASK_WP:

@@ -23,7 +23,8 @@ seed, whatever the number of threads. One step of one vehicle is, in order:
    row of the fusion states, with the tables all vehicles share
    (:mod:`kambara_env.fusion.records`), and the health monitor on its samples
    (:func:`~kambara_env.fusion.health.health_update`: the next step's isolation mask);
-5. the task score and the episode end (:mod:`kambara_env.envs.tasks`' compiled scores);
+5. the target changes due (:mod:`kambara_env.envs.target_schedule`), the task score and
+   the episode end (:mod:`kambara_env.envs.tasks`' compiled scores);
 6. the observation, the estimate info and the counters.
 
 The record layout is :func:`kambara_env.envs.step_buffers.vehicle_dtype`; the constants
@@ -42,6 +43,7 @@ import numpy as np
 
 from estimators.angles import wrap_angle
 from kambara_env.envs.observation import task_observation_kernel
+from kambara_env.envs.target_schedule import advance_schedule
 from kambara_env.envs.tasks import (
     action_cost,
     depth_heading_score,
@@ -131,9 +133,12 @@ def _plant_sensors_fusion(v, c, tables, fstates, hydro, i, empty):
 
 @numba.njit(cache=True)
 def _task(v, c, cmd, ref):
-    """Step 5: reward, tolerance and success of the task on the true state; writes the
-    reference position into ``ref`` and returns (reference heading, horizontal, done)."""
+    """Step 5: the target changes due by the step's end, then reward, tolerance and
+    success of the task on the true state; writes the reference position into ``ref``
+    and returns (reference heading, horizontal, done)."""
     s, tp = v.state, v.tpar
+    if v.sidx < v.nsched:  # the target changes due by now (envs.target_schedule)
+        v.sidx = advance_schedule(v.sched, v.nsched, v.sidx, v.t, tp)
     cost = action_cost(cmd)
     if c.task == TASK_SK:
         v.reward, v.within = station_keeping_score(s, tp[0:3], tp[3], cost)

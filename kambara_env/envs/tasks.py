@@ -15,6 +15,7 @@ import numba
 import numpy as np
 
 from estimators.angles import wrap_angle
+from kambara_env.envs.target_schedule import WIDTH, advance_schedule
 from kambara_env.vehicle.dynamics import DPHI, DPSI, DTHETA, N_STATE, PHI, PSI, THETA, X, Y, Z
 
 SK_TOL_PSI = math.radians(10.0)
@@ -111,6 +112,38 @@ class Task:
         self.initial_position_m = float(initial_position_m)
         self.initial_heading = math.radians(initial_heading_deg)
         self.done_success = False
+        self.schedule = np.zeros((0, WIDTH))  # target changes (envs.target_schedule)
+        self.schedule_index = 0
+
+    # ---- target changes (kambara_env.envs.target_schedule) -------------------------
+    def target_params(self) -> np.ndarray:
+        """The target as the compiled record's four numbers (``tpar``)."""
+        raise ValueError(f"{self.name}: its target cannot change during an episode")
+
+    def set_target_params(self, tpar: np.ndarray) -> None:
+        """Set the target from the four numbers of :meth:`target_params`."""
+        raise ValueError(f"{self.name}: its target cannot change during an episode")
+
+    def start_schedule(self, schedule: np.ndarray) -> None:
+        """The episode's checked schedule (after :meth:`reset`); applies its entries at
+        time 0."""
+        self.schedule, self.schedule_index = schedule, 0
+        self.advance_schedule(0.0)
+
+    def advance_schedule(self, t: float) -> None:
+        """Apply the schedule's entries due by time ``t`` [s] (the end of a step)."""
+        if self.schedule_index < len(self.schedule):
+            tpar = self.target_params()
+            self.schedule_index = advance_schedule(self.schedule, len(self.schedule),
+                                                   self.schedule_index, t, tpar)
+            self.set_target_params(tpar)
+
+    def change_target(self, row: np.ndarray) -> None:
+        """Apply one checked entry (``target_schedule.target_row``) now."""
+        tpar, now = self.target_params(), row.copy()[None, :]
+        now[0, 0] = 0.0  # (due at any time)
+        advance_schedule(now, 1, 0, math.inf, tpar)
+        self.set_target_params(tpar)
 
     # ---- episode -------------------------------------------------------------------
     def reset(self, rng: np.random.Generator, target=None) -> None:
@@ -179,6 +212,12 @@ class StationKeeping(Task):
     def reference(self):
         return Reference(self.position, self.heading, True)
 
+    def target_params(self):
+        return np.array([*self.position, self.heading])
+
+    def set_target_params(self, tpar):
+        self.position, self.heading = np.array(tpar[:3], dtype=np.float64), float(tpar[3])
+
     def reward(self, s, action):
         return station_keeping_score(s, self.position, self.heading,
                                      self._action_cost(action))[0]
@@ -222,6 +261,12 @@ class DepthHeading(Task):
 
     def reference(self):
         return Reference(np.array([self._xy[0], self._xy[1], self.depth]), self.heading, False)
+
+    def target_params(self):
+        return np.array([self.depth, self.heading, *self._xy])
+
+    def set_target_params(self, tpar):
+        self.depth, self.heading = float(tpar[0]), float(tpar[1])
 
     def reward(self, s, action):
         return depth_heading_score(s, self.depth, self.heading, self._action_cost(action))[0]

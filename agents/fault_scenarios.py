@@ -15,6 +15,11 @@ A scenario is one fault on one vehicle configuration::
     seed_base: 0                       # optional, default 0
     recovery_margin_s: 5               # optional (default 5): after the fault ends, rising
                                        # edges of the health flag are not yet false alarms
+    target_schedule:                   # optional: the task's target changes (the env
+      - {time_s: 0, depth_m: 1.0}      # kwarg, kambara_env.envs.target_schedule: fields
+      - {time_s: 15, depth_m: 2.0}     # depth_m, heading_deg; StationKeeping also x_m,
+                                       # y_m); e.g. a dive commanded at the onset loads a
+                                       # failed vertical thruster
     fault:
       type: bias_step                  # stuck | bias_step | spikes | dropout |
                                        # out_of_range | thruster_dead | thruster_stuck
@@ -52,7 +57,8 @@ MAGNITUDE = {
     "thruster_stuck": (True, "the thrust it delivers [N] whatever the command"),
 }
 SCENARIO_KEYS = ("name", "description", "env", "sensors", "controller", "observation",
-                 "episode_s", "seeds", "seed_base", "recovery_margin_s", "fault")
+                 "episode_s", "seeds", "seed_base", "recovery_margin_s", "target_schedule",
+                 "fault")
 REQUIRED = ("env", "sensors", "controller", "episode_s", "seeds", "fault")
 FAULT_KEYS = ("type", "target", "onset_s", "duration_s", "magnitude", "probability", "group")
 
@@ -131,7 +137,23 @@ def load_scenario(spec: str | Path) -> dict:
     end = math.inf if f["duration_s"] is None else f["onset_s"] + f["duration_s"]
     sc["window"] = (f["onset_s"], end)
     sc["env_kwargs"] = fault_env_kwargs(src, sc)
+    if cfg.get("target_schedule"):
+        sc["env_kwargs"]["target_schedule"] = _schedule(src, cfg["target_schedule"], sc)
     return sc
+
+
+def _schedule(src: str, value, sc: dict) -> list:
+    """The scenario's ``target_schedule``, checked against its env's task."""
+    import gymnasium as gym
+
+    from kambara_env.envs.target_schedule import check_schedule
+
+    task = gym.spec(sc["env"]).kwargs.get("task", "")
+    try:
+        check_schedule(value, task, src)
+    except ValueError as exc:
+        raise ScenarioError(str(exc).replace(f"{src}: ", f"{src}: key ", 1)) from None
+    return list(value)
 
 
 def _fault(src: str, fault, sc: dict) -> dict:

@@ -126,3 +126,54 @@ def test_bad_config_names_the_key():
         KambaraEnv(estimator="complementary", estimator_config={"depth_tau": 1.0})
     with pytest.raises(ValueError, match=r"'tilt_tau_s' = -1.0; expected a positive number"):
         KambaraEnv(estimator="complementary", estimator_config={"tilt_tau_s": -1.0})
+
+
+def test_covariance_matches_a_monte_carlo_of_its_own_error():
+    """P- = F P F' + Q, P+ = (I - K H) P (I - K H)' + K R K' is the exact covariance of
+    any fixed-gain estimator's (linearised) error: 200 runs of the filter on the believed
+    model (thrusting: dive and surge), thesis sensors at 20 Hz, drifting biases drawn as
+    random walks, no process noise (q -> 0); at t = 1 s the sample variance of every
+    state's error (bias states included) lies in its chi-square 99.99 % interval around
+    P's, and the NEES over all states in chi-square(N n)'s 99.9 % one."""
+    from scipy.stats import chi2
+
+    from kambara_env.fusion.protocol import describe_sensors
+    from kambara_env.sensors import SensorSuite
+    from kambara_env.vehicle.dynamics import rk4_kernel
+
+    params = VehicleParams.thesis()
+    suite = SensorSuite({"include": "thesis", "sensors": {
+        "depth": {"rate_hz": 20}, "accelerometer": {"rate_hz": 20}}}, params=params)
+    desc = describe_sensors(suite)
+    chol = {d.name: np.linalg.cholesky(d.R) for d in desc}
+    n_runs, dt, steps = 200, 0.05, 20
+    thrust = np.array([8.0, 4.0, -6.0, -4.0, -4.0])
+    truth0 = np.zeros(12)
+    truth0[Z] = 1.0
+    std0 = np.full(12, 0.01)
+    rng = np.random.default_rng(1)
+    errors = []
+    for _ in range(n_runs):
+        f = ComplementaryFilter(desc, params, {"q_linear": 1e-12, "q_angular": 1e-12,
+                                               "gate_probability": None})
+        x, work = truth0.copy(), np.empty((5, 12))
+        f.reset(x + std0 * rng.standard_normal(12), np.diag(std0**2))
+        bias = {d.name: np.zeros(d.dim) for d in desc}
+        for k in range(steps):
+            f.predict(thrust, dt)
+            rk4_kernel(x, thrust, params.kernel_constants(), dt, work)
+            for d in desc:
+                bias[d.name] += d.bias_walk * math.sqrt(dt) * rng.standard_normal(d.dim)
+                z = d.h(x, thrust) + bias[d.name] + chol[d.name] @ rng.standard_normal(d.dim)
+                f.update(d.name, z, (k + 1) * dt)
+        drift = np.concatenate([bias[d.name][d.bias_walk > 0] for d in desc])
+        errors.append(f.x - np.concatenate([x, drift]))
+    E = np.array(errors)
+    n = E.shape[1]
+    assert n == 12 + 4  # depth and the accelerometer's three outputs drift
+    lo, hi = chi2.ppf(5e-5, n_runs) / n_runs, chi2.isf(5e-5, n_runs) / n_runs
+    ratio = np.mean(E**2, axis=0) / np.diag(f.P)  # the runs differ in P only through
+    # the Jacobians at their estimates: the last run's P stands for all
+    assert np.all((lo < ratio) & (ratio < hi)), ratio
+    nees = np.mean([e @ np.linalg.solve(f.P, e) for e in E])
+    assert chi2.ppf(5e-4, n_runs * n) / n_runs < nees < chi2.isf(5e-4, n_runs * n) / n_runs

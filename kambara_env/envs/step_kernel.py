@@ -22,7 +22,7 @@ seed, whatever the number of threads. One step of one vehicle is, in order:
 4. the ``kf`` fusion (:func:`~kambara_env.fusion.kernels.fuse_kernel`) into the vehicle's
    row of the fusion states, with the tables all vehicles share
    (:mod:`kambara_env.fusion.records`), and the health monitor on its samples
-   (:func:`~kambara_env.fusion.health.health_update`: the next step's isolation mask);
+   (:func:`~kambara_env.fusion.health_kernels.health_update`: the next step's isolation mask);
 5. the target changes due (:mod:`kambara_env.envs.target_schedule`), the task score and
    the episode end (:mod:`kambara_env.envs.tasks`' compiled scores);
 6. the observation, the estimate info and the counters.
@@ -52,7 +52,7 @@ from kambara_env.envs.tasks import (
     station_keeping_score,
     waypoint_score,
 )
-from kambara_env.fusion.health import health_update
+from kambara_env.fusion.health_kernels import health_update
 from kambara_env.fusion.kernels import fuse_kernel
 from kambara_env.fusion.records import NIS_SUM, O_DOF, O_GATED, O_RESETS
 from kambara_env.sensors._kernels import K_DROPOUTS, K_INVALID, K_SPIKES, N_COUNTERS, suite_kernel

@@ -26,18 +26,26 @@ Gains: a position-type correction of a sensor with period T uses
 a step in the measurement decays as exp(-t / tau)) and, with a rate to estimate, the
 Benedict-Bordner ``beta = alpha^2 / (2 - alpha)`` on the rate (``rate += beta / T * y``).
 
-Covariance (the stated approximation that makes NEES meaningful): every channel carries
-the exact 2x2 covariance of its own linear fixed-gain error recursion, channels
-uncorrelated. Predict: P <- F P F' + q [[h^3/3, h^2/2], [h^2/2, h]] with F = [[1, h],
-[0, 1]] (white acceleration noise ``q_linear`` / ``q_angular``);
-a gyro channel's rate error is the gyro's noise. Update with gain K and measurement row
-H of the channel: P <- (I - K H) P (I - K H)' + K r K' (Joseph form, exact for any K),
-with r the sample's noise mapped into the channel (from the sensor's R). With constant
-samples and q = 0 this converges to the alpha-beta filter's steady-state error variance,
-``r (2 alpha^2 + 2 beta - 3 alpha beta) / (alpha (4 - 2 alpha - beta))`` (Kalata 1984),
-and for beta = 0 to ``r alpha / (2 - alpha)``. Not modelled: the model's error while
-manoeuvring beyond q, the coupling of the channels (a tilt error leaks into the
-accelerometer's specific force), drift of the sensor biases.
+Covariance: the exact covariance of this fixed-gain estimator's error, to first order.
+Whatever the gains, the error e = x_hat - x of a linear(ised) estimator that predicts
+with F and corrects with x_hat += K y obeys e- = F e + w and e+ = (I - K H) e- - K v,
+so P- = F P F' + Q and P+ = (I - K H) P- (I - K H)' + K R K' hold for ANY gain K (the
+Kalman gain is only the K that minimises P+). Here F = I + A h + (A h)^2 / 2 with A the
+believed model's analytic Jacobian at the estimate
+(:func:`~kambara_env.vehicle.dynamics.jacobian_kernel`, the EKF's F; with a gyro the
+angle rows integrate the held gyro rates instead), Q the white acceleration noise
+``q_linear`` / ``q_angular`` of every (value, rate) pair, H the sensor's full Jacobian
+(so a tilt error's leak into the accelerometer's specific force, the lever arm and the
+channels' coupling through the model are all in P), K the fixed gains below mapped
+into the state, R the sample's noise. The innovation covariance is S = H P H' + R.
+
+Sensor drift (every output with ``bias_walk > 0``, as the Kalman filters have it) gets
+an extra state b, the sample reading h(x) + b: random walk (or Gauss-Markov with
+``bias_tau_s``) in Q, starting at zero with the plant. The accelerometers' biases are
+estimated with a fixed gain, ``b += (1 - exp(-T / accel_bias_tau_s)) y`` (the compass
+ties the tilt and the depth sensor the heave, so the residual that remains is the
+bias); the others (a depth sensor's drift: nothing else sees depth) are not estimated
+(gain 0) but kept in P, so S grows with the drift the filter cannot remove.
 
 Gating: a sample whose NIS (y' S^-1 y, S = J P J' + R with the Jacobian of the
 correction) passes the chi-square ``gate_probability`` quantile is rejected.
@@ -52,7 +60,7 @@ import numpy as np
 
 from estimators.angles import wrap_angle
 from kambara_env.fusion.protocol import UpdateResult
-from kambara_env.vehicle.dynamics import N_STATE, N_THRUST, rk4_kernel
+from kambara_env.vehicle.dynamics import N_STATE, N_THRUST, jacobian_kernel, rk4_kernel
 
 _PAIRS = ((0, 1), (2, 3), (4, 5), (6, 7), (8, 9), (10, 11))
 _X, _Y, _Z, _PHI, _THETA, _PSI = 0, 2, 4, 6, 8, 10
@@ -75,6 +83,8 @@ class ComplementarySettings:
     Kalman filters' 4e-4)."""
     q_angular: float = 1.0e-5
     """White angular acceleration noise density [(rad/s^2)^2 s]."""
+    accel_bias_tau_s: float = 10.0
+    """Time constant of the accelerometers' fixed-gain bias estimate."""
     gate_probability: float | None = 0.9999
 
     @classmethod
@@ -116,7 +126,8 @@ def alpha_beta_variance(alpha: float, beta: float, r: float) -> tuple[float, flo
 
 class ComplementaryFilter:
     """The estimator of the module docstring; ``ComplementaryFilter(sensors, params,
-    config)`` as the protocol constructs it."""
+    config)`` as the protocol constructs it. ``x`` (n,) and ``P`` (n, n): the 12 vehicle
+    states, then the bias states (:meth:`_bias_layout`)."""
 
     def __init__(self, sensors, params, config: dict):
         self.settings = s = ComplementarySettings.from_config(dict(config))
@@ -124,67 +135,109 @@ class ComplementaryFilter:
         self._c = params.kernel_constants()
         self._g = float(params.g)
         self._work = np.empty((5, N_STATE))
+        self._rot = np.empty((4, 3, 3))
+        self._A, self._B = np.empty((N_STATE, N_STATE)), np.empty((N_STATE, N_THRUST))
         self._u = np.zeros(N_THRUST)
         self._gyro = any(d.type == "motionpak" for d in sensors)
-        self._q = np.array([s.q_linear] * 3 + [s.q_angular] * 3)
         self._chi2 = {}
         if s.gate_probability is not None:
             from scipy.stats import chi2
 
             self._chi2 = {m: float(chi2.ppf(s.gate_probability, m)) for m in range(1, 7)}
-        self.x = np.zeros(N_STATE)
-        self.C = np.tile(np.eye(2), (6, 1, 1))
-        """The channels' 2x2 covariances (value, rate), in :data:`_PAIRS` order."""
+        self._bias_layout(sensors)
+        self._q_cache: dict[float, tuple[np.ndarray, np.ndarray]] = {}
+        self.x = np.zeros(self.n)
+        self.P = np.eye(self.n)
         self._gyro_rates = None
 
-    @property
-    def P(self) -> np.ndarray:
-        """The 12x12 covariance: the channel blocks on the diagonal, zero elsewhere."""
-        P = np.zeros((N_STATE, N_STATE))
-        for c in range(6):
-            P[2 * c:2 * c + 2, 2 * c:2 * c + 2] = self.C[c]
-        return P
+    def _bias_layout(self, sensors) -> None:
+        """One bias state per drifting output (``bias_walk > 0``), in sensor order:
+        ``self._bias[name] = (output channels, state indices, fixed gain per channel)``,
+        the gain ``1 - exp(-T / accel_bias_tau_s)`` for accelerometer outputs, else 0."""
+        n, walk, tau = N_STATE, [], []
+        self._bias = {}
+        for d in sensors:
+            ch = np.flatnonzero(np.asarray(d.bias_walk) > 0)
+            accel = [c for c in ch if d.type == "accelerometer"
+                     or (d.type == "motionpak" and c >= 3)]
+            gain = 1.0 - math.exp(-1.0 / (d.rate_hz * self.settings.accel_bias_tau_s))
+            self._bias[d.name] = (ch, np.arange(n, n + len(ch)),
+                                  np.array([gain if c in accel else 0.0 for c in ch]))
+            walk.extend(np.asarray(d.bias_walk)[ch])
+            tau.extend([d.bias_tau_s or math.inf] * len(ch))
+            n += len(ch)
+        self.n = n
+        self._walk, self._btau = np.array(walk, dtype=np.float64), np.array(tau)
+
+    def _noise(self, dt: float) -> tuple[np.ndarray, np.ndarray]:
+        """(Q, bias decay) of an interval ``dt``: white acceleration noise on every
+        (value, rate) pair, the bias states' walk (or Gauss-Markov drift)."""
+        key = round(dt, 12)
+        hit = self._q_cache.get(key)
+        if hit is None:
+            s, Q = self.settings, np.zeros((self.n, self.n))
+            for c, (i, j) in enumerate(_PAIRS):
+                q = s.q_linear if c < 3 else s.q_angular
+                Q[i, i], Q[i, j], Q[j, i], Q[j, j] = (q * dt**3 / 3, q * dt**2 / 2,
+                                                      q * dt**2 / 2, q * dt)
+            finite = np.isfinite(self._btau)
+            tau = np.where(finite, self._btau, 1.0)
+            decay = np.where(finite, np.exp(-dt / tau), 1.0)
+            b = np.arange(N_STATE, self.n)
+            Q[b, b] = np.where(finite, self._walk**2 * tau / 2 * (1 - decay**2),
+                               self._walk**2 * dt)
+            hit = (Q, decay)
+            if len(self._q_cache) < 4096:
+                self._q_cache[key] = hit
+        return hit
 
     # ---- protocol ------------------------------------------------------------------
     def reset(self, x0, P0) -> None:
-        self.x = np.array(x0, dtype=np.float64)[:N_STATE].copy()
-        P0 = np.asarray(P0, dtype=np.float64)
-        self.C = np.stack([P0[2 * c:2 * c + 2, 2 * c:2 * c + 2] for c in range(6)])
+        self.x = np.zeros(self.n)
+        self.x[:N_STATE] = np.asarray(x0, dtype=np.float64)[:N_STATE]
+        self.P = np.eye(self.n) * 1e-12  # the drift starts at zero with the plant
+        self.P[:N_STATE, :N_STATE] = np.asarray(P0, dtype=np.float64)[:N_STATE, :N_STATE]
         self._gyro_rates = None
 
     def predict(self, thrust, dt: float) -> None:
         self._u = np.asarray(thrust, dtype=np.float64)
         if dt <= 0.0:
             return
-        x = self.x
+        v, n = self.x[:N_STATE], self.n
+        jacobian_kernel(v, self._u, self._c, self._rot, self._A, self._B)
+        F = np.eye(n)
+        ah = self._A * dt
+        F[:N_STATE, :N_STATE] += ah + 0.5 * ah @ ah
         if self._gyro_rates is not None:
-            angles_before = x[6:12:2].copy()
-        rk4_kernel(x, self._u, self._c, dt, self._work)
-        if self._gyro_rates is not None:
-            x[7:12:2] = self._gyro_rates
-            x[6:12:2] = angles_before + self._gyro_rates * dt
-        x[_PSI] = wrap_angle(x[_PSI])
-        C = self.C
-        q = self._q
-        # F C F' + q Qb with F = [[1, dt], [0, 1]], elementwise
-        c00, c01, c11 = C[:, 0, 0], C[:, 0, 1], C[:, 1, 1]
-        n00 = c00 + 2 * dt * c01 + dt * dt * c11 + q * dt**3 / 3.0
-        n01 = c01 + dt * c11 + q * dt**2 / 2.0
-        n11 = c11 + q * dt
-        C[:, 0, 0], C[:, 0, 1], C[:, 1, 0], C[:, 1, 1] = n00, n01, n01, n11
+            angles_before = v[6:12:2].copy()
+        rk4_kernel(v, self._u, self._c, dt, self._work)
+        if self._gyro_rates is not None:  # the angles integrate the held gyro rates
+            v[7:12:2] = self._gyro_rates
+            v[6:12:2] = angles_before + self._gyro_rates * dt
+            for a in _ANGULAR:
+                F[a:a + 2, :] = 0.0
+                F[a, a], F[a, a + 1], F[a + 1, a + 1] = 1.0, dt, 1.0
+        v[_PSI] = wrap_angle(v[_PSI])
+        Q, decay = self._noise(dt)
+        b = np.arange(N_STATE, n)
+        F[b, b] = decay
+        self.x[N_STATE:] *= decay
+        P = F @ self.P @ F.T + Q
+        self.P = 0.5 * (P + P.T)
 
     def update(self, sensor: str, z, t: float) -> UpdateResult:
         d = self.sensors[sensor]
-        x = self.x
-        y = np.asarray(z, dtype=np.float64) - d.h(x, self._u)
+        x, v = self.x, self.x[:N_STATE]
+        ch, states, bias_gain = self._bias[sensor]
+        zhat = d.h(v, self._u)
+        zhat[ch] += x[states]
+        y = np.asarray(z, dtype=np.float64) - zhat
         for j in d.angle_components:
             y[j] = wrap_angle(y[j])
-        corrections = self._corrections(d, x)
-        S = d.R.copy()
-        for rows, cols, _kind, _, Jb in corrections:
-            # J P J' of the correction's block: P is diagonal over these columns' channels
-            var = np.array([self.C[col // 2, col % 2, col % 2] for col in cols])
-            S[np.ix_(rows, rows)] += (Jb * var) @ Jb.T
+        H = np.zeros((d.dim, self.n))
+        H[:, :N_STATE] = d.jacobian(v, self._u)
+        H[ch, states] = 1.0
+        S = H @ self.P @ H.T + d.R
         nis = float(y @ np.linalg.solve(S, y))
         if d.type == "motionpak":
             lo, hi = d.output_range[:3, 0], d.output_range[:3, 1]
@@ -193,12 +246,18 @@ class ComplementaryFilter:
                 return UpdateResult(False, y, S, nis)
         elif nis > self._chi2.get(d.dim, math.inf):
             return UpdateResult(False, y, S, nis)
-        for rows, cols, kind, tau, Jb in corrections:
-            self._correct(d, y[rows], d.R[np.ix_(rows, rows)], cols, kind, tau, Jb)
+        K = self._gain(d, v)
+        K[states, ch] = bias_gain
+        x += K @ y
         x[_PSI] = wrap_angle(x[_PSI])
+        A = np.eye(self.n) - K @ H
+        P = A @ self.P @ A.T + K @ d.R @ K.T  # exact for any K (module docstring)
+        self.P = 0.5 * (P + P.T)
+        if d.type == "motionpak":
+            self._gyro_rates = x[7:12:2].copy()
         return UpdateResult(True, y, S, nis)
 
-    # ---- corrections ---------------------------------------------------------------
+    # ---- the fixed gains -----------------------------------------------------------
     def _corrections(self, d, x):
         """(output rows, state columns, 'value'|'rate'|'set', tau, Jacobian block) of
         every correction a sample of ``d`` makes."""
@@ -226,36 +285,31 @@ class ComplementaryFilter:
         st, ct = math.sin(x[_THETA]), math.cos(x[_THETA])
         return g * np.array([[0.0, ct], [-cp * ct, sp * st], [sp * ct, cp * st]])
 
-    def _correct(self, d, y, R, cols, kind, tau, Jb) -> None:
-        """Least-squares map of the innovation into the channels, then each channel's
-        fixed-gain scalar update (mean and Joseph-form covariance)."""
-        if Jb.shape[0] == Jb.shape[1]:
-            delta = np.linalg.solve(Jb, y) if Jb is not _EYE3 else y
-            M = np.linalg.inv(Jb)
-        else:
-            M = np.linalg.solve(Jb.T @ Jb, Jb.T)  # (J'J)^-1 J'
-            delta = M @ y
-        Rm = M @ R @ M.T
+    def _gain(self, d, x) -> np.ndarray:
+        """The fixed gain K (n, dim) of a sample of ``d``: each correction maps its
+        innovation rows into its channels by least squares (M = (J'J)^-1 J'), then each
+        channel takes alpha (value) and beta / T (rate) of the mapped innovation; a rate
+        correction takes ``1 - exp(-T / tau)`` of it, a gyro ('set') all of it."""
+        K = np.zeros((self.n, d.dim))
         period = 1.0 / d.rate_hz
-        x, C = self.x, self.C
-        for k, col in enumerate(cols):
-            c = col // 2
-            if kind == "value":
-                alpha, beta = alpha_beta(period, tau)
-                if self._gyro and col in _ANGULAR:
-                    beta = 0.0
-                k0, k1, h0 = alpha, beta / period, 1.0
-            else:  # a rate: 'set' takes the sample (gain 1), 'rate' blends it
-                k0, k1, h0 = 0.0, 1.0 if kind == "set" else 1.0 - math.exp(-period / tau), 0.0
-            x[2 * c] += k0 * delta[k]
-            x[2 * c + 1] += k1 * delta[k]
-            # A = I - K H with H = [h0, 1 - h0]; C <- A C A' + K r K'
-            A = np.array([[1.0 - k0 * h0, -k0 * (1.0 - h0)],
-                          [-k1 * h0, 1.0 - k1 * (1.0 - h0)]])
-            K = np.array([k0, k1])
-            C[c] = A @ C[c] @ A.T + np.outer(K, K) * Rm[k, k]
-        if kind == "set":
-            self._gyro_rates = x[7:12:2].copy()
+        for rows, cols, kind, tau, Jb in self._corrections(d, x):
+            if Jb.shape[0] == Jb.shape[1]:
+                M = _EYE3 if Jb is _EYE3 else np.linalg.inv(Jb)
+            else:
+                M = np.linalg.solve(Jb.T @ Jb, Jb.T)
+            for k, col in enumerate(cols):
+                c = col // 2
+                if kind == "value":
+                    alpha, beta = alpha_beta(period, tau)
+                    if self._gyro and col in _ANGULAR:
+                        beta = 0.0
+                    k0, k1 = alpha, beta / period
+                else:
+                    k0 = 0.0
+                    k1 = 1.0 if kind == "set" else 1.0 - math.exp(-period / tau)
+                K[2 * c, rows] += k0 * M[k]
+                K[2 * c + 1, rows] += k1 * M[k]
+        return K
 
 
 _EYE3 = np.eye(3)

@@ -1,7 +1,9 @@
 """The ``complementary`` built-in against closed forms: the alpha-beta filter's
 steady-state error variance (Kalata) against the discrete Lyapunov equation and against a
-Monte Carlo run of the filter itself, the first-order step response exp(-t/tau), and the
-filter in the env on the thesis suite."""
+Monte Carlo run of the filter itself, the first-order step response exp(-t/tau), the
+least-squares start-up gains against a least-squares line fit, the full covariance
+against a Monte Carlo of the filter's error, and the filter in the env on the thesis
+suite."""
 
 from __future__ import annotations
 
@@ -76,7 +78,8 @@ def test_depth_channel_variance_matches_the_closed_form():
 
 def test_first_order_step_response_time_constant():
     """With a gyro (rates measured, zero here) the heading channel is a first-order
-    complementary filter: a heading step decays as exp(-t / tau)."""
+    complementary filter: a heading step decays as exp(-t / tau) (once past its
+    least-squares start: 40 samples of heading 0 first, where 1 / k < alpha)."""
     tau, rate = 0.5, 20.0
     gyro = _desc("mp", "motionpak", 100.0,
                  lambda x, u: np.array([x[7], x[9], x[11], 0.0, 0.0, -9.81]), [1e-12] * 6)
@@ -90,12 +93,15 @@ def test_first_order_step_response_time_constant():
     step = 0.5
     n = int(round(tau * rate))  # compass samples in one time constant
     t = 0.0
-    for _ in range(n):
+    alpha = alpha_beta(1.0 / rate, tau)[0]
+    for k in range(40 + n):
         for _ in range(5):  # gyro at 100 Hz between the 20 Hz compass samples
             f.predict(np.zeros(5), 0.01)
             t += 0.01
             f.update("mp", np.array([0.0, 0.0, 0.0, 0.0, 0.0, -9.81]), t)
-        f.update("compass", np.array([0.0, 0.0, step]), t)
+        f.update("compass", np.array([0.0, 0.0, step if k >= 40 else 0.0]), t)
+        if k == 39:
+            assert 1.0 / 40 < alpha and abs(f.x[PSI]) < 1e-12  # past the start-up
     assert step - f.x[PSI] == pytest.approx(step * math.exp(-1.0), rel=1e-9)
 
 
@@ -177,3 +183,26 @@ def test_covariance_matches_a_monte_carlo_of_its_own_error():
     assert np.all((lo < ratio) & (ratio < hi)), ratio
     nees = np.mean([e @ np.linalg.solve(f.P, e) for e in E])
     assert chi2.ppf(5e-4, n_runs * n) / n_runs < nees < chi2.isf(5e-4, n_runs * n) / n_runs
+
+
+def test_startup_gains_are_the_least_squares_line_fit():
+    """With the alpha-beta recursion on a constant-velocity model, the start-up gains
+    reproduce, sample by sample, the least-squares line through all samples so far
+    (numpy's polyfit, an independent computation), whatever the prior."""
+    from kambara_env.fusion.complementary import startup_gains
+
+    T = 0.1
+    rng = np.random.default_rng(3)
+    z = 0.3 + 0.8 * T * np.arange(12) + 0.01 * rng.standard_normal(12)
+    value, rate = 5.0, -2.0  # a wrong prior: the first two samples erase it
+    for k in range(1, 13):
+        if k > 1:
+            value += rate * T  # predict to sample k
+        a, b = startup_gains(k, True)
+        y = z[k - 1] - value
+        value, rate = value + a * y, rate + b / T * y
+        if k >= 2:
+            slope, icpt = np.polyfit(T * np.arange(k), z[:k], 1)
+            assert value == pytest.approx(icpt + slope * T * (k - 1), abs=1e-9)
+            assert rate == pytest.approx(slope, abs=1e-7)
+    assert startup_gains(4, False) == (0.25, 0.0)  # first order: the running mean

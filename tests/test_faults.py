@@ -173,6 +173,10 @@ fault: {type: bias_step, target: depth, onset_s: 1.0, duration_s: 1.0, magnitude
     ("type: bias_step, target: depth", "type: thruster_stuck, target: T9",
      r"'fault.target' = 'T9'.*T1"),
     ("type: bias_step", "type: out_of_range", "no magnitude for type 'out_of_range'"),
+    ("seeds: 2", "seeds: 2\ntarget_schedule: [{time_s: 1, depth: 2}]",
+     r"'target_schedule' entry 0.*unknown key.*'depth'.*depth_m"),
+    ("seeds: 2", "seeds: 2\ntarget_schedule: [{time_s: 2, depth_m: 2}, {time_s: 1, "
+     "depth_m: 1}]", r"'target_schedule'.*strictly increasing"),
 ])
 def test_scenario_validation_names_file_key_and_value(tmp_path, old, new, match):
     assert old in BASE
@@ -188,6 +192,11 @@ def test_shipped_scenarios_load():
     assert types == {"stuck", "bias_step", "spikes", "dropout", "out_of_range",
                      "thruster_dead", "thruster_stuck"}
     assert {load_scenario(n)["sensors"] for n in names} == {"thesis", "positioning"}
+    # the dead vertical thruster is loaded: a dive commanded at its onset
+    sc = load_scenario("thruster_dead")
+    dive = sc["env_kwargs"]["target_schedule"]
+    assert [e["time_s"] for e in dive] == [0, sc["fault"]["onset_s"]]
+    assert dive[1]["depth_m"] - dive[0]["depth_m"] >= 0.5
 
 
 def _floats(row, key):

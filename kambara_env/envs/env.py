@@ -63,7 +63,9 @@ class KambaraEnv(gym.Env):
     target depth U(0.5, 2.5) m, any heading. Waypoint: 1.5 m depth, three waypoints in
     [-5, 5]^2 x [0.5, 2.5] m. The initial estimate is the truth plus a draw from the
     filter's initial covariance. ``reset(options=...)`` pins ``initial_state`` (12,),
-    ``target`` (task-shaped), ``initial_estimate`` (12,) and ``initial_std`` (12,).
+    ``target`` (task-shaped), ``initial_estimate`` (12,) and ``initial_std`` (12,), and
+    takes a ``target_schedule`` for the episode (target changes during it:
+    :mod:`kambara_env.envs.target_schedule`, also :meth:`set_target`).
 
     ## Episode End
     Terminated when the vehicle breaks the surface (z < 0), passes ``max_depth``
@@ -113,7 +115,8 @@ class KambaraEnv(gym.Env):
     ``estimator_mismatch`` (what the filter believes: mass_scale, inertia_scale,
     noise_scale), ``estimator_config`` (:class:`EstimatorSettings` fields for kf/ekf/ukf; passed
     unchanged to any other estimator),
-    ``thruster_failures`` (list of {thruster, mode, value, onset_s, duration_s}), ``max_depth``,
+    ``thruster_failures`` (list of {thruster, mode, value, onset_s, duration_s}),
+    ``target_schedule`` (list of {time_s, depth_m, heading_deg, ...}), ``max_depth``,
     ``attitude_limit_deg``, ``config`` (a YAML under ``configs/env/`` with these keys),
     ``render_mode``; ``plant`` (``thesis``, the default, or ``hydrodynamic``: the Fossen-form
     truth of :mod:`kambara_env.vehicle.hydro`, which the filter does not know), ``hydro``

@@ -47,6 +47,18 @@ ties the tilt and the depth sensor the heave, so the residual that remains is th
 bias); the others (a depth sensor's drift: nothing else sees depth) are not estimated
 (gain 0) but kept in P, so S grows with the drift the filter cannot remove.
 
+Start-up: the ``k``-th accepted sample of a sensor corrects with the larger of the fixed
+gain and the expanding-memory one of a least-squares fit of its first k samples
+(:func:`startup_gains`; Kalata 1984), as alpha-beta trackers are initialised. Fixed gains
+alone take several time constants to remove the initial error (the depth rate's beta is
+5e-5 at 200 Hz), and while that error is comparable to R the innovations of a fixed-gain
+filter are correlated from sample to sample, which a window chi-square test (the health
+monitor's, :mod:`kambara_env.fusion.health`) reads as a fault although P is right: an
+episode's 2-sigma depth-rate error still left 4 s after the start gave depth innovations
+of mean +0.7 sigma for a second, window NIS/dof 1.65 over 200 samples. With the
+least-squares start the same episode's depth error is 0.1-0.2 mm (sigma 1.1 mm) from
+0.3 s on, and the depth innovations average +0.02 sigma.
+
 Gating: a sample whose NIS (y' S^-1 y, S = J P J' + R with the Jacobian of the
 correction) passes the chi-square ``gate_probability`` quantile is rejected.
 """
@@ -124,6 +136,15 @@ def alpha_beta_variance(alpha: float, beta: float, r: float) -> tuple[float, flo
     return (r * (2 * alpha**2 + 2 * beta - 3 * alpha * beta) / d, r * 2 * beta**2 / d)
 
 
+def startup_gains(k: int, second_order: bool) -> tuple[float, float]:
+    """(alpha_k, beta_k) of the least-squares (expanding-memory) fit of the first ``k``
+    samples: a line, ``2 (2k - 1) / (k (k + 1))`` and ``6 / (k (k + 1))`` (beta 0 at
+    k = 1: one sample fixes no rate), or a constant, ``1 / k`` (the running mean)."""
+    if not second_order:
+        return 1.0 / k, 0.0
+    return 2.0 * (2 * k - 1) / (k * (k + 1)), (6.0 / (k * (k + 1)) if k > 1 else 0.0)
+
+
 class ComplementaryFilter:
     """The estimator of the module docstring; ``ComplementaryFilter(sensors, params,
     config)`` as the protocol constructs it. ``x`` (n,) and ``P`` (n, n): the 12 vehicle
@@ -149,6 +170,7 @@ class ComplementaryFilter:
         self.x = np.zeros(self.n)
         self.P = np.eye(self.n)
         self._gyro_rates = None
+        self._count = dict.fromkeys(self.sensors, 0)  # accepted samples since reset
 
     def _bias_layout(self, sensors) -> None:
         """One bias state per drifting output (``bias_walk > 0``), in sensor order:
@@ -198,6 +220,7 @@ class ComplementaryFilter:
         self.P = np.eye(self.n) * 1e-12  # the drift starts at zero with the plant
         self.P[:N_STATE, :N_STATE] = np.asarray(P0, dtype=np.float64)[:N_STATE, :N_STATE]
         self._gyro_rates = None
+        self._count = dict.fromkeys(self.sensors, 0)
 
     def predict(self, thrust, dt: float) -> None:
         self._u = np.asarray(thrust, dtype=np.float64)
@@ -246,7 +269,8 @@ class ComplementaryFilter:
                 return UpdateResult(False, y, S, nis)
         elif nis > self._chi2.get(d.dim, math.inf):
             return UpdateResult(False, y, S, nis)
-        K = self._gain(d, v)
+        self._count[sensor] += 1
+        K = self._gain(d, v, self._count[sensor])
         K[states, ch] = bias_gain
         x += K @ y
         x[_PSI] = wrap_angle(x[_PSI])
@@ -285,11 +309,12 @@ class ComplementaryFilter:
         st, ct = math.sin(x[_THETA]), math.cos(x[_THETA])
         return g * np.array([[0.0, ct], [-cp * ct, sp * st], [sp * ct, cp * st]])
 
-    def _gain(self, d, x) -> np.ndarray:
-        """The fixed gain K (n, dim) of a sample of ``d``: each correction maps its
-        innovation rows into its channels by least squares (M = (J'J)^-1 J'), then each
-        channel takes alpha (value) and beta / T (rate) of the mapped innovation; a rate
-        correction takes ``1 - exp(-T / tau)`` of it, a gyro ('set') all of it."""
+    def _gain(self, d, x, count: int) -> np.ndarray:
+        """The gain K (n, dim) of the ``count``-th accepted sample of ``d``: each correction
+        maps its innovation rows into its channels by least squares (M = (J'J)^-1 J'),
+        then each channel takes alpha (value) and beta / T (rate) of the mapped
+        innovation; a rate correction takes ``1 - exp(-T / tau)`` of it, a gyro ('set')
+        all of it; each no less than the expanding-memory gain of :func:`startup_gains`."""
         K = np.zeros((self.n, d.dim))
         period = 1.0 / d.rate_hz
         for rows, cols, kind, tau, Jb in self._corrections(d, x):
@@ -301,12 +326,13 @@ class ComplementaryFilter:
                 c = col // 2
                 if kind == "value":
                     alpha, beta = alpha_beta(period, tau)
-                    if self._gyro and col in _ANGULAR:
-                        beta = 0.0
-                    k0, k1 = alpha, beta / period
+                    second = not (self._gyro and col in _ANGULAR)  # with a rate to fit
+                    a_k, b_k = startup_gains(count, second)
+                    k0, k1 = max(alpha, a_k), (max(beta, b_k) if second else 0.0) / period
                 else:
                     k0 = 0.0
-                    k1 = 1.0 if kind == "set" else 1.0 - math.exp(-period / tau)
+                    k1 = 1.0 if kind == "set" else max(1.0 - math.exp(-period / tau),
+                                                       startup_gains(count, False)[0])
                 K[2 * c, rows] += k0 * M[k]
                 K[2 * c + 1, rows] += k1 * M[k]
         return K

@@ -152,3 +152,25 @@ def test_waypoint_and_set_target_refuse_what_they_cannot_do():
         env.set_target(x_m=1.0)
     with pytest.raises(ValueError, match="set_target.*'heading_deg' = inf"):
         env.set_target(heading_deg=math.inf)
+
+
+def test_set_target_in_the_vector_env_keeps_the_scheduled_changes():
+    """The vector env writes its tasks back only at resets: ``set_target`` mid-episode
+    must start from the record's (scheduled) target, as the single env does."""
+    actions = _actions(16, seed=2)
+
+    def hook(env, k):
+        if k == 12:
+            env.set_target(heading_deg=10.0)
+
+    single = _run(KambaraEnv(task="DepthHeading", observation="truth",
+                             target_schedule=SCHEDULE[:2]), actions, hook=hook)
+    vec = KambaraVectorEnv(num_envs=2, task="DepthHeading", observation="truth",
+                           target_schedule=SCHEDULE[:2])
+    vec.reset(seed=3)
+    for k, a in enumerate(actions):
+        if k == 12:
+            vec.envs[1].set_target(heading_deg=10.0)
+        obs, r, *_ = vec.step(np.stack([a, a]))
+        assert obs[1].tobytes() == single[k][0].tobytes() and r[1] == single[k][1], k
+    assert single[-1][3] == 2.0 and single[-1][4] == pytest.approx(math.radians(10.0))

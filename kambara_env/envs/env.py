@@ -296,8 +296,10 @@ class KambaraEnv(gym.Env):
         if self._episode_over is None:
             raise gym.error.ResetNeeded("KambaraEnv.set_target() before reset(): call "
                                         "reset() first")
-        self.task.change_target(schedules.target_row(fields, self.task.name,
-                                                           "set_target", timed=False))
+        row = schedules.target_row(fields, self.task.name, "set_target", timed=False)
+        if self._rows is not None:  # (the vector env writes its tasks back at resets only)
+            self._rows.sync_task(self._row)
+        self.task.change_target(row)
         if self._rows is not None:
             self._rows.load_target(self._row)
 

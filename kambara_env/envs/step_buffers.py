@@ -366,7 +366,8 @@ class StepRows:
         self.flush(i)
 
     def sync_task(self, i: int) -> None:
-        """Write record ``i``'s task progress (DepthHeading, Waypoint) to its task."""
+        """Write record ``i``'s task progress (DepthHeading, Waypoint) and scheduled
+        target changes to its task."""
         kind = self.task_kind
         task, view = self.envs[i].task, self.envs[i]._views
         if kind != SK_.TASK_WP and len(task.schedule):  # its target may have changed

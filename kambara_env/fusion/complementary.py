@@ -49,7 +49,7 @@ bias); the others (a depth sensor's drift: nothing else sees depth) are not esti
 
 Start-up: the ``k``-th accepted sample of a sensor corrects with the larger of the fixed
 gain and the expanding-memory one of a least-squares fit of its first k samples
-(:func:`startup_gains`; Kalata 1984), as alpha-beta trackers are initialised. Fixed gains
+(:func:`startup_gains`), as alpha-beta trackers are commonly initialised. Fixed gains
 alone take several time constants to remove the initial error (the depth rate's beta is
 5e-5 at 200 Hz), and while that error is comparable to R the innovations of a fixed-gain
 filter are correlated from sample to sample, which a window chi-square test (the health
@@ -59,8 +59,8 @@ of mean +0.7 sigma for a second, window NIS/dof 1.65 over 200 samples. With the
 least-squares start the same episode's depth error is 0.1-0.2 mm (sigma 1.1 mm) from
 0.3 s on, and the depth innovations average +0.02 sigma.
 
-Gating: a sample whose NIS (y' S^-1 y, S = J P J' + R with the Jacobian of the
-correction) passes the chi-square ``gate_probability`` quantile is rejected.
+Gating: a sample whose NIS (y' S^-1 y, S = H P H' + R) passes the chi-square
+``gate_probability`` quantile is rejected.
 """
 
 from __future__ import annotations

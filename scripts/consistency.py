@@ -103,6 +103,21 @@ def _sensor_sets(items):
     return out
 
 
+def _entries(items) -> dict:
+    """``["thrust_direction=off", "q_linear=4e-4"]`` -> their mapping (numbers where
+    they parse as one)."""
+    out: dict = {}
+    for item in items:
+        key, sep, value = item.partition("=")
+        if not (sep and key):
+            raise SystemExit(f"--config {item!r}: expected KEY=VALUE")
+        try:
+            out[key] = float(value)
+        except ValueError:
+            out[key] = value
+    return out
+
+
 def _listed_first(suite, name: str) -> dict:
     """The suite as a mapping with sensor ``name`` first: samples with the same time
     stamp are fused in suite order (the kf's heading transient, README)."""
@@ -158,6 +173,9 @@ def main(argv=None) -> int:
     ap.add_argument("--per-state", action="store_true")
     ap.add_argument("--q", type=float, nargs=2, metavar=("Q_LINEAR", "Q_ANGULAR"),
                     help="estimator_config q_linear, q_angular (default: the settings')")
+    ap.add_argument("--config", action="append", default=[], metavar="KEY=VALUE",
+                    help="an estimator_config entry, e.g. thrust_direction=consider or "
+                         "the legacy tuning q_linear=4e-4 (repeatable)")
     ap.add_argument("--sensor-set", action="append", default=[], metavar="SENSOR.KEY=VALUE",
                     help="change one key of one sensor of the suite (repeatable)")
     ap.add_argument("--first", metavar="SENSOR",
@@ -172,8 +190,11 @@ def main(argv=None) -> int:
         return 0
     overrides = _sensor_sets(a.sensor_set)
     rng = np.random.default_rng(0)
-    config = None if a.q is None else {"q_linear": a.q[0], "q_angular": a.q[1]}
-    print(f"seeds 0..{a.seeds - 1}, steps per episode: {a.steps or 'full'}")
+    config = {} if a.q is None else {"q_linear": a.q[0], "q_angular": a.q[1]}
+    config.update(_entries(a.config))
+    config = config or None
+    print(f"seeds 0..{a.seeds - 1}, steps per episode: {a.steps or 'full'}, "
+          f"estimator_config {config or 'default'}")
     print("| task | suite | controller | estimator | NEES/dof observable | NEES/dof all 12 "
           "| NIS/dof |")
     print("|---|---|---|---|---|---|---|")

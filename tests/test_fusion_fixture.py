@@ -18,6 +18,7 @@ from kambara_env.envs.env import KambaraEnv
 from kambara_env.fusion.compiled import FLAG_JOSEPH, new_state
 from kambara_env.fusion.kalman_kernels import kalman_update
 from kambara_env.fusion.kernels import predict
+from kambara_env.fusion.settings import LEGACY  # the settings the episodes were recorded with
 from kambara_env.sensors._kernels import MAX_DIM
 
 DATA = np.load(Path(__file__).parent / "data" / "fusion_episodes.npz")
@@ -46,7 +47,7 @@ def _python_step(est, t, thrust, idx, times, values, valid):
 
 def replay(name, compiled):
     d = {k.split("/", 1)[1]: DATA[k] for k in DATA.files if k.startswith(name + "/")}
-    env = KambaraEnv(sensors=EPISODES[name], estimator="kf")
+    env = KambaraEnv(sensors=EPISODES[name], estimator="kf", estimator_config=LEGACY)
     est = env.estimator
     est.reset(d["x0"][:12], d["P0"][:12, :12])
     np.testing.assert_array_equal(est.filter.P, d["P0"])
@@ -150,7 +151,8 @@ def test_update_gate_and_untouched_columns():
 
 
 def test_block_predict_equals_the_dense_product():
-    env = KambaraEnv(sensors="motionpak", estimator="kf")
+    # without the thrust-direction terms (tests/test_process_noise.py has them)
+    env = KambaraEnv(sensors="motionpak", estimator="kf", estimator_config=LEGACY)
     env.reset(seed=3)
     est = env.estimator
     fusion = est._fusion[1] if "_fusion" in est.__dict__ else None

@@ -11,6 +11,7 @@ import pytest
 
 from kambara_env.envs.env import KambaraEnv
 from kambara_env.fusion.health import S_REJECTED
+from kambara_env.fusion.settings import LEGACY  # the settings the episodes were recorded with
 from tests.data.make_step_fixture import EPISODES, FULL_EVERY  # the recorded episodes
 
 DATA = np.load(Path(__file__).parent / "data" / "step_episodes.npz")
@@ -20,7 +21,8 @@ DATA = np.load(Path(__file__).parent / "data" / "step_episodes.npz")
 def test_compiled_step_equals_the_recorded_step(name):
     d = {k.split("/", 1)[1]: DATA[k] for k in DATA.files if k.startswith(name + "/")}
     task, sensors, seed = EPISODES[name]
-    env = KambaraEnv(task=task, sensors=sensors, estimator="kf", observation="filtered")
+    env = KambaraEnv(task=task, sensors=sensors, estimator="kf", observation="filtered",
+                     estimator_config=LEGACY)
     env.reset(seed=seed)
     rng = np.random.default_rng(seed)
     start = 0

@@ -47,6 +47,7 @@ from kambara_env.fusion.kernels import (  # noqa: F401  (re-exported)
     MAX_TABLE,
     fuse_kernel,
 )
+from kambara_env.fusion.process_noise import THRUST_DIRECTION
 from kambara_env.fusion.records import (  # noqa: F401  (re-exported)
     C_DELTA,
     C_G,
@@ -69,6 +70,7 @@ from kambara_env.fusion.records import (  # noqa: F401  (re-exported)
     state_dtype,
     tables_dtype,
 )
+from kambara_env.fusion.settings import ACCEL_COUPLING
 from kambara_env.sensors import _kernels as SK
 from kambara_env.vehicle.dynamics import DDX_ROWS, N_STATE, N_THRUST
 
@@ -133,7 +135,9 @@ def build_tables(est, delta: float, k: int) -> np.ndarray:
     fields = dict(ftab=ftab, qtab=qtab, gb0=gb0, gd=gd, nblocks=len(blocks), hbase=hbase,
                   rbase=rbase, fbias=fbias, mount=mount, aang=model.a[rows],
                   bang=model.b[rows], typ=typ, dims=dims, nb=nb, bch=bch, bcol=bcol,
-                  hoff=hoff, consts=consts)
+                  hoff=hoff, consts=consts,
+                  tdir=THRUST_DIRECTION.index(est.settings.thrust_direction),
+                  acoup=ACCEL_COUPLING.index(est.settings.accel_coupling))
     for name, value in fields.items():
         tab[name][0] = value
     tab["blocks"][0, :len(blocks)] = blocks

@@ -39,7 +39,6 @@ from __future__ import annotations
 
 import copy
 import math
-from dataclasses import dataclass
 
 import numpy as np
 
@@ -47,55 +46,22 @@ from estimators import ExtendedKalmanFilter, KalmanFilter, UnscentedKalmanFilter
 from estimators.angles import wrap_angle
 from estimators.extended import wrap_angles
 from estimators.unscented import circular_mean
-from kambara_env.fusion.linear_kf import (
-    LinearKFModel,
-    add_lever_arm,
-    measurement_matrix,
-    skew,
-)
+from kambara_env.fusion.kf_update import kf_update
+from kambara_env.fusion.linear_kf import LinearKFModel, measurement_matrix
+from kambara_env.fusion.process_noise import kf_process_noise
 from kambara_env.fusion.protocol import UpdateResult
-from kambara_env.sensors._kernels import P_R
+from kambara_env.fusion.settings import EstimatorSettings  # noqa: F401  (re-exported)
 from kambara_env.vehicle.dynamics import (
-    ANGLES,
-    DDX_ROWS,
     N_STATE,
     N_THRUST,
     PSI,
-    RATES,
-    STATE_NAMES,
     rk4_kernel,
     rotation_matrix,
 )
-from kambara_env.vehicle.linear import linearize, rotation_and_partials
+from kambara_env.vehicle.linear import linearize
 from kambara_env.vehicle.params import VehicleParams
 
 ESTIMATORS = ("kf", "ekf", "ukf")
-
-
-@dataclass(frozen=True)
-class EstimatorSettings:
-    """How the filter is tuned; every field can be set from the env's ``estimator_config``."""
-
-    q_linear: float = 4.0e-4
-    """Spectral density of unmodelled linear acceleration [(m/s^2)^2 s]."""
-    q_angular: float = 4.0e-4
-    """Spectral density of unmodelled angular acceleration [(rad/s^2)^2 s]."""
-    gate_probability: float | None = 0.9999
-    """Chi-square gate on each update's NIS (None: no gating)."""
-    initial_std: tuple[float, ...] = (0.3, 0.05, 0.3, 0.05, 0.1, 0.05,
-                                      0.05, 0.02, 0.05, 0.02, 0.1, 0.02)
-    """Initial (and reset) standard deviation of each state, thesis order, SI."""
-    noise_scale: float = 1.0
-    """Multiplies every sensor's believed noise std (a global mismatch knob)."""
-
-    def __post_init__(self):
-        for name in ("q_linear", "q_angular", "noise_scale"):
-            v = getattr(self, name)
-            if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
-                raise ValueError(f"estimator setting '{name}' = {v!r}; expected a positive number")
-        if len(self.initial_std) != N_STATE or not all(s > 0 for s in self.initial_std):
-            raise ValueError(f"estimator setting 'initial_std' = {self.initial_std!r}; expected "
-                             f"{N_STATE} positive standard deviations ({', '.join(STATE_NAMES)})")
 
 
 def _no_default_measurement(x, u):
@@ -308,7 +274,7 @@ class StateEstimator:
             F, gamma, Q = self._augmented_interval(h)
             x = f.x
             f.F = F
-            f.GQGt = Q
+            f.GQGt = kf_process_noise(self, F, gamma, Q, thrust)
             np.copyto(f.B, gamma @ self._model.rotate_input(rotation_matrix(x[6], x[8], x[10])))
         else:
             F, _, Q = self._augmented_interval(h)
@@ -384,64 +350,9 @@ class StateEstimator:
         return ok
 
     def _kf_update(self, index, sensor, z, R, thrust) -> bool:
-        """Bring the sample into the linear model's frame with the estimated attitude.
-
-        A vector sensor reads a body-frame vector v_b; y = R(x_hat) v_b is the ground-frame
-        quantity the linear model predicts. To first order in the attitude error e,
-        y = R(x) v_b - M e with M[:, k] = dR/d(angle_k) v_b, so the update uses
-        z' = y - M angles_hat and H' = H - M on the angle columns: the attitude error the
-        compensation brings in (g times a milliradian is 1e-2 m/s^2) is then modelled.
-        """
-        x = self.filter.x
-        typ = self._types[index]
-        H = np.zeros((sensor.dim, self.n))
-        H[:, :N_STATE] = self._kf_H[index]
-        bias_cols, channels = self.bias_states[index], self._bias_channels[index]
-        H[channels, bias_cols] = 1.0
-        D = None
-        zk = np.array(z, dtype=np.float64) - sensor.filter_bias
-        if typ in ("tcm2", "dgs3"):
-            for j, idx in enumerate(ANGLES):
-                zk[j] = x[idx] + wrap_angle(zk[j] - x[idx])
-            return self.filter.update(zk, thrust, H=H, R=R)
-        rot, *partials = rotation_and_partials(x[6], x[8], x[10])
-        r = sensor.sp[P_R:P_R + 3]  # mount point in body axes
-        if typ == "depth":  # z + (R r)_z: the port sits at r
-            coupling = np.array([dr[2] @ r for dr in partials])
-            H[0, list(ANGLES)] += coupling
-            zk[0] += coupling @ x[list(ANGLES)] - rot[2] @ r
-            return self.filter.update(zk, thrust, H=H, R=R)
-        w = x[list(RATES)]
-        a = 3 if typ == "motionpak" else 0
-        if typ in ("accelerometer", "motionpak"):
-            # f = R^T (a - g) + alpha x r + w x (w x r) (section 2.2.4); alpha from the
-            # filter's own model at the estimate.
-            alpha = self._model.angular_acceleration(x[:N_STATE], thrust)
-            body = zk[a:a + 3] - np.cross(alpha, r) - np.cross(w, np.cross(w, r))
-            offset, sign = self._model.gravity, -1.0
-            D = np.zeros((sensor.dim, N_THRUST))
-            D[a:a + 3] = self._model.rotate_input(rot)[list(DDX_ROWS)]
-        elif typ == "dvl":
-            body, offset, sign = zk - skew(w) @ r, 0.0, -1.0
-        else:  # usbl: z = p + R r, so y = z - R_hat r = p + M e with M = dR/d(angle) r
-            body, offset, sign = r, None, 1.0
-        coupling = np.stack([dr @ body for dr in partials], axis=1)
-        if offset is None:
-            zk = zk - rot @ r
-        else:
-            zk[a:a + 3] = rot @ body + offset
-            R = R.copy()
-            R[a:a + 3, a:a + 3] = rot @ R[a:a + 3, a:a + 3] @ rot.T
-        H[a:a + 3, list(ANGLES)] += sign * coupling
-        zk[a:a + 3] += sign * coupling @ x[list(ANGLES)]
-        if D is not None:  # accelerometer: alpha x r and w x (w x r) in H (add_lever_arm)
-            add_lever_arm(rot, self._model.a[list(RATES)], r, x, H, zk, a)
-        if offset is not None:
-            # a body-frame drift reaches the compensated sample as R_hat b
-            vec = [c for c in range(len(channels)) if a <= channels[c] < a + 3]
-            for c in vec:
-                H[a:a + 3, bias_cols[c]] = rot[:, channels[c] - a]
-        return self.filter.update(zk, thrust, H=H, R=R, D=D)
+        """The ``kf``'s attitude-compensated update
+        (:func:`~kambara_env.fusion.kf_update.kf_update`)."""
+        return kf_update(self, index, sensor, z, R, thrust)
 
     use_compiled = True
     """Let :meth:`fuse_compiled` run (set False to force the Python path)."""

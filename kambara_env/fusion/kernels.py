@@ -24,6 +24,12 @@ from estimators.angles import wrap_angle
 from kambara_env.fusion.health import S_NONE
 from kambara_env.fusion.linear_kf import body_thrust_gain
 from kambara_env.fusion.nonlinear_kernels import ekf_predict, ekf_update
+from kambara_env.fusion.process_noise import (
+    TD_LINEARISED,
+    TD_OFF,
+    add_thrust_direction,
+    thrust_direction_terms,
+)
 from kambara_env.fusion.records import (
     C_DELTA,
     C_INV_MASS,
@@ -206,12 +212,20 @@ def predict(tab, st, k, thrust, checked):
     n = x.shape[0]
     for i in range(n):
         xgood[i] = x[i]
+    coupled = False  # the thrust-direction terms (process_noise), from the prior P
+    if tab.tdir != TD_OFF:
+        refresh_rotation(st)
+        coupled = thrust_direction_terms(tab.ftab[k], tab.gd[k], st.rot, thrust,
+                                         tab.consts[C_INV_MASS], st.P, st.tdc, st.tdfe,
+                                         st.tdpa)
     if not _state_predict(tab, st, k, thrust):
         return False
     if tab.nblocks > 0:
         _covariance_predict_blocks(tab, st, k)
     else:
         _covariance_predict_dense(tab, st, k)
+    if coupled:
+        add_thrust_direction(st.P, st.tdc, st.tdfe, st.tdpa, tab.tdir == TD_LINEARISED)
     status = checked_status(st, checked)
     if status == TROUBLE:
         return False

@@ -65,6 +65,8 @@ def tables_dtype(n: int, n_sensors: int, k1: int) -> np.dtype:
         ("typ", i8, (s,)), ("dims", i8, (s,)), ("hoff", i8, (s,)),  # type, outputs, offset
         ("nb", i8, (s,)), ("bch", i8, (s, d)), ("bcol", i8, (s, d)),  # bias channel -> state
         ("consts", f8, (3,)),  # C_INV_MASS, C_G, C_DELTA
+        # settings: thrust_direction (process_noise.TD_*), accel_coupling (0 model, 1 measured)
+        ("tdir", i8), ("acoup", i8),
     ], align=True)
 
 
@@ -84,6 +86,8 @@ def state_dtype(n: int, cap: int, n_sensors: int) -> np.dtype:
         ("S", f8, (d, d)), ("L", f8, (d, d)),
         ("hnz", i8, (d, n)), ("hcnt", i8, (d,)), ("cols", i8, (n + 1,)),  # nonzeros of H, G
         ("W", f8, (n, n)),  # dense predict, Cholesky test and small scratch
+        # the thrust-direction terms of a predict (process_noise): C, F P[:, angles], P_aa
+        ("tdc", f8, (n, 3)), ("tdfe", f8, (n, 3)), ("tdpa", f8, (3, 3)),
         # health (kambara_env.fusion.health): the isolation mask of the step (in), each
         # sample row's NIS and code S_* (out)
         ("iso", i8, (n_sensors,)), ("snis", f8, (cap,)), ("scode", i8, (cap,)),

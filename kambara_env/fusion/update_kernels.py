@@ -142,6 +142,26 @@ def _rotate_noise(tab, st, i, a):
 
 
 @numba.njit(cache=True, fastmath=FASTMATH, error_model="numpy")
+def _model_specific_force(tab, st, a):
+    """R_hat' (a_hat - g) without the thrust's share, a_hat = H_a x_hat (the loaded H's
+    vehicle columns of rows ``a..a+2``): where the accelerometer's attitude coupling is
+    linearised (:func:`kambara_env.fusion.kf_update.model_specific_force`, which says
+    why the thrust is left out)."""
+    x = st.x
+    H = st.H
+    rot = st.rot
+    v0 = v1 = v2 = 0.0
+    for c in range(N_STATE):
+        v0 += H[a, c] * x[c]
+        v1 += H[a + 1, c] * x[c]
+        v2 += H[a + 2, c] * x[c]
+    v2 -= tab.consts[C_G]
+    return (rot[0, 0, 0] * v0 + rot[0, 1, 0] * v1 + rot[0, 2, 0] * v2,
+            rot[0, 0, 1] * v0 + rot[0, 1, 1] * v1 + rot[0, 2, 1] * v2,
+            rot[0, 0, 2] * v0 + rot[0, 1, 2] * v1 + rot[0, 2, 2] * v2)
+
+
+@numba.njit(cache=True, fastmath=FASTMATH, error_model="numpy")
 def _vector(tab, st, i, thrust):
     """Accelerometer, MotionPak accelerations, DVL, USBL: y = R_hat b (+ g), USBL z - R_hat r,
     with the attitude error through the partials M[:, q] = dR/d(angle_q) b."""
@@ -164,11 +184,14 @@ def _vector(tab, st, i, thrust):
     else:
         b0, b1, b2 = _body_vector(tab, st, i, a, thrust)
         sign = -1.0
-    cpl = W  # W[1, 3 p + q] = (dR/d(angle_q) b)_p
+    c0, c1, c2 = b0, b1, b2  # the vector the coupling is linearised at
+    if t != SK.T_USBL and t != SK.T_DVL and tab.acoup == 0:
+        c0, c1, c2 = _model_specific_force(tab, st, a)
+    cpl = W  # W[1, 3 p + q] = (dR/d(angle_q) c)_p
     for q in range(3):
         for p in range(3):
-            cpl[1, 3 * p + q] = (rot[q + 1, p, 0] * b0 + rot[q + 1, p, 1] * b1
-                                    + rot[q + 1, p, 2] * b2)
+            cpl[1, 3 * p + q] = (rot[q + 1, p, 0] * c0 + rot[q + 1, p, 1] * c1
+                                    + rot[q + 1, p, 2] * c2)
     if t == SK.T_USBL:
         for p in range(3):
             z[p] -= rot[0, p, 0] * b0 + rot[0, p, 1] * b1 + rot[0, p, 2] * b2

@@ -24,6 +24,7 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[2]))
 
 from kambara_env.envs.env import KambaraEnv  # noqa: E402
+from kambara_env.fusion.settings import LEGACY  # noqa: E402
 
 FAULTY = {"include": "positioning", "sensors": {
     "accelerometer": {"dropout_prob": 0.1, "spike_prob": 0.05, "spike_magnitude": 2.0},
@@ -36,7 +37,7 @@ FULL_EVERY = 12
 
 
 def record(sensors, seed: int) -> dict[str, np.ndarray]:
-    env = KambaraEnv(sensors=sensors, estimator="kf")
+    env = KambaraEnv(sensors=sensors, estimator="kf", estimator_config=LEGACY)
     # the env's Python step, whose fusion is StateEstimator.fuse_compiled (the one
     # compiled step of step_kernel.py runs the same fusion but not through it)
     env._compiled_why = "recording the fusion fixture"

@@ -20,6 +20,7 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[2]))
 
 from kambara_env.envs.env import KambaraEnv  # noqa: E402
+from kambara_env.fusion.settings import LEGACY  # noqa: E402
 
 FAULTY = {"include": "positioning", "sensors": {
     "accelerometer": {"dropout_prob": 0.1, "spike_prob": 0.05, "spike_magnitude": 2.0},
@@ -33,7 +34,8 @@ FULL_EVERY = 10
 
 
 def record(task, sensors, seed: int) -> dict[str, np.ndarray]:
-    env = KambaraEnv(task=task, sensors=sensors, estimator="kf", observation="filtered")
+    env = KambaraEnv(task=task, sensors=sensors, estimator="kf", observation="filtered",
+                     estimator_config=LEGACY)
     env.reset(seed=seed)
     rng = np.random.default_rng(seed)
     keys = ("obs", "reward", "x", "pdiag", "n", "scode", "snis", "counters", "nis")

@@ -1,0 +1,72 @@
+"""How the built-in Kalman filters are tuned: :class:`EstimatorSettings`, every field of
+which the env's ``estimator_config`` can set."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from kambara_env.fusion.process_noise import THRUST_DIRECTION
+from kambara_env.vehicle.dynamics import N_STATE, STATE_NAMES
+
+ACCEL_COUPLING = ("model", "measured")
+"""Values of ``accel_coupling``; the index is the tables' ``acoup`` code."""
+
+LEGACY = {"q_linear": 4.0e-4, "q_angular": 4.0e-4, "thrust_direction": "off",
+          "accel_coupling": "measured"}
+"""The ``estimator_config`` of the filters before issue 11 section 3 was fixed (white
+process noise 4e-4 on every degree of freedom, no thrust-direction term, the
+accelerometer's attitude coupling at the measured specific force): what the exactness
+fixtures (``tests/test_step_fixture.py``) were recorded with."""
+
+Q_FLOOR = 1.0e-15
+"""Default ``q_linear`` and ``q_angular``: the fault-free thesis plant has no white
+process noise, so this is only a numerical floor that keeps every rate's variance from
+decaying towards rounding over long runs. It is small enough not to matter within an
+episode: on the best-read state, the heading (compass 2.3 mrad at 20 Hz, R dt =
+2.6e-7 rad^2 s), a white angular acceleration q sets the steady variance
+sqrt(2) q^(1/4) (R dt)^(3/4) = 2.8e-9 rad^2 for q = 1e-15, 8 % of what 30 s (one
+episode) of compass samples leave without it (4 R / N = 3.5e-8 rad^2)."""
+
+
+@dataclass(frozen=True)
+class EstimatorSettings:
+    """How the filter is tuned; every field can be set from the env's ``estimator_config``."""
+
+    q_linear: float = Q_FLOOR
+    """Spectral density of unmodelled white linear acceleration [(m/s^2)^2 s], added to the
+    derived process noise (:data:`Q_FLOOR`; raise it for a plant the model lacks, e.g.
+    the hydrodynamic truth)."""
+    q_angular: float = Q_FLOOR
+    """Spectral density of unmodelled white angular acceleration [(rad/s^2)^2 s]."""
+    thrust_direction: str = "linearised"
+    """``kf`` only: the thrust turned with the estimated attitude
+    (:mod:`kambara_env.fusion.process_noise`): ``linearised`` (its exact linearisation,
+    as the EKF has it), ``consider`` (its covariance only) or ``off``."""
+    accel_coupling: str = "model"
+    """``kf`` only: the accelerometer's attitude coupling dR/d(angle) f taken at the
+    model's specific force R_hat' (a_hat - g), the thrust's body-fixed share left out
+    (``model``, :func:`~kambara_env.fusion.kf_update.model_specific_force`), or at the
+    measured one (``measured``, before issue 11: a tilt error then reads as heading
+    information)."""
+    gate_probability: float | None = 0.9999
+    """Chi-square gate on each update's NIS (None: no gating)."""
+    initial_std: tuple[float, ...] = (0.3, 0.05, 0.3, 0.05, 0.1, 0.05,
+                                      0.05, 0.02, 0.05, 0.02, 0.1, 0.02)
+    """Initial (and reset) standard deviation of each state, thesis order, SI."""
+    noise_scale: float = 1.0
+    """Multiplies every sensor's believed noise std (a global mismatch knob)."""
+
+    def __post_init__(self):
+        for name in ("q_linear", "q_angular", "noise_scale"):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
+                raise ValueError(f"estimator setting '{name}' = {v!r}; expected a positive number")
+        for name, allowed in (("thrust_direction", THRUST_DIRECTION),
+                              ("accel_coupling", ACCEL_COUPLING)):
+            if getattr(self, name) not in allowed:
+                raise ValueError(f"estimator setting '{name}' = {getattr(self, name)!r}; "
+                                 f"expected one of {list(allowed)}")
+        if len(self.initial_std) != N_STATE or not all(s > 0 for s in self.initial_std):
+            raise ValueError(f"estimator setting 'initial_std' = {self.initial_std!r}; expected "
+                             f"{N_STATE} positive standard deviations ({', '.join(STATE_NAMES)})")

@@ -101,8 +101,11 @@ def _ci(values, rng, fmt=".2f"):
 
 
 def _q_text(q):
-    return (f"{q.get('q_linear', 4e-4):.0e} / {q.get('q_angular', 4e-4):.0e}"
-            if q else "default (4e-04 / 4e-04)")
+    from kambara_env.fusion.settings import EstimatorSettings
+
+    d = EstimatorSettings()
+    return (f"{q.get('q_linear', d.q_linear):.0e} / {q.get('q_angular', d.q_angular):.0e}"
+            if q else f"default ({d.q_linear:.0e} / {d.q_angular:.0e})")
 
 
 def table(results, rng) -> str:

@@ -82,7 +82,7 @@ def test_the_kf_on_a_plant_that_is_its_own_model_has_nees_chi_square_with_12_dof
     assert sum(quiet) < chi2.ppf(0.01, 12 * 6), sum(quiet) / 72  # 0.59 < 0.66
 
 
-def _rest_rate_ratio(q, seeds):
+def _rest_rate_ratio(config, seeds):
     """Mean e_i^2 / P_ii of dz and the three rates over 300 steps at rest (zero thrust,
     StationKeeping, thesis suite: the plant does not move) and ``seeds`` seeds."""
     import gymnasium as gym
@@ -90,8 +90,7 @@ def _rest_rate_ratio(q, seeds):
     out = []
     for seed in range(seeds):
         env = gym.make("Kambara-StationKeeping-v0", observation="filtered",
-                       estimator_config=None if q is None else {"q_linear": q,
-                                                                "q_angular": q})
+                       estimator_config=config)
         u = env.unwrapped
         env.reset(seed=seed)
         ratio = np.zeros(12)
@@ -102,14 +101,56 @@ def _rest_rate_ratio(q, seeds):
     return float(np.mean(out))
 
 
-def test_at_rest_the_kfs_pessimism_is_its_process_noise_the_plant_has_none():
+def test_at_rest_the_kfs_pessimism_was_its_process_noise_the_plant_has_none():
     # Step (c) of the diagnosis: the fault-free thesis plant at rest has no process noise,
-    # so the default q (4e-4) only inflates P; dz and the rates read 0.2-0.3 of their
-    # variance (the matched model with its plant noise off gives the same 0.26-0.37).
-    # With q -> 0 the same filter on the same samples is consistent: a chi-square(1)
-    # mean of 1 (0.9 measured over 10 seeds; the heading transient of the first
-    # accelerometer update makes dpsi 1.6 of it).
-    default = _rest_rate_ratio(None, 6)
-    assert default < 0.4, default
-    quiet = _rest_rate_ratio(1e-12, 10)
+    # so the old default q (4e-4, LEGACY) only inflates P; dz and the rates read 0.2-0.3
+    # of their variance (the matched model with its plant noise off gives the same
+    # 0.26-0.37). With today's defaults (q a 1e-15 floor, the accelerometer's coupling at
+    # the model's specific force) the same filter on the same samples is consistent: a
+    # chi-square(1) mean of 1.
+    from kambara_env.fusion.settings import LEGACY
+
+    legacy = _rest_rate_ratio(LEGACY, 6)
+    assert legacy < 0.4, legacy
+    quiet = _rest_rate_ratio(None, 10)
     assert 0.7 < quiet < 1.5, quiet
+
+
+def _final_nees(config, seeds, steps=100):
+    """Sum over ``seeds`` PID episodes (Waypoint, positioning suite, the kf on its own
+    estimate) of the NEES e' P^-1 e over the 12 states at the last of ``steps`` steps."""
+    import gymnasium as gym
+
+    total = 0.0
+    for seed in range(seeds):
+        env = gym.make("Kambara-Waypoint-v0", sensors="positioning", observation="filtered",
+                       estimator_config=config)
+        ctrl = make_controller("pid", env)
+        obs, info = env.reset(seed=seed)
+        ctrl.reset(seed)
+        for _ in range(steps):
+            obs, _, terminated, truncated, info = env.step(ctrl.act(obs, info))
+            assert not (terminated or truncated)
+        e, P = info["estimation_error"], env.unwrapped.estimator.P
+        total += float(e @ np.linalg.solve(P, e))
+        env.close()
+    return total
+
+
+def test_a_pid_episode_has_a_chi_square_final_nees_with_the_derived_process_noise():
+    # Independent seeds: the final-step NEES of a consistent filter is chi-square with 12
+    # dof each (Bar-Shalom et al. 2001, 5.4.2), so their sum over 8 seeds lies in the
+    # chi-square(96) 99 % interval (scipy). Driven by PID (5 s of thrust and turning).
+    # The old tuning (LEGACY: white q 4e-4, coupling at the measured f) fails it on the
+    # same episodes: 3.0 per dof, overconfident from the heading transient of the first
+    # accelerometer samples.
+    from scipy.stats import chi2
+
+    from kambara_env.fusion.settings import LEGACY
+
+    seeds = 8
+    lo, hi = chi2.ppf([0.005, 0.995], 12 * seeds)
+    derived = _final_nees(None, seeds)
+    assert lo <= derived <= hi, (derived / 96, lo / 96, hi / 96)  # 0.82 in [0.67, 1.38]
+    legacy = _final_nees(LEGACY, seeds)
+    assert legacy > hi, legacy / (12 * seeds)

@@ -76,9 +76,12 @@ def test_station_keeping_thesis_suite_drifts():
     # The contrast: with the thesis suite x and y are unobservable (docs/thesis.md slip 5),
     # so the same controller holds the *estimate* but not the truth. The horizontal
     # estimation error starts as a P0 draw (0.3 m std per axis) and only drifts from
-    # there (nothing measures x or y): after 30 s it is past the task tolerance (0.25 m)
-    # in every seed, inside the filter's own sigma bound, and the true distance to the
-    # target averages past the tolerance too (with positioning it stays below it).
+    # there (nothing measures x or y, so their sigma never falls below its initial
+    # 0.3 m): after 30 s it averages past the task tolerance (0.25 m), inside the
+    # filter's own sigma bound in every seed, and the true distance to the target
+    # averages past the tolerance too (with positioning it stays below it). (With the
+    # old white process noise, LEGACY, the error also drifted past 0.25 m in every
+    # seed; with none, seed 1 keeps its 0.20 m initial draw.)
     late_true, late_err = [], []
     for seed in range(3):
         env = gym.make("Kambara-StationKeeping-v0", observation="filtered", sensors="thesis",
@@ -96,10 +99,11 @@ def test_station_keeping_thesis_suite_drifts():
         sigma = info["estimate_std"][[0, 2]]
         late_true.append(np.mean(true_d[-100:]))
         late_err.append(np.mean(err[-100:]))
-        assert late_err[-1] > 0.25, seed
+        assert sigma.min() >= 0.3, (seed, sigma)
         # |e|^2 / sigma^2 ~ chi2(2): P(|e| > 3.5 sigma) = exp(-3.5^2 / 2) = 0.2 %
         assert err[-1] < 3.5 * sigma.max(), seed
-    assert np.mean(late_true) > 0.3, late_true
+    assert np.mean(late_err) > 0.25, late_err
+    assert np.mean(late_true) > 0.25, late_true  # 0.27 (0.3+ with LEGACY's drift)
 
 
 def test_allocation_inverts_geometry_and_prioritises_moments():

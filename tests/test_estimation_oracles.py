@@ -71,8 +71,9 @@ class _Innovation:
         return np.stack(cols, axis=1)
 
 
-def _compensated_env():
-    env = KambaraEnv(task="DepthHeading", sensors=COMPENSATED_SUITE)
+def _compensated_env(estimator_config=None):
+    env = KambaraEnv(task="DepthHeading", sensors=COMPENSATED_SUITE,
+                     estimator_config=estimator_config)
     env.reset(seed=0)
     return env
 
@@ -98,13 +99,16 @@ def test_kf_attitude_compensated_H_equals_finite_differences_of_h_at_a_tilt():
     assert np.abs(H[:, ANGLE_COLS]).max() > 0.5 * P.g
 
 
-def test_kf_accelerometer_H_leaves_out_only_the_thrust_turning_with_the_body():
+@pytest.mark.parametrize("coupling", ["model", "measured"])
+def test_kf_accelerometer_H_with_thrust_equals_finite_differences_of_h(coupling):
     # With thrust, the KF's A is the level-hover A: it does not know that the thrust
     # turns with the body. The specific force of a body-fixed thrust does not depend on
-    # the attitude, so the truth differs from H' in the angle columns by exactly
-    # dR/d(angle) [T1 + T2, 0, -(T3 + T4 + T5)] / M (the four entries in which
-    # `linearize` differs from the linear model), and nowhere else.
-    env = _compensated_env()
+    # the attitude, so with the coupling taken at the measured f (``measured``, the
+    # filter before issue 11 section 3) the truth differs from H' in the angle columns
+    # by exactly dR/d(angle) [T1 + T2, 0, -(T3 + T4 + T5)] / M (the four entries in which
+    # `linearize` differs from the linear model), and nowhere else; at the model's
+    # specific force without the thrust's share (``model``, the default) not at all.
+    env = _compensated_env({"accel_coupling": coupling})
     nu_of = _Innovation(env, TILTED)
     thrust = np.array([10.0, 6.0, 8.0, 8.0, -5.0])
     i = [s.TYPE for s in env.suite.sensors].index("accelerometer")
@@ -113,8 +117,9 @@ def test_kf_accelerometer_H_leaves_out_only_the_thrust_turning_with_the_body():
     phi, theta, psi = TILTED[ANGLE_COLS]
     body_force = np.array([16.0, 0.0, -11.0]) / P.mass
     expected = np.zeros((3, 12))
-    for col, dR in zip(ANGLE_COLS, rotation_partials(phi, theta, psi), strict=True):
-        expected[:, col] = dR @ body_force
+    if coupling == "measured":
+        for col, dR in zip(ANGLE_COLS, rotation_partials(phi, theta, psi), strict=True):
+            expected[:, col] = dR @ body_force
     np.testing.assert_allclose(J - H, expected, atol=2e-6)
 
 

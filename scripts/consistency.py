@@ -176,6 +176,10 @@ def main(argv=None) -> int:
     ap.add_argument("--config", action="append", default=[], metavar="KEY=VALUE",
                     help="an estimator_config entry, e.g. thrust_direction=consider or "
                          "the legacy tuning q_linear=4e-4 (repeatable)")
+    ap.add_argument("--derived", action="store_true",
+                    help="the consistent tuning kambara_env.fusion.settings.DERIVED (q floor, "
+                         "thrust direction linearised, accelerometer coupling at the model); "
+                         "--q and --config entries override it")
     ap.add_argument("--sensor-set", action="append", default=[], metavar="SENSOR.KEY=VALUE",
                     help="change one key of one sensor of the suite (repeatable)")
     ap.add_argument("--first", metavar="SENSOR",
@@ -190,7 +194,11 @@ def main(argv=None) -> int:
         return 0
     overrides = _sensor_sets(a.sensor_set)
     rng = np.random.default_rng(0)
-    config = {} if a.q is None else {"q_linear": a.q[0], "q_angular": a.q[1]}
+    from kambara_env.fusion.settings import DERIVED
+
+    config = dict(DERIVED) if a.derived else {}
+    if a.q is not None:
+        config.update(q_linear=a.q[0], q_angular=a.q[1])
     config.update(_entries(a.config))
     config = config or None
     print(f"seeds 0..{a.seeds - 1}, steps per episode: {a.steps or 'full'}, "

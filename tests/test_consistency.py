@@ -105,14 +105,14 @@ def test_at_rest_the_kfs_pessimism_was_its_process_noise_the_plant_has_none():
     # Step (c) of the diagnosis: the fault-free thesis plant at rest has no process noise,
     # so the old default q (4e-4, LEGACY) only inflates P; dz and the rates read 0.2-0.3
     # of their variance (the matched model with its plant noise off gives the same
-    # 0.26-0.37). With today's defaults (q a 1e-15 floor, the accelerometer's coupling at
-    # the model's specific force) the same filter on the same samples is consistent: a
+    # 0.26-0.37). With the derived tuning (DERIVED: q a 1e-15 floor, the accelerometer's
+    # coupling at the model's specific force) the same filter on the same samples is consistent: a
     # chi-square(1) mean of 1.
-    from kambara_env.fusion.settings import LEGACY
+    from kambara_env.fusion.settings import DERIVED, LEGACY
 
     legacy = _rest_rate_ratio(LEGACY, 6)
     assert legacy < 0.4, legacy
-    quiet = _rest_rate_ratio(None, 10)
+    quiet = _rest_rate_ratio(DERIVED, 10)
     assert 0.7 < quiet < 1.5, quiet
 
 
@@ -146,11 +146,11 @@ def test_a_pid_episode_has_a_chi_square_final_nees_with_the_derived_process_nois
     # accelerometer samples.
     from scipy.stats import chi2
 
-    from kambara_env.fusion.settings import LEGACY
+    from kambara_env.fusion.settings import DERIVED, LEGACY
 
     seeds = 8
     lo, hi = chi2.ppf([0.005, 0.995], 12 * seeds)
-    derived = _final_nees(None, seeds)
+    derived = _final_nees(DERIVED, seeds)
     assert lo <= derived <= hi, (derived / 96, lo / 96, hi / 96)  # 0.82 in [0.67, 1.38]
     legacy = _final_nees(LEGACY, seeds)
     assert legacy > hi, legacy / (12 * seeds)

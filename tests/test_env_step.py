@@ -64,14 +64,7 @@ def hold_depth_action(state, depth=1.5, heading=1.0, surge=0.3):
 
 def test_thesis_suite_estimate_stays_within_three_sigma():
     # Issue 5: roll, pitch, heading and depth errors inside 3 sigma over 95% of a long run.
-    # KNOWN REGRESSION (issue 11 section 3): with the derived default (q_angular a 1e-15
-    # floor) this 100 s manoeuvring run is overconfident in roll and pitch (inside 3
-    # sigma 18 % of the time, e^2/P ~2000; the ekf 4.7), not from the compass grid (the
-    # same with resolution 0) nor the thrust direction (the same with it off); the cause
-    # is open. The property holds with a white angular floor of 1e-10, which this test
-    # pins until the missing model term is found (README, Consistency).
-    env = KambaraEnv(task="DepthHeading", sensors="thesis", observation="truth",
-                     estimator_config={"q_angular": 1e-10})
+    env = KambaraEnv(task="DepthHeading", sensors="thesis", observation="truth")
     _, info = env.reset(seed=11, options={"target": [1.5, 1.0]})
     rng = np.random.default_rng(1)
     inside, nis, dof = [], 0.0, 0

@@ -12,16 +12,25 @@ from kambara_env.vehicle.dynamics import N_STATE, STATE_NAMES
 ACCEL_COUPLING = ("model", "measured")
 """Values of ``accel_coupling``; the index is the tables' ``acoup`` code."""
 
-LEGACY = {"q_linear": 4.0e-4, "q_angular": 4.0e-4, "thrust_direction": "off",
+Q_WHITE = 4.0e-4
+"""Default ``q_linear`` and ``q_angular``: white process noise on every degree of freedom
+[(m/s^2)^2 s], [(rad/s^2)^2 s]. The fault-free thesis plant has none (see :data:`DERIVED`),
+so at rest this makes the filters pessimistic (NEES/dof about 0.5, README *Consistency*);
+it is kept as the default because it is the margin that lets them survive what their
+model lacks: with :data:`DERIVED` a dead or stuck thruster leaves the estimate 1e5 sigma
+off for the rest of the episode (README *Robustness*), and a 100 s run of random thrust
+overconfident in roll and pitch."""
+
+LEGACY = {"q_linear": Q_WHITE, "q_angular": Q_WHITE, "thrust_direction": "off",
           "accel_coupling": "measured"}
-"""The ``estimator_config`` of the filters before issue 11 section 3 was fixed (white
-process noise 4e-4 on every degree of freedom, no thrust-direction term, the
-accelerometer's attitude coupling at the measured specific force): what the exactness
-fixtures (``tests/test_step_fixture.py``) were recorded with."""
+"""The ``estimator_config`` of the filters before issue 11 section 3 (and the defaults):
+white process noise 4e-4 on every degree of freedom, no thrust-direction term, the
+accelerometer's attitude coupling at the measured specific force. The exactness fixtures
+(``tests/test_step_fixture.py``) were recorded with it."""
 
 Q_FLOOR = 1.0e-15
-"""Default ``q_linear`` and ``q_angular``: the fault-free thesis plant has no white
-process noise, so this is only a numerical floor that keeps every rate's variance from
+"""``q_linear`` and ``q_angular`` of :data:`DERIVED`: the fault-free thesis plant has no
+white process noise, so this is only a numerical floor that keeps every rate's variance from
 decaying towards rounding over long runs. It is small enough not to matter within an
 episode: on the best-read state, the heading (compass 2.3 mrad at 20 Hz, R dt =
 2.6e-7 rad^2 s), a white angular acceleration q sets the steady variance
@@ -29,26 +38,35 @@ sqrt(2) q^(1/4) (R dt)^(3/4) = 2.8e-9 rad^2 for q = 1e-15, 8 % of what 30 s (one
 episode) of compass samples leave without it (4 R / N = 3.5e-8 rad^2)."""
 
 
+DERIVED = {"q_linear": Q_FLOOR, "q_angular": Q_FLOOR, "thrust_direction": "linearised",
+           "accel_coupling": "model"}
+"""The consistent tuning for the fault-free plant (issue 11 section 3, README
+*Consistency*): process noise only from the models (a :data:`Q_FLOOR` of white noise, the
+``kf``'s thrust-direction error linearised) and the accelerometer's coupling at the
+model's specific force. ``estimator_config=DERIVED`` (or any of its entries); not the
+default, for the reason given at :data:`Q_WHITE`."""
+
+
 @dataclass(frozen=True)
 class EstimatorSettings:
     """How the filter is tuned; every field can be set from the env's ``estimator_config``."""
 
-    q_linear: float = Q_FLOOR
+    q_linear: float = Q_WHITE
     """Spectral density of unmodelled white linear acceleration [(m/s^2)^2 s], added to the
-    derived process noise (:data:`Q_FLOOR`; raise it for a plant the model lacks, e.g.
-    the hydrodynamic truth)."""
-    q_angular: float = Q_FLOOR
+    derived process noise (:data:`Q_WHITE`; :data:`DERIVED` sets the :data:`Q_FLOOR`)."""
+    q_angular: float = Q_WHITE
     """Spectral density of unmodelled white angular acceleration [(rad/s^2)^2 s]."""
-    thrust_direction: str = "linearised"
+    thrust_direction: str = "off"
     """``kf`` only: the thrust turned with the estimated attitude
     (:mod:`kambara_env.fusion.process_noise`): ``linearised`` (its exact linearisation,
-    as the EKF has it), ``consider`` (its covariance only) or ``off``."""
-    accel_coupling: str = "model"
+    as the EKF has it; :data:`DERIVED`), ``consider`` (its covariance only) or ``off``
+    (the default)."""
+    accel_coupling: str = "measured"
     """``kf`` only: the accelerometer's attitude coupling dR/d(angle) f taken at the
     model's specific force R_hat' (a_hat - g), the thrust's body-fixed share left out
     (``model``, :func:`~kambara_env.fusion.kf_update.model_specific_force`), or at the
-    measured one (``measured``, before issue 11: a tilt error then reads as heading
-    information)."""
+    measured one (``measured``, the default; a tilt error then reads as heading
+    information, the ``kf``'s heading transient)."""
     gate_probability: float | None = 0.9999
     """Chi-square gate on each update's NIS (None: no gating)."""
     initial_std: tuple[float, ...] = (0.3, 0.05, 0.3, 0.05, 0.1, 0.05,

@@ -30,13 +30,13 @@ Three kinds, all on the ground-frame state of :mod:`kambara_env.vehicle.dynamics
 
 All three append a bias state for every drifting sensor output (``_bias_layout``).
 
-Process noise: what the models say the plant has (:mod:`kambara_env.fusion.process_noise`):
-no white noise on the fault-free plant, so the white acceleration noise of spectral
-density ``q`` on each degree of freedom (discretised exactly for a double integrator,
-Q = q [[h^3/3, h^2/2], [h^2/2, h]]) defaults to a numerical floor and is the user's
-knob (:mod:`kambara_env.fusion.settings`); the ``kf`` adds the linearised error of its
-thrust turned with the estimated attitude. Every sample is fused at its own time stamp
-(predict to it, then update).
+Process noise: white acceleration noise of spectral density ``q`` on each degree of
+freedom (discretised exactly for a double integrator, Q = q [[h^3/3, h^2/2], [h^2/2, h]]),
+by default 4e-4, the margin for what the model lacks (:mod:`kambara_env.fusion.settings`).
+The ``DERIVED`` tuning takes only what the models say the fault-free plant has
+(:mod:`kambara_env.fusion.process_noise`): a floor of white noise, and for the ``kf`` the
+linearised error of its thrust turned with the estimated attitude. Every sample is fused
+at its own time stamp (predict to it, then update).
 """
 
 from __future__ import annotations

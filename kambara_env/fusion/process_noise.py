@@ -6,7 +6,8 @@ What the fault-free thesis plant has and the ``kf``'s model does not:
   predicts with the output of its own copy of the thrusters, the plant's thrust exactly
   (the thrust lag is modelled, not noise). So the white spectral densities
   ``q_linear`` / ``q_angular`` (:func:`kambara_env.fusion.linear_kf.process_noise`) are
-  the user's additive knob, default a numerical floor (:mod:`kambara_env.fusion.settings`);
+  the user's additive knob (default 4e-4, a margin; the ``DERIVED`` tuning of
+  :mod:`kambara_env.fusion.settings` sets a numerical floor);
 * one model error, the thrust direction: the ``kf`` turns the body-frame thrust into the
   ground frame with the *estimated* attitude, a_hat = R(theta_hat) T_b / M, while the
   plant turns it with the true one (T_b = (T1 + T2, 0, -(T3 + T4 + T5)),

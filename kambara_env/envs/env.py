@@ -14,7 +14,7 @@ from kambara_env.envs import config as env_config
 from kambara_env.envs import python_step, step_buffers, step_info
 from kambara_env.envs import target_schedule as schedules
 from kambara_env.envs.observation import task_bounds
-from kambara_env.envs.step_kernel import COUNTER_NAMES, TASK_SK
+from kambara_env.envs.step_kernel import COUNTER_NAMES
 from kambara_env.envs.tasks import make_task, out_of_bounds
 from kambara_env.fusion.estimation import StateEstimator
 from kambara_env.fusion.health import HealthMonitor, split_config
@@ -329,8 +329,7 @@ class KambaraEnv(gym.Env):
         self.t = v.t.item()
         self._last_samples, self._last_n = None, v.n_out.item()
         self.counters = dict(zip(COUNTER_NAMES, v.counters.tolist()))  # (rows.counters(i))
-        if rows.task_kind != TASK_SK:  # StationKeeping's task has no progress to write
-            rows.sync_task(i)
+        rows.sync_task(i)  # also StationKeeping's: a target schedule moves its target
         terminated = v.terminated.item()
         if terminated and self._episode_over is False:  # (_note_terminated, inline)
             self._episode_over = True

@@ -14,7 +14,6 @@ from kambara_env.envs import config as env_config
 from kambara_env.envs import python_step, step_buffers, step_info
 from kambara_env.envs import target_schedule as schedules
 from kambara_env.envs.observation import task_bounds
-from kambara_env.envs.step_kernel import COUNTER_NAMES
 from kambara_env.envs.tasks import make_task, out_of_bounds
 from kambara_env.fusion.estimation import StateEstimator
 from kambara_env.fusion.health import HealthMonitor, split_config
@@ -328,13 +327,11 @@ class KambaraEnv(gym.Env):
         self.n_steps += 1
         self.t = v.t.item()
         self._last_samples, self._last_n = None, v.n_out.item()
-        self.counters = dict(zip(COUNTER_NAMES, v.counters.tolist()))  # (rows.counters(i))
+        self.counters = rows.counters(i)
         rows.sync_task(i)  # also StationKeeping's: a target schedule moves its target
         terminated = v.terminated.item()
-        if terminated and self._episode_over is False:  # (_note_terminated, inline)
-            self._episode_over = True
-        if self._renderer is not None:
-            self._render_step()
+        self._note_terminated(terminated)
+        self._render_step()
         return v.obs.copy(), v.reward.item(), terminated, False, step_info.compiled_info(self)
 
     def _raise_code(self, code: int) -> None:

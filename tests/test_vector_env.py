@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from kambara_env.envs.env import KambaraEnv
-from kambara_env.envs.vector_env import KambaraVectorEnv
+from kambara_env.envs.vector_env import KambaraVectorEnv, quiet_omp_wait
 
 
 def _same_infos(ia, ib, k):
@@ -129,6 +129,15 @@ def test_thread_count_does_not_change_the_results():
 def test_num_threads_is_checked():
     with pytest.raises(ValueError, match="num_threads = 0"):
         KambaraVectorEnv(num_envs=2, num_threads=0)
+
+
+def test_the_passive_omp_wait_is_asked_only_before_the_pool_starts_and_if_unset():
+    env = {}
+    assert quiet_omp_wait(env, started=False) and env == {"OMP_WAIT_POLICY": "PASSIVE"}
+    mine = {"OMP_WAIT_POLICY": "active"}  # the user's own choice stays
+    assert not quiet_omp_wait(mine, started=False) and mine == {"OMP_WAIT_POLICY": "active"}
+    late = {}  # libgomp has read its environment already: setting it would only mislead
+    assert not quiet_omp_wait(late, started=True) and late == {}
 
 
 def test_sync_brings_the_filter_objects_up_to_date():

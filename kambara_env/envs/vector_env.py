@@ -37,6 +37,8 @@ the single env).
 from __future__ import annotations
 
 import math
+import os
+from collections.abc import MutableMapping
 from typing import Any
 
 import numba
@@ -52,12 +54,34 @@ from kambara_env.fusion.health import health_batch
 from kambara_env.vehicle.thrusters import check_command
 
 
+def quiet_omp_wait(environ: MutableMapping[str, str] = os.environ,
+                   started: bool | None = None) -> bool:
+    """Set ``OMP_WAIT_POLICY=PASSIVE`` in ``environ`` unless it is set already or numba's
+    thread pool has ``started`` (None: ask numba); True if it was set.
+
+    Numba's default threading layer here is OpenMP (libgomp), whose idle threads spin
+    (busy-wait) for a while after each parallel region and while a sibling thread is
+    still busy: the spinning is counted as this process's CPU time and takes a core from
+    the single-threaded Python part of each step and from other processes. A passive
+    policy makes them sleep instead. libgomp reads the variable once, when numba loads it
+    on the first threaded step, so it is set before that (the README's Speed section has
+    the measurements). The threads' arithmetic is unchanged."""
+    if started is None:
+        from numba.np.ufunc import parallel
+        started = bool(getattr(parallel, "_is_initialized", True))
+    if started or "OMP_WAIT_POLICY" in environ:
+        return False
+    environ["OMP_WAIT_POLICY"] = "PASSIVE"
+    return True
+
+
 class KambaraVectorEnv(VectorEnv):
     """``num_envs`` Kambara vehicles; kwargs as :class:`KambaraEnv` plus
     ``max_episode_steps`` (truncation, applied per vehicle), ``compiled`` (None: the
     compiled path where it applies; False: always the Python loop; True: require it) and
     ``num_threads`` (threads of the compiled step; default all of numba's, at most
-    ``numba.config.NUMBA_NUM_THREADS``; the results do not depend on it)."""
+    ``numba.config.NUMBA_NUM_THREADS``; the results do not depend on it). With more
+    than one thread it sets ``OMP_WAIT_POLICY=PASSIVE`` if unset (:func:`quiet_omp_wait`)."""
 
     metadata = {"autoreset_mode": AutoresetMode.NEXT_STEP, "render_modes": ["rgb_array"],
                 "render_fps": KambaraEnv.metadata["render_fps"]}
@@ -100,6 +124,8 @@ class KambaraVectorEnv(VectorEnv):
         self.fallback_reason = why
         if self.compiled:
             self._stack()
+            if self.num_threads > 1:
+                quiet_omp_wait()
 
     # ---- compiled path: the records -------------------------------------------------
     def _compiled_unsupported(self) -> str | None:

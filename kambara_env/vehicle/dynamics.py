@@ -161,7 +161,11 @@ def rotation_kernel(phi, theta, psi, rot):
 @numba.njit(cache=True)
 def rotation_partials_kernel(phi, theta, psi, out):
     """R and its partials into ``out`` (4, 3, 3): ``out[0]`` = R = Rz Ry Rx, ``out[1:4]``
-    = dR/dphi = Rz Ry dRx, dR/dtheta = Rz dRy Rx and dR/dpsi = dRz Ry Rx."""
+    = dR/dphi = Rz Ry dRx, dR/dtheta = Rz dRy Rx and dR/dpsi = dRz Ry Rx. The angles are
+    taken as float64 (a no-op for float64): float32 angles (a float32 fusion record,
+    ``benchmarks/float32_fusion.py``) would mix float32 and float64 entries in the tuples
+    below, which numba cannot index."""
+    phi, theta, psi = np.float64(phi), np.float64(theta), np.float64(psi)
     sf, cf = math.sin(phi), math.cos(phi)
     st, ct = math.sin(theta), math.cos(theta)
     sp, cp = math.sin(psi), math.cos(psi)

@@ -41,6 +41,7 @@ import numpy as np
 
 from estimators import kernels as _k
 from estimators._common import ResetEvent, gate_threshold
+from kambara_env.fusion.adaptive_noise import ceiling_noise, config_array
 from kambara_env.fusion.kernels import (  # noqa: F401  (re-exported)
     _K_TOL,
     GRID_RTOL,
@@ -109,9 +110,12 @@ def build_tables(est, delta: float, k: int) -> np.ndarray:
     b_nd[list(DDX_ROWS)] = 0.0
     ftab, qtab, gb0, gd = z((k + 1, n, n)), z((k + 1, n, n)), z((k + 1, n, N_THRUST)), \
         z((k + 1, n, 3))
+    qadd = z((k + 1, n, n))
     for j in range(k + 1):
-        Fa, Ga, Qa = est._augmented_interval(round(j * delta, 12))
+        h = round(j * delta, 12)
+        Fa, Ga, Qa = est._augmented_interval(h)
         ftab[j], qtab[j], gb0[j], gd[j] = Fa, Qa, Ga @ b_nd, Ga[:, list(DDX_ROWS)]
+        qadd[j] = ceiling_noise(n, h, est.settings.q_adapt_max)
     hbase, rbase, fbias, mount = z((ns, d, n)), z((ns, d, d)), z((ns, d)), z((ns, 3))
     typ, dims, nb, hoff = z(ns, i8), z(ns, i8), z(ns, i8), z(ns, i8)
     bch, bcol = z((ns, d), i8), z((ns, d), i8)
@@ -137,7 +141,8 @@ def build_tables(est, delta: float, k: int) -> np.ndarray:
                   bang=model.b[rows], typ=typ, dims=dims, nb=nb, bch=bch, bcol=bcol,
                   hoff=hoff, consts=consts,
                   tdir=THRUST_DIRECTION.index(est.settings.thrust_direction),
-                  acoup=ACCEL_COUPLING.index(est.settings.accel_coupling))
+                  acoup=ACCEL_COUPLING.index(est.settings.accel_coupling),
+                  qadd=qadd, aqc=config_array(est.settings))
     for name, value in fields.items():
         tab[name][0] = value
     tab["blocks"][0, :len(blocks)] = blocks
@@ -271,6 +276,7 @@ class CompiledFusion:
         self.state, self.row = new, 0
         if self._bound is not None:
             self._bound.x, self._bound.P = new["x"][0], new["P"][0]
+            self._bound.adapt = new["aq"][0]
 
     def bind(self, f) -> None:
         """Load what belongs to the filter object (a reset makes a new one) into the row,
@@ -278,6 +284,8 @@ class CompiledFusion:
         st, v = self.state, self.row
         st["x"][v], st["P"][v] = f.x, f.P
         f.x, f.P = st["x"][v], st["P"][v]
+        st["aq"][v] = f.adapt
+        f.adapt = st["aq"][v]
         st["xinit"][v], st["p0r"][v] = f._x_initial, f.P0_reset
         st["flags"][v, FLAG_JOSEPH] = 1 if getattr(f, "joseph", True) else 0
         for dof in range(1, MAX_DIM + 1):

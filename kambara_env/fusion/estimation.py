@@ -35,8 +35,10 @@ freedom (discretised exactly for a double integrator, Q = q [[h^3/3, h^2/2], [h^
 by default 4e-4, the margin for what the model lacks (:mod:`kambara_env.fusion.settings`).
 The ``DERIVED`` tuning takes only what the models say the fault-free plant has
 (:mod:`kambara_env.fusion.process_noise`): a floor of white noise, and for the ``kf`` the
-linearised error of its thrust turned with the estimated attitude. Every sample is fused
-at its own time stamp (predict to it, then update).
+linearised error of its thrust turned with the estimated attitude; ``q_adapt_max`` adds
+white noise up to that ceiling when the filter's own innovations say its model is wrong
+(:mod:`kambara_env.fusion.adaptive_noise`). Every sample is fused at its own time stamp
+(predict to it, then update).
 """
 
 from __future__ import annotations
@@ -47,9 +49,11 @@ import math
 import numpy as np
 
 from estimators import ExtendedKalmanFilter, KalmanFilter, UnscentedKalmanFilter
+from estimators._common import gate_threshold
 from estimators.angles import wrap_angle
 from estimators.extended import wrap_angles
 from estimators.unscented import circular_mean
+from kambara_env.fusion.adaptive_noise import adapt_note, adaptive_noise, config_array
 from kambara_env.fusion.kf_update import kf_update
 from kambara_env.fusion.linear_kf import LinearKFModel, measurement_matrix
 from kambara_env.fusion.process_noise import kf_process_noise
@@ -109,6 +113,7 @@ class StateEstimator:
         self._c = params.kernel_constants()
         self.P0 = np.diag(np.square(self.settings.initial_std))
         self._model = LinearKFModel(params, self.settings.q_linear, self.settings.q_angular)
+        self._aqc = config_array(self.settings)  # the adaptive process noise's rule
         self._h = 0.0  # the interval of the predict under way (EKF/UKF transition)
         self._bias_layout()
         scale2 = self.settings.noise_scale ** 2
@@ -241,6 +246,7 @@ class StateEstimator:
                 self._transition, _no_default_measurement, Qa, np.eye(1), xa, Pa,
                 alpha=0.3, residual_x=wrap_angles([PSI]), mean_x=circular_mean([PSI]),
                 gate_probability=gate, P0_reset=Pr)
+        self.filter.adapt = np.zeros(4)  # adaptive_noise.AQ_FIELDS
         self.nis_sum = 0.0
         self.nis_dof = 0
         self.n_updates = 0
@@ -276,12 +282,14 @@ class StateEstimator:
         f = self.filter
         if self.kind == "kf":
             F, gamma, Q = self._augmented_interval(h)
+            Q = adaptive_noise(self, Q, h)
             x = f.x
             f.F = F
             f.GQGt = kf_process_noise(self, F, gamma, Q, thrust)
             np.copyto(f.B, gamma @ self._model.rotate_input(rotation_matrix(x[6], x[8], x[10])))
         else:
             F, _, Q = self._augmented_interval(h)
+            Q = adaptive_noise(self, Q, h)
             self._h = h
             self._bias_decay = np.diag(F)[N_STATE:]
             f.Q = Q
@@ -329,6 +337,7 @@ class StateEstimator:
                 else:
                     f.__dict__[k] = values[k]
             self.nis_sum, self.nis_dof, self.n_updates = sums
+        self._note(res.nis, len(z))  # a tested-only sample is evidence too
         return res
 
     def update_index(self, index: int, z: np.ndarray, thrust: np.ndarray) -> bool:
@@ -347,11 +356,19 @@ class StateEstimator:
                               "mean_z": self._means[index]}))
             self.filter.x[PSI] = wrap_angle(self.filter.x[PSI])
         nis = self.filter.nis
+        self._note(nis, len(z))
         if math.isfinite(nis) and ok:
             self.nis_sum += nis
             self.nis_dof += len(z)
             self.n_updates += 1
         return ok
+
+    def _note(self, nis: float, dim: int) -> None:
+        """A sample's NIS, accepted or not, into the adaptive process noise's window."""
+        if self._aqc[0]:
+            p = self.filter.gate_probability
+            gate = math.inf if p is None else gate_threshold(dim, p)
+            adapt_note(self.filter.adapt, nis, dim, gate)
 
     def _kf_update(self, index, sensor, z, R, thrust) -> bool:
         """The ``kf``'s attitude-compensated update

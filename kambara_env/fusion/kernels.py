@@ -21,6 +21,7 @@ from numba.extending import overload
 
 from estimators import kernels as _k
 from estimators.angles import wrap_angle
+from kambara_env.fusion.adaptive_noise import AQC_ON, adapt_note, adapt_predict, add_scaled
 from kambara_env.fusion.health import S_NONE
 from kambara_env.fusion.linear_kf import body_thrust_gain
 from kambara_env.fusion.nonlinear_kernels import ekf_predict, ekf_update
@@ -256,6 +257,19 @@ def _filter_predict(tab, st, k, h, thrust, checked):
     return nonlinear
 
 
+@numba.njit(cache=True, fastmath=FASTMATH, error_model="numpy")
+def filter_step_predict(tab, st, k, h, thrust, checked):
+    """Every predict of the sample loop: the adaptive process noise's factor
+    (:func:`~kambara_env.fusion.adaptive_noise.adapt_predict`), the filter's predict
+    (:func:`filter_predict`), then that factor times the ceiling's Q of the interval."""
+    beta = adapt_predict(st.aq, tab.aqc, h)
+    if not filter_predict(tab, st, k, h, thrust, checked):
+        return False
+    if beta > 0.0:
+        add_scaled(st.P, tab.qadd[k], beta)
+    return True
+
+
 def filter_update(tab, st, i, values, r, thrust, checked):
     """The update with sample row ``r`` of sensor ``i``, as :func:`filter_predict`
     chooses: :func:`~kambara_env.fusion.update_kernels.update` or the ``ekf``'s /
@@ -314,7 +328,8 @@ def _run(tab, st, t, dt, thrust, n_samples, sensor_idx, times, values, valid, he
             continue
         if times[r] > tf + 1e-12:
             h = times[r] - tf
-            if not filter_predict(tab, st, _grid_index(h, delta, kmax), h, thrust, checked):
+            if not filter_step_predict(tab, st, _grid_index(h, delta, kmax), h, thrust,
+                                       checked):
                 return ERR_U_NONFINITE if checked else TROUBLE
             tf = times[r]
         i = sensor_idx[r]
@@ -326,11 +341,13 @@ def _run(tab, st, t, dt, thrust, n_samples, sensor_idx, times, values, valid, he
             return ERR_Z_NONFINITE
         if status == _k.STATUS_U_NONFINITE:
             return ERR_U_NONFINITE
+        if tab.aqc[AQC_ON] != 0.0:  # every sample's NIS, fused, gated or only tested
+            adapt_note(st.aq, st.snis[r], dims[i], st.gates[dims[i]])
         if held.shape[0] > 0:
             for j in range(dims[i]):
                 held[hoff[i] + j] = values[r, j]
     h = t + dt - tf
-    if not filter_predict(tab, st, _grid_index(h, delta, kmax), h, thrust, checked):
+    if not filter_step_predict(tab, st, _grid_index(h, delta, kmax), h, thrust, checked):
         return ERR_U_NONFINITE if checked else TROUBLE
     if not checked and checked_status(st, True) != _k.STATUS_OK:
         return TROUBLE
@@ -341,6 +358,8 @@ def _run(tab, st, t, dt, thrust, n_samples, sensor_idx, times, values, valid, he
 def save_estimate(st):
     """x, P into ``st.xsave``, ``st.psave`` (before the unchecked pass of a step)."""
     n = st.x.shape[0]
+    for i in range(st.aq.shape[0]):
+        st.aqsave[i] = st.aq[i]
     for i in range(n):
         st.xsave[i] = st.x[i]
         for j in range(n):
@@ -351,6 +370,8 @@ def save_estimate(st):
 def restore_estimate(st):
     """Undo the unchecked pass: x, P from :func:`save_estimate`'s copy."""
     n = st.x.shape[0]
+    for i in range(st.aq.shape[0]):
+        st.aq[i] = st.aqsave[i]
     for i in range(n):
         st.x[i] = st.xsave[i]
         for j in range(n):

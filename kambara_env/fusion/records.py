@@ -51,6 +51,10 @@ NIS_SUM, NIS_LAST = range(2)
 FLAG_JOSEPH = 0
 # FusionTables.consts entries
 C_INV_MASS, C_G, C_DELTA = range(3)
+N_AQ, N_AQC = 4, 5
+"""Sizes of the adaptive process noise's state and rule
+(:mod:`~kambara_env.fusion.adaptive_noise`)."""
+
 
 def tables_dtype(n: int, n_sensors: int, k1: int) -> np.dtype:
     """The record of the read-only tables: ``n`` states, ``k1`` = K + 1 intervals."""
@@ -67,6 +71,8 @@ def tables_dtype(n: int, n_sensors: int, k1: int) -> np.dtype:
         ("consts", f8, (3,)),  # C_INV_MASS, C_G, C_DELTA
         # settings: thrust_direction (process_noise.TD_*), accel_coupling (0 model, 1 measured)
         ("tdir", i8), ("acoup", i8),
+        # adaptive process noise (adaptive_noise): the ceiling's Q per interval, the rule
+        ("qadd", f8, (k1, n, n)), ("aqc", f8, (N_AQC,)),
     ], align=True)
 
 
@@ -91,6 +97,9 @@ def state_dtype(n: int, cap: int, n_sensors: int) -> np.dtype:
         # health (kambara_env.fusion.health): the isolation mask of the step (in), each
         # sample row's NIS and code S_* (out)
         ("iso", i8, (n_sensors,)), ("snis", f8, (cap,)), ("scode", i8, (cap,)),
+        # the adaptive process noise's factor and window (adaptive_noise.AQ_FIELDS), and
+        # their copy for an undone pass
+        ("aq", f8, (N_AQ,)), ("aqsave", f8, (N_AQ,)),
     ], align=True)
 
 

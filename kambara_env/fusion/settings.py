@@ -46,6 +46,13 @@ DERIVED = {"q_linear": Q_FLOOR, "q_angular": Q_FLOOR, "thrust_direction": "linea
 model's specific force. ``estimator_config=DERIVED`` (or any of its entries); not the
 default, for the reason given at :data:`Q_WHITE`."""
 
+ADAPTIVE = {**DERIVED, "q_adapt_max": Q_WHITE}
+""":data:`DERIVED` with process noise raised from the filter's own innovations when they
+say its model is wrong, up to the old white :data:`Q_WHITE`
+(:mod:`kambara_env.fusion.adaptive_noise`): the floor's filter on the plant it models,
+the :data:`LEGACY` margin where the plant differs (a failed thruster, the hydrodynamic
+truth)."""
+
 
 @dataclass(frozen=True)
 class EstimatorSettings:
@@ -67,6 +74,20 @@ class EstimatorSettings:
     (``model``, :func:`~kambara_env.fusion.kf_update.model_specific_force`), or at the
     measured one (``measured``, the default; a tilt error then reads as heading
     information, the ``kf``'s heading transient)."""
+    q_adapt_max: float = 0.0
+    """Ceiling of the innovation-driven white process noise added to ``q_linear`` and
+    ``q_angular`` on every degree of freedom, same units
+    (:mod:`kambara_env.fusion.adaptive_noise`; :data:`ADAPTIVE` sets :data:`Q_WHITE`); 0,
+    the default, turns the adaptation off."""
+    q_adapt_window_s: float = 2.0
+    """Time constant [s] of the fading window of NIS over which the adaptation tests."""
+    q_adapt_false_alarm: float = 1e-3
+    """Probability that the window's chi-square test fails on white innovations of the
+    right covariance (each failure raises the process noise for one predict)."""
+    q_adapt_rise_s: float = 0.5
+    """Seconds of failed tests that take the adaptive process noise from 0 to its ceiling."""
+    q_adapt_fall_s: float = 5.0
+    """Time constant [s] of its return to the floor while the test passes."""
     gate_probability: float | None = 0.9999
     """Chi-square gate on each update's NIS (None: no gating)."""
     initial_std: tuple[float, ...] = (0.3, 0.05, 0.3, 0.05, 0.1, 0.05,
@@ -80,6 +101,19 @@ class EstimatorSettings:
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
                 raise ValueError(f"estimator setting '{name}' = {v!r}; expected a positive number")
+        v = self.q_adapt_max
+        if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
+            raise ValueError(f"estimator setting 'q_adapt_max' = {v!r}; expected a number "
+                             ">= 0 (0: no adaptive process noise)")
+        for name in ("q_adapt_window_s", "q_adapt_rise_s", "q_adapt_fall_s"):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
+                raise ValueError(f"estimator setting '{name}' = {v!r}; expected a positive "
+                                 "number of seconds")
+        v = self.q_adapt_false_alarm
+        if not (isinstance(v, (int, float)) and 0 < v < 0.5):
+            raise ValueError(f"estimator setting 'q_adapt_false_alarm' = {v!r}; expected a "
+                             "probability in (0, 0.5)")
         for name, allowed in (("thrust_direction", THRUST_DIRECTION),
                               ("accel_coupling", ACCEL_COUPLING)):
             if getattr(self, name) not in allowed:

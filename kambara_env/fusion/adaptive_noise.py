@@ -1,0 +1,148 @@
+"""Process noise the filter raises from its own innovations when, and only when, they say
+its model is wrong (issue 11, section 3: a default that is consistent *and* keeps a margin).
+
+The white process noise of a filter is ``q_linear`` / ``q_angular`` (a floor; the
+``DERIVED`` tuning's 1e-15) plus ``beta`` times a ceiling ``q_adapt_max`` on every degree of
+freedom, ``0 <= beta <= 1``. ``beta`` is a covariance-inflation factor driven by a
+windowed NIS test over ALL the filter's samples (accepted, gated, or only tested while a
+sensor is isolated), the idea of innovation-based adaptive estimation (Mehra 1972,
+"Approaches to adaptive filtering", IEEE Trans. Automatic Control 17(5); Mohamed and
+Schwarz 1999, "Adaptive Kalman filtering for INS/GPS", J. Geodesy 73; Akhlaghi, Zhou and
+Huang 2017, "Adaptive adjustment of noise covariance in Kalman filter for dynamic state
+estimation", IEEE PES GM) made one-sided and test-gated so that on a plant the model
+matches it stays at the floor:
+
+* every sample adds its NIS, capped at the per-sample gate ``chi2.ppf(gate, dim)`` (one
+  outlier, which the gate removes, moves the window by at most the gate), to a sum ``s``,
+  its dimension to ``d`` and to ``e``; over a predict of ``h`` seconds ``s`` and ``d`` fade by
+  ``w = exp(-h / q_adapt_window_s)`` and ``e`` by ``w^2``, so ``d`` is the window's weighted dof
+  and ``e`` the sum of its squared weights (times dof);
+* the window's test: for white innovations of the right covariance ``s`` has mean ``d`` and
+  variance ``2 e``; Satterthwaite's (1946) moment match takes it as ``c chi2(nu)`` with
+  ``c = e / d``, ``nu = d^2 / e``, and the test fails when ``s / d`` exceeds
+  ``chi2.ppf(1 - q_adapt_false_alarm, nu) / nu`` (the quantile by Wilson and Hilferty's
+  1931 cube-root approximation, closed form, so the compiled predict computes it);
+* at each predict, before the fade: a failed test raises ``beta`` by ``h / q_adapt_rise_s``
+  (the ceiling within ``q_adapt_rise_s`` of sustained evidence), a passed one lets it decay
+  by ``exp(-h / q_adapt_fall_s)``, to exactly 0 below :data:`BETA_ZERO` (the filter is then
+  the floor's filter bit for bit). With a constant model error the factor settles where
+  the innovations just pass the test: the least process noise that explains them.
+
+The state is four numbers per filter (:data:`AQ_FIELDS`), ``st.aq`` in the compiled records
+and ``filter.adapt`` in the Python reference
+(:class:`~kambara_env.fusion.estimation.StateEstimator`); both call :func:`adapt_predict`
+and :func:`adapt_note` and nothing else of it, so the rule is written once. Off
+(``q_adapt_max = 0``, the default) nothing here runs.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numba
+import numpy as np
+from scipy import stats
+
+from kambara_env.fusion.linear_kf import process_noise
+from kambara_env.fusion.records import FASTMATH, N_AQ, N_AQC
+from kambara_env.vehicle.dynamics import N_STATE
+
+AQ_FIELDS = ("beta", "nis_sum", "dof_sum", "dof_sq_sum")
+"""The adaptation state: the factor, the faded NIS sum s, dof sum d and squared-weight sum e."""
+AQ_BETA, AQ_S, AQ_D, AQ_E = range(4)
+AQC_ON, AQC_Z, AQC_TAU, AQC_RISE, AQC_FALL = range(N_AQC)
+"""Entries of the rule's constants, :func:`config_array`."""
+assert len(AQ_FIELDS) == N_AQ
+BETA_ZERO = 1e-6
+"""Below this the factor is set to 0 (back at the floor)."""
+MIN_DOF = 3.0
+"""No decision on a window with fewer weighted degrees of freedom than this."""
+
+
+def config_array(settings) -> np.ndarray:
+    """The rule's constants from :class:`~kambara_env.fusion.settings.EstimatorSettings`:
+    on flag, the normal quantile of ``1 - q_adapt_false_alarm``, window, rise, fall [s]."""
+    on = 1.0 if settings.q_adapt_max > 0.0 else 0.0
+    return np.array([on, float(stats.norm.isf(settings.q_adapt_false_alarm)),
+                     settings.q_adapt_window_s, settings.q_adapt_rise_s,
+                     settings.q_adapt_fall_s])
+
+
+@numba.njit(cache=True, fastmath=FASTMATH, error_model="numpy")
+def chi2_ratio_quantile(nu, z):
+    """chi2.ppf(p, nu) / nu with z = norm.ppf(p), Wilson-Hilferty:
+    (1 - 2/(9 nu) + z sqrt(2/(9 nu)))^3."""
+    a = 2.0 / (9.0 * nu)
+    c = 1.0 - a + z * math.sqrt(a)
+    return c * c * c
+
+
+@numba.njit(cache=True, fastmath=FASTMATH, error_model="numpy")
+def adapt_note(aq, nis, dim, gate):
+    """One sample's NIS (``dim`` outputs, per-sample gate ``gate``; NaN: nothing) into
+    the window."""
+    if not math.isfinite(nis):
+        return
+    aq[AQ_S] += min(nis, gate)
+    aq[AQ_D] += dim
+    aq[AQ_E] += dim
+
+
+@numba.njit(cache=True, fastmath=FASTMATH, error_model="numpy")
+def adapt_predict(aq, cfg, h):
+    """Advance the factor over a predict of ``h`` seconds (module docstring) and fade the
+    window; returns the factor this predict applies to the ceiling's process noise."""
+    if cfg[AQC_ON] == 0.0 or not h > 0.0:
+        return aq[AQ_BETA]
+    beta, s, d, e = aq[AQ_BETA], aq[AQ_S], aq[AQ_D], aq[AQ_E]
+    if d >= MIN_DOF and e > 0.0:
+        nu = d * d / e
+        if s / d > chi2_ratio_quantile(nu, cfg[AQC_Z]):
+            beta = min(1.0, beta + h / cfg[AQC_RISE])
+        else:
+            beta *= math.exp(-h / cfg[AQC_FALL])
+    elif beta > 0.0:  # no evidence: back towards the floor
+        beta *= math.exp(-h / cfg[AQC_FALL])
+    if beta < BETA_ZERO:
+        beta = 0.0
+    w = math.exp(-h / cfg[AQC_TAU])
+    aq[AQ_BETA] = beta
+    aq[AQ_S] = s * w
+    aq[AQ_D] = d * w
+    aq[AQ_E] = e * (w * w)
+    return beta
+
+
+def ceiling_noise(n: int, h: float, q_max: float) -> np.ndarray:
+    """The ceiling's white process noise over ``h`` on the 12 vehicle states of an
+    ``n``-state filter (bias states get none): the ``qadd`` the compiled tables hold."""
+    Q = np.zeros((n, n))
+    Q[:N_STATE, :N_STATE] = process_noise(h, q_max, q_max)
+    return Q
+
+
+def adaptive_noise(est, Q: np.ndarray, h: float) -> np.ndarray:
+    """The Python reference's white process noise of a predict over ``h``: ``Q`` plus the
+    factor of :func:`adapt_predict` times :func:`ceiling_noise` (``est`` a
+    :class:`~kambara_env.fusion.estimation.StateEstimator`; ``Q`` itself when off or at
+    the floor). The compiled predicts add the same after F P F' + Q
+    (:func:`kambara_env.fusion.kernels.filter_step_predict`)."""
+    if est._aqc[AQC_ON] == 0.0:
+        return Q
+    beta = adapt_predict(est.filter.adapt, est._aqc, h)
+    if beta == 0.0:
+        return Q
+    return Q + beta * ceiling_noise(est.n, h, est.settings.q_adapt_max)
+
+
+@numba.njit(cache=True, fastmath=FASTMATH, error_model="numpy")
+def add_scaled(P, Qk, beta):
+    """P += beta Qk (Qk symmetric), upper triangle mirrored so P stays exactly symmetric."""
+    n = P.shape[0]
+    for i in range(n):
+        for j in range(i, n):
+            q = Qk[i, j]
+            if q != 0.0:
+                v = P[i, j] + beta * q
+                P[i, j] = v
+                P[j, i] = v

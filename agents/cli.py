@@ -238,6 +238,28 @@ def _faults_parser(sub) -> None:
     f.add_argument("--quick", action="store_true", help="2 seeds per scenario")
     f.add_argument("--out", default="results/faults", help=_OUT_HELP)
     f.add_argument("--workers", type=int, default=2, help=_WORKERS_HELP)
+    f.add_argument("--estimator-config", default=None, metavar="YAML|PRESET",
+                   help="estimator_config for every estimator, over the scenario's: a YAML "
+                   "mapping (inline or a file) or a preset of kambara_env.fusion.settings "
+                   "(LEGACY, DERIVED, ADAPTIVE)")
+
+
+def _estimator_config(text: str | None) -> dict | None:
+    """``--estimator-config``: a preset name of :mod:`kambara_env.fusion.settings`, or a
+    YAML mapping (inline or a file)."""
+    from kambara_env.fusion import settings
+
+    if text is None:
+        return None
+    if text.upper() in settings.PRESETS:
+        return dict(settings.PRESETS[text.upper()])
+    import yaml
+
+    data = yaml.safe_load(Path(text).read_text()) if Path(text).is_file() else yaml.safe_load(text)
+    if not isinstance(data, dict):
+        raise ValueError(f"--estimator-config {text!r}: expected a mapping of estimator_config "
+                         f"keys or one of the presets {sorted(settings.PRESETS)}")
+    return data
 
 
 def _faults(parser, args) -> None:
@@ -245,7 +267,7 @@ def _faults(parser, args) -> None:
 
     _positive(parser, "--seeds", args.seeds)
     folder, _ = faults(args.scenarios, args.estimators, args.seeds, args.quick, args.out,
-                       args.workers)
+                       args.workers, estimator_config=_estimator_config(args.estimator_config))
     print((folder / "summary.md").read_text())
 
 

@@ -134,16 +134,22 @@ class FaultProbe:
                    "flag": np.asarray(self.flag, bool), "health": self.reported}
 
 
-def fault_jobs(scenarios: list[dict], estimators, n_seeds: int | None = None) -> list[Job]:
-    """One job per (scenario, estimator), every estimator on the scenario's seeds."""
+def fault_jobs(scenarios: list[dict], estimators, n_seeds: int | None = None,
+               estimator_config: dict | None = None) -> list[Job]:
+    """One job per (scenario, estimator), every estimator on the scenario's seeds;
+    ``estimator_config`` (optional) is merged over each scenario's."""
     jobs = []
     for sc in scenarios:
         n = sc["seeds"] if n_seeds is None else n_seeds
         seeds = list(range(sc["seed_base"], sc["seed_base"] + n))
         steps = max(1, math.ceil(sc["episode_s"] / CONTROL_PERIOD - 1e-9))
+        kwargs = dict(sc["env_kwargs"])
+        if estimator_config:
+            kwargs["estimator_config"] = {**kwargs.get("estimator_config", {}),
+                                          **estimator_config}
         for est in estimators:
             jobs.append(Job(sc["controller"], sc["observation"], est, sc["env"], seeds,
-                            dict(sc["env_kwargs"]),
+                            dict(kwargs),
                             {"scenario": sc["name"], "fault": sc["fault"]["type"],
                              "target": str(sc["fault"]["target"])},
                             record_traces=0, max_steps=steps,
@@ -153,10 +159,11 @@ def fault_jobs(scenarios: list[dict], estimators, n_seeds: int | None = None) ->
 
 def faults(scenarios=None, estimators=("kf",), n_seeds: int | None = None,
            quick: bool = False, out="results/faults", workers: int = 2, seed: int = 0,
-           log=print) -> tuple[Path, list[dict]]:
+           log=print, estimator_config: dict | None = None) -> tuple[Path, list[dict]]:
     """Run the campaign and write ``out`` (built as a partial folder, renamed when
     complete, never overwriting): ``episodes.csv``, ``summary.csv``, ``summary.md``,
-    ``sigma_<scenario>.png`` and ``detection_delay.png``. Returns (folder, episode rows)."""
+    ``sigma_<scenario>.png`` and ``detection_delay.png``. Returns (folder, episode rows).
+    ``estimator_config`` (optional) goes to every estimator, over the scenario's."""
     from agents.faults_report import write_faults_report
 
     specs = list(scenarios) if scenarios else scenario_names()
@@ -169,7 +176,7 @@ def faults(scenarios=None, estimators=("kf",), n_seeds: int | None = None,
         n_seeds = QUICK_SEEDS
     if n_seeds is not None and n_seeds < 1:
         raise ValueError(f"--seeds = {n_seeds}; expected a positive integer")
-    jobs = fault_jobs(loaded, list(estimators), n_seeds)
+    jobs = fault_jobs(loaded, list(estimators), n_seeds, estimator_config)
     log(f"faults: {len(loaded)} scenarios x {len(estimators)} estimators, "
         f"{sum(len(j.seeds) for j in jobs)} episodes")
     results = run_jobs(jobs, workers=workers, progress=True)

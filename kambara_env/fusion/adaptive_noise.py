@@ -12,24 +12,27 @@ Huang 2017, "Adaptive adjustment of noise covariance in Kalman filter for dynami
 estimation", IEEE PES GM) made one-sided and test-gated so that on a plant the model
 matches it stays at the floor:
 
-* every sample adds its NIS, capped at the per-sample gate ``chi2.ppf(gate, dim)`` (one
-  outlier, which the gate removes, moves the window by at most the gate), to a sum ``s``,
-  its dimension to ``d`` and to ``e``; over a predict of ``h`` seconds ``s`` and ``d`` fade by
-  ``w = exp(-h / q_adapt_window_s)`` and ``e`` by ``w^2``, so ``d`` is the window's weighted dof
-  and ``e`` the sum of its squared weights (times dof);
-* the window's test: for white innovations of the right covariance ``s`` has mean ``d`` and
-  variance ``2 e``; Satterthwaite's (1946) moment match takes it as ``c chi2(nu)`` with
-  ``c = e / d``, ``nu = d^2 / e``, and the test fails when ``s / d`` exceeds
+* each sensor has its own window (a heading error shows in the compass's 60 dof/s, not in
+  the pooled 1000 of all sensors): every sample adds its NIS, capped at the per-sample
+  gate ``chi2.ppf(gate, dim)`` (one outlier, which the gate removes, moves the window by
+  at most the gate), to its sensor's sum ``s``, its dimension to ``d`` and to ``e``; over
+  a predict of ``h`` seconds ``s`` and ``d`` fade by ``w = exp(-h / q_adapt_window_s)``
+  and ``e`` by ``w^2``, so ``d`` is the window's weighted dof and ``e`` the sum of its
+  squared weights (times dof);
+* the window's test: for white innovations of the right covariance ``s`` has mean ``d``
+  and variance ``2 e``; Satterthwaite's (1946) moment match takes it as ``c chi2(nu)``
+  with ``c = e / d``, ``nu = d^2 / e``, and the test fails when ``s / d`` exceeds
   ``chi2.ppf(1 - q_adapt_false_alarm, nu) / nu`` (the quantile by Wilson and Hilferty's
   1931 cube-root approximation, closed form, so the compiled predict computes it);
-* at each predict, before the fade: a failed test raises ``beta`` by ``h / q_adapt_rise_s``
-  (the ceiling within ``q_adapt_rise_s`` of sustained evidence), a passed one lets it decay
-  by ``exp(-h / q_adapt_fall_s)``, to exactly 0 below :data:`BETA_ZERO` (the filter is then
-  the floor's filter bit for bit). With a constant model error the factor settles where
-  the innovations just pass the test: the least process noise that explains them.
+* at each predict, before the fade: a failed test (of any sensor's window) raises ``beta``
+  by ``h / q_adapt_rise_s`` (the ceiling within ``q_adapt_rise_s`` of sustained evidence),
+  a passed one lowers it by ``h / q_adapt_fall_s``, to exactly 0 (the filter is then the
+  floor's filter bit for bit). With a constant
+  model error the factor settles where the innovations just pass the test: the least
+  process noise that explains them.
 
-The state is four numbers per filter (:data:`AQ_FIELDS`), ``st.aq`` in the compiled records
-and ``filter.adapt`` in the Python reference
+The state is ``1 + 3 n_sensors`` numbers per filter (:func:`aq_size`), ``st.aq`` in the
+compiled records and ``filter.adapt`` in the Python reference
 (:class:`~kambara_env.fusion.estimation.StateEstimator`); both call :func:`adapt_predict`
 and :func:`adapt_note` and nothing else of it, so the rule is written once. Off
 (``q_adapt_max = 0``, the default) nothing here runs.
@@ -44,19 +47,23 @@ import numpy as np
 from scipy import stats
 
 from kambara_env.fusion.linear_kf import process_noise
-from kambara_env.fusion.records import FASTMATH, N_AQ, N_AQC
+from kambara_env.fusion.records import FASTMATH, N_AQC
 from kambara_env.vehicle.dynamics import N_STATE
 
-AQ_FIELDS = ("beta", "nis_sum", "dof_sum", "dof_sq_sum")
-"""The adaptation state: the factor, the faded NIS sum s, dof sum d and squared-weight sum e."""
-AQ_BETA, AQ_S, AQ_D, AQ_E = range(4)
+AQ_BETA = 0
+"""``aq[AQ_BETA]``: the factor; then per sensor ``i`` its window, ``aq[1 + 3 i + AQ_S]`` the
+faded NIS sum s, ``AQ_D`` the dof sum d, ``AQ_E`` the squared-weight sum e
+(:func:`aq_size`)."""
+AQ_S, AQ_D, AQ_E = range(3)
 AQC_ON, AQC_Z, AQC_TAU, AQC_RISE, AQC_FALL = range(N_AQC)
 """Entries of the rule's constants, :func:`config_array`."""
-assert len(AQ_FIELDS) == N_AQ
-BETA_ZERO = 1e-6
-"""Below this the factor is set to 0 (back at the floor)."""
-MIN_DOF = 3.0
+MIN_DOF = 6.0
 """No decision on a window with fewer weighted degrees of freedom than this."""
+
+
+def aq_size(n_sensors: int) -> int:
+    """Length of the adaptation state of a filter with ``n_sensors`` sensors."""
+    return 1 + 3 * n_sensors
 
 
 def config_array(settings) -> np.ndarray:
@@ -78,14 +85,15 @@ def chi2_ratio_quantile(nu, z):
 
 
 @numba.njit(cache=True, fastmath=FASTMATH, error_model="numpy")
-def adapt_note(aq, nis, dim, gate):
+def adapt_note(aq, sensor, nis, dim, gate):
     """One sample's NIS (``dim`` outputs, per-sample gate ``gate``; NaN: nothing) into
-    the window."""
+    sensor ``sensor``'s window."""
     if not math.isfinite(nis):
         return
-    aq[AQ_S] += min(nis, gate)
-    aq[AQ_D] += dim
-    aq[AQ_E] += dim
+    o = 1 + 3 * sensor
+    aq[o + AQ_S] += min(nis, gate)
+    aq[o + AQ_D] += dim
+    aq[o + AQ_E] += dim
 
 
 @numba.njit(cache=True, fastmath=FASTMATH, error_model="numpy")
@@ -94,22 +102,24 @@ def adapt_predict(aq, cfg, h):
     window; returns the factor this predict applies to the ceiling's process noise."""
     if cfg[AQC_ON] == 0.0 or not h > 0.0:
         return aq[AQ_BETA]
-    beta, s, d, e = aq[AQ_BETA], aq[AQ_S], aq[AQ_D], aq[AQ_E]
-    if d >= MIN_DOF and e > 0.0:
-        nu = d * d / e
-        if s / d > chi2_ratio_quantile(nu, cfg[AQC_Z]):
-            beta = min(1.0, beta + h / cfg[AQC_RISE])
-        else:
-            beta *= math.exp(-h / cfg[AQC_FALL])
-    elif beta > 0.0:  # no evidence: back towards the floor
-        beta *= math.exp(-h / cfg[AQC_FALL])
-    if beta < BETA_ZERO:
-        beta = 0.0
-    w = math.exp(-h / cfg[AQC_TAU])
+    wrong = False  # some sensor's window fails its test
+    for o in range(1, aq.shape[0], 3):
+        s, d, e = aq[o + AQ_S], aq[o + AQ_D], aq[o + AQ_E]
+        if d >= MIN_DOF and e > 0.0:
+            nu = d * d / e
+            if s / d > chi2_ratio_quantile(nu, cfg[AQC_Z]):
+                wrong = True
+    beta = aq[AQ_BETA]
+    if wrong:
+        beta = min(1.0, beta + h / cfg[AQC_RISE])
+    else:
+        beta = max(0.0, beta - h / cfg[AQC_FALL])
     aq[AQ_BETA] = beta
-    aq[AQ_S] = s * w
-    aq[AQ_D] = d * w
-    aq[AQ_E] = e * (w * w)
+    w = math.exp(-h / cfg[AQC_TAU])
+    for o in range(1, aq.shape[0], 3):
+        aq[o + AQ_S] *= w
+        aq[o + AQ_D] *= w
+        aq[o + AQ_E] *= w * w
     return beta
 
 

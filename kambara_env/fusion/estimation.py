@@ -53,7 +53,7 @@ from estimators._common import gate_threshold
 from estimators.angles import wrap_angle
 from estimators.extended import wrap_angles
 from estimators.unscented import circular_mean
-from kambara_env.fusion.adaptive_noise import adapt_note, adaptive_noise, config_array
+from kambara_env.fusion.adaptive_noise import adapt_note, adaptive_noise, aq_size, config_array
 from kambara_env.fusion.kf_update import kf_update
 from kambara_env.fusion.linear_kf import LinearKFModel, measurement_matrix
 from kambara_env.fusion.process_noise import kf_process_noise
@@ -246,7 +246,7 @@ class StateEstimator:
                 self._transition, _no_default_measurement, Qa, np.eye(1), xa, Pa,
                 alpha=0.3, residual_x=wrap_angles([PSI]), mean_x=circular_mean([PSI]),
                 gate_probability=gate, P0_reset=Pr)
-        self.filter.adapt = np.zeros(4)  # adaptive_noise.AQ_FIELDS
+        self.filter.adapt = np.zeros(aq_size(len(self.suite.sensors)))  # adaptive_noise
         self.nis_sum = 0.0
         self.nis_dof = 0
         self.n_updates = 0
@@ -337,7 +337,7 @@ class StateEstimator:
                 else:
                     f.__dict__[k] = values[k]
             self.nis_sum, self.nis_dof, self.n_updates = sums
-        self._note(res.nis, len(z))  # a tested-only sample is evidence too
+        self._note(self._index[sensor], res.nis, len(z))  # a tested-only sample counts too
         return res
 
     def update_index(self, index: int, z: np.ndarray, thrust: np.ndarray) -> bool:
@@ -356,19 +356,20 @@ class StateEstimator:
                               "mean_z": self._means[index]}))
             self.filter.x[PSI] = wrap_angle(self.filter.x[PSI])
         nis = self.filter.nis
-        self._note(nis, len(z))
+        self._note(index, nis, len(z))
         if math.isfinite(nis) and ok:
             self.nis_sum += nis
             self.nis_dof += len(z)
             self.n_updates += 1
         return ok
 
-    def _note(self, nis: float, dim: int) -> None:
-        """A sample's NIS, accepted or not, into the adaptive process noise's window."""
+    def _note(self, index: int, nis: float, dim: int) -> None:
+        """A sample of sensor ``index``, accepted or not: its NIS into the adaptive process
+        noise's window."""
         if self._aqc[0]:
             p = self.filter.gate_probability
             gate = math.inf if p is None else gate_threshold(dim, p)
-            adapt_note(self.filter.adapt, nis, dim, gate)
+            adapt_note(self.filter.adapt, index, nis, dim, gate)
 
     def _kf_update(self, index, sensor, z, R, thrust) -> bool:
         """The ``kf``'s attitude-compensated update

@@ -342,7 +342,7 @@ def _run(tab, st, t, dt, thrust, n_samples, sensor_idx, times, values, valid, he
         if status == _k.STATUS_U_NONFINITE:
             return ERR_U_NONFINITE
         if tab.aqc[AQC_ON] != 0.0:  # every sample's NIS, fused, gated or only tested
-            adapt_note(st.aq, st.snis[r], dims[i], st.gates[dims[i]])
+            adapt_note(st.aq, i, st.snis[r], dims[i], st.gates[dims[i]])
         if held.shape[0] > 0:
             for j in range(dims[i]):
                 held[hoff[i] + j] = values[r, j]

@@ -51,9 +51,8 @@ NIS_SUM, NIS_LAST = range(2)
 FLAG_JOSEPH = 0
 # FusionTables.consts entries
 C_INV_MASS, C_G, C_DELTA = range(3)
-N_AQ, N_AQC = 4, 5
-"""Sizes of the adaptive process noise's state and rule
-(:mod:`~kambara_env.fusion.adaptive_noise`)."""
+N_AQC = 5
+"""Size of the adaptive process noise's rule (:mod:`~kambara_env.fusion.adaptive_noise`)."""
 
 
 def tables_dtype(n: int, n_sensors: int, k1: int) -> np.dtype:
@@ -97,9 +96,9 @@ def state_dtype(n: int, cap: int, n_sensors: int) -> np.dtype:
         # health (kambara_env.fusion.health): the isolation mask of the step (in), each
         # sample row's NIS and code S_* (out)
         ("iso", i8, (n_sensors,)), ("snis", f8, (cap,)), ("scode", i8, (cap,)),
-        # the adaptive process noise's factor and window (adaptive_noise.AQ_FIELDS), and
+        # the adaptive process noise's factor and per-sensor windows (adaptive_noise), and
         # their copy for an undone pass
-        ("aq", f8, (N_AQ,)), ("aqsave", f8, (N_AQ,)),
+        ("aq", f8, (1 + 3 * n_sensors,)), ("aqsave", f8, (1 + 3 * n_sensors,)),
     ], align=True)
 
 

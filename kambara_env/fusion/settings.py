@@ -53,6 +53,9 @@ say its model is wrong, up to the old white :data:`Q_WHITE`
 the :data:`LEGACY` margin where the plant differs (a failed thruster, the hydrodynamic
 truth)."""
 
+PRESETS = {"LEGACY": LEGACY, "DERIVED": DERIVED, "ADAPTIVE": ADAPTIVE}
+"""The named tunings (``kambara faults --estimator-config NAME``)."""
+
 
 @dataclass(frozen=True)
 class EstimatorSettings:
@@ -81,13 +84,13 @@ class EstimatorSettings:
     the default, turns the adaptation off."""
     q_adapt_window_s: float = 2.0
     """Time constant [s] of the fading window of NIS over which the adaptation tests."""
-    q_adapt_false_alarm: float = 1e-3
+    q_adapt_false_alarm: float = 1e-4
     """Probability that the window's chi-square test fails on white innovations of the
     right covariance (each failure raises the process noise for one predict)."""
     q_adapt_rise_s: float = 0.5
     """Seconds of failed tests that take the adaptive process noise from 0 to its ceiling."""
-    q_adapt_fall_s: float = 5.0
-    """Time constant [s] of its return to the floor while the test passes."""
+    q_adapt_fall_s: float = 2.0
+    """Seconds of passed tests that take it from its ceiling back to the floor."""
     gate_probability: float | None = 0.9999
     """Chi-square gate on each update's NIS (None: no gating)."""
     initial_std: tuple[float, ...] = (0.3, 0.05, 0.3, 0.05, 0.1, 0.05,

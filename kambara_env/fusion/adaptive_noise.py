@@ -24,12 +24,18 @@ matches it stays at the floor:
   with ``c = e / d``, ``nu = d^2 / e``, and the test fails when ``s / d`` exceeds
   ``chi2.ppf(1 - q_adapt_false_alarm, nu) / nu`` (the quantile by Wilson and Hilferty's
   1931 cube-root approximation, closed form, so the compiled predict computes it);
-* at each predict, before the fade: a failed test (of any sensor's window) raises ``beta``
-  by ``h / q_adapt_rise_s`` (the ceiling within ``q_adapt_rise_s`` of sustained evidence),
-  a passed one lowers it by ``h / q_adapt_fall_s``, to exactly 0 (the filter is then the
-  floor's filter bit for bit). With a constant
-  model error the factor settles where the innovations just pass the test: the least
-  process noise that explains them.
+* at each predict of ``h`` seconds, before the fade, in the log domain (an integral
+  controller of time constant ``T = q_adapt_time_s`` on the NIS per dof, whose fixed point
+  is the covariance-matching one, NIS per dof 1): if some window fails its test the factor
+  starts from at least :data:`BETA_START` and is multiplied by ``r^(UP_GAIN h / T)``, ``r``
+  the largest failing window's NIS per dof; otherwise, while it is above 0, it is multiplied
+  by the pooled NIS per dof of all windows to the same power, and set to exactly 0 once
+  below :data:`BETA_START` (the filter is then the floor's filter bit for bit). On a plant
+  the model matches it stays at 0 but for a false alarm (``q_adapt_false_alarm`` per
+  test), after which the extra noise makes the filter pessimistic, the pooled NIS falls
+  below 1 and so does the factor; with a constant model error it settles near the q that
+  makes the NIS per dof 1 (a scalar random walk's closed form,
+  ``tests/test_adaptive_noise.py``).
 
 The state is ``1 + 3 n_sensors`` numbers per filter (:func:`aq_size`), ``st.aq`` in the
 compiled records and ``filter.adapt`` in the Python reference
@@ -55,8 +61,13 @@ AQ_BETA = 0
 faded NIS sum s, ``AQ_D`` the dof sum d, ``AQ_E`` the squared-weight sum e
 (:func:`aq_size`)."""
 AQ_S, AQ_D, AQ_E = range(3)
-AQC_ON, AQC_Z, AQC_TAU, AQC_RISE, AQC_FALL = range(N_AQC)
+AQC_ON, AQC_Z, AQC_TAU, AQC_TIME = range(N_AQC)
 """Entries of the rule's constants, :func:`config_array`."""
+BETA_START = 0.01
+"""The factor a failed test starts from (and below which a falling one is set to 0)."""
+UP_GAIN = 5.0
+"""How much faster a failed test raises the factor than the pooled NIS moves it (strong
+evidence of a wrong model acts within ``q_adapt_time_s / UP_GAIN``)."""
 MIN_DOF = 6.0
 """No decision on a window with fewer weighted degrees of freedom than this."""
 
@@ -68,11 +79,10 @@ def aq_size(n_sensors: int) -> int:
 
 def config_array(settings) -> np.ndarray:
     """The rule's constants from :class:`~kambara_env.fusion.settings.EstimatorSettings`:
-    on flag, the normal quantile of ``1 - q_adapt_false_alarm``, window, rise, fall [s]."""
+    on flag, the normal quantile of ``1 - q_adapt_false_alarm``, window and time constant [s]."""
     on = 1.0 if settings.q_adapt_max > 0.0 else 0.0
     return np.array([on, float(stats.norm.isf(settings.q_adapt_false_alarm)),
-                     settings.q_adapt_window_s, settings.q_adapt_rise_s,
-                     settings.q_adapt_fall_s])
+                     settings.q_adapt_window_s, settings.q_adapt_time_s])
 
 
 @numba.njit(cache=True, fastmath=FASTMATH, error_model="numpy")
@@ -102,18 +112,24 @@ def adapt_predict(aq, cfg, h):
     window; returns the factor this predict applies to the ceiling's process noise."""
     if cfg[AQC_ON] == 0.0 or not h > 0.0:
         return aq[AQ_BETA]
-    wrong = False  # some sensor's window fails its test
+    r_up = 0.0  # the largest NIS per dof of a window that fails its test
+    s_all = d_all = 0.0
     for o in range(1, aq.shape[0], 3):
         s, d, e = aq[o + AQ_S], aq[o + AQ_D], aq[o + AQ_E]
+        s_all += s
+        d_all += d
         if d >= MIN_DOF and e > 0.0:
             nu = d * d / e
             if s / d > chi2_ratio_quantile(nu, cfg[AQC_Z]):
-                wrong = True
+                r_up = max(r_up, s / d)
     beta = aq[AQ_BETA]
-    if wrong:
-        beta = min(1.0, beta + h / cfg[AQC_RISE])
-    else:
-        beta = max(0.0, beta - h / cfg[AQC_FALL])
+    g = h / cfg[AQC_TIME]
+    if r_up > 0.0:
+        beta = min(1.0, max(beta, BETA_START) * r_up ** (UP_GAIN * g))
+    elif beta > 0.0 and d_all >= MIN_DOF:
+        beta = min(1.0, beta * (s_all / d_all) ** g)
+        if beta < BETA_START:
+            beta = 0.0
     aq[AQ_BETA] = beta
     w = math.exp(-h / cfg[AQC_TAU])
     for o in range(1, aq.shape[0], 3):

@@ -51,7 +51,7 @@ NIS_SUM, NIS_LAST = range(2)
 FLAG_JOSEPH = 0
 # FusionTables.consts entries
 C_INV_MASS, C_G, C_DELTA = range(3)
-N_AQC = 5
+N_AQC = 4
 """Size of the adaptive process noise's rule (:mod:`~kambara_env.fusion.adaptive_noise`)."""
 
 

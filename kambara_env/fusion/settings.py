@@ -87,10 +87,9 @@ class EstimatorSettings:
     q_adapt_false_alarm: float = 1e-4
     """Probability that the window's chi-square test fails on white innovations of the
     right covariance (each failure raises the process noise for one predict)."""
-    q_adapt_rise_s: float = 0.5
-    """Seconds of failed tests that take the adaptive process noise from 0 to its ceiling."""
-    q_adapt_fall_s: float = 2.0
-    """Seconds of passed tests that take it from its ceiling back to the floor."""
+    q_adapt_time_s: float = 1.0
+    """Time constant [s] of the factor's log-domain controller: a window NIS per dof of r
+    multiplies it by r every ``q_adapt_time_s`` seconds."""
     gate_probability: float | None = 0.9999
     """Chi-square gate on each update's NIS (None: no gating)."""
     initial_std: tuple[float, ...] = (0.3, 0.05, 0.3, 0.05, 0.1, 0.05,
@@ -108,7 +107,7 @@ class EstimatorSettings:
         if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
             raise ValueError(f"estimator setting 'q_adapt_max' = {v!r}; expected a number "
                              ">= 0 (0: no adaptive process noise)")
-        for name in ("q_adapt_window_s", "q_adapt_rise_s", "q_adapt_fall_s"):
+        for name in ("q_adapt_window_s", "q_adapt_time_s"):
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
                 raise ValueError(f"estimator setting '{name}' = {v!r}; expected a positive "

@@ -149,6 +149,9 @@ def main(argv=None) -> None:
                     help="episodes per cell of phase 3 (default: --seeds)")
     ap.add_argument("--currents", nargs="+", default=list(CURRENTS), choices=list(CURRENTS),
                     help="currents to run (default: both)")
+    ap.add_argument("--preset", default=None, choices=("LEGACY", "DERIVED", "ADAPTIVE"),
+                    help="phase 1 with this kambara_env.fusion.settings tuning instead of "
+                    "the default")
     ap.add_argument("--grid-json", default=None, help="phase 2 writes the chosen pairs here; "
                     "phase 3 without phase 2 reads them from here")
     args = ap.parse_args(argv)
@@ -162,11 +165,14 @@ def main(argv=None) -> None:
     print(f"# Filter consistency on the hydrodynamic plant ({args.seeds} seeds per cell, "
           "PID on the true state, 600-step episodes)\n", flush=True)
     if "default" in args.phases:
-        default = _run(_cells(("thesis",), ("kf",), lambda *_: [{}], seeds)
-                       + _cells(("hydrodynamic",), FILTERS, lambda *_: [{}], seeds,
+        from kambara_env.fusion.settings import PRESETS
+
+        q0 = dict(PRESETS[args.preset]) if args.preset else {}
+        default = _run(_cells(("thesis",), ("kf",), lambda *_: [q0], seeds)
+                       + _cells(("hydrodynamic",), FILTERS, lambda *_: [q0], seeds,
                                 args.currents), args.workers)
         n_cells += len(default)
-        print("## 1. Default process noise\n")
+        print(f"## 1. {args.preset or 'Default'} process noise\n")
         print(table(default, np.random.default_rng(0)), flush=True)
     if "grid" in args.phases:
         grid = _run(_cells(("hydrodynamic",), ("kf",), lambda *_: [

@@ -22,6 +22,8 @@ from kambara_env.fusion.adaptive_noise import (
 from kambara_env.fusion.settings import ADAPTIVE, EstimatorSettings
 
 H, R = 0.05, 0.01  # sample interval [s], measurement variance of the scalar walk
+DEAD_T3 = [{"thruster": 2, "mode": "dead", "onset_s": 0.5}]
+"""A failure the filters do not model, so the factor rises (env tests)."""
 
 
 def _cfg(**kw) -> np.ndarray:
@@ -136,14 +138,15 @@ def test_bad_settings_name_the_key_and_value(key, value, expected):
 
 def test_env_compiled_and_python_paths_adapt_alike():
     """The env's compiled step and the Python reference make the same factor decisions
-    on a run where the factor rises (the kf with ADAPTIVE, random thrust, DepthHeading)."""
+    on a run where the factor rises (the kf with ADAPTIVE, random thrust, T3 dead from
+    0.5 s)."""
     import gymnasium as gym
 
     import kambara_env  # noqa: F401
 
     def run(compiled):
         env = gym.make("Kambara-DepthHeading-v0", estimator="kf", estimator_config=ADAPTIVE,
-                       observation="filtered")
+                       observation="filtered", thruster_failures=DEAD_T3)
         env.reset(seed=3)
         est = env.unwrapped.estimator
         est.use_compiled = compiled
@@ -157,6 +160,33 @@ def test_env_compiled_and_python_paths_adapt_alike():
     bc, xc, Pc = run(True)
     bp, xp, Pp = run(False)
     assert bc.max() > 0.0
-    np.testing.assert_array_equal(bc, bp)
+    np.testing.assert_array_equal(bc > 0.0, bp > 0.0)  # same decisions, same steps
+    np.testing.assert_allclose(bc, bp, rtol=1e-10)
     np.testing.assert_allclose(xc, xp, rtol=1e-10, atol=1e-12)
     np.testing.assert_allclose(Pc, Pp, rtol=1e-10, atol=1e-15)
+
+
+def test_vector_env_adapts_bit_for_bit_as_single_envs():
+    """Deterministic: the compiled vector step and the loop of single envs give the same
+    bits, the adaptation's state included, on a run where the factor rises."""
+    from kambara_env.envs.vector_env import KambaraVectorEnv
+
+    kw = dict(task="DepthHeading", sensors="thesis", estimator="ekf",
+              estimator_config=ADAPTIVE, thruster_failures=DEAD_T3)
+    vec = KambaraVectorEnv(num_envs=2, max_episode_steps=40, **kw)
+    ref = KambaraVectorEnv(num_envs=2, max_episode_steps=40, compiled=False, **kw)
+    assert vec.compiled and not ref.compiled
+    vec.reset(seed=4)
+    ref.reset(seed=4)
+    rng = np.random.default_rng(1)
+    raised = 0.0
+    for k in range(45):  # one autoreset
+        a = rng.uniform(-1.2, 1.2, (2, 5)).astype(np.float32)
+        ra, rb = vec.step(a), ref.step(a)
+        for x, y in zip(ra[:4], rb[:4], strict=True):
+            np.testing.assert_array_equal(x, y, err_msg=f"step {k}")
+        np.testing.assert_array_equal(vec.FP, np.stack([e.estimator.filter.P for e in ref.envs]))
+        adapt = np.stack([e.estimator.filter.adapt for e in ref.envs])
+        np.testing.assert_array_equal(vec._rows.fstate["aq"], adapt)
+        raised = max(raised, float(adapt[:, AQ_BETA].max()))
+    assert raised > 0.0

@@ -190,3 +190,17 @@ def test_vector_env_adapts_bit_for_bit_as_single_envs():
         np.testing.assert_array_equal(vec._rows.fstate["aq"], adapt)
         raised = max(raised, float(adapt[:, AQ_BETA].max()))
     assert raised > 0.0
+
+
+def test_faults_estimator_config_takes_a_preset_or_a_mapping():
+    from agents.cli import _estimator_config
+    from agents.fault_scenarios import load_scenario
+    from agents.faults import fault_jobs
+
+    assert _estimator_config("adaptive") == ADAPTIVE
+    assert _estimator_config("{q_adapt_max: 1.0e-5}") == {"q_adapt_max": 1e-5}
+    assert _estimator_config(None) is None
+    with pytest.raises(ValueError, match=r"--estimator-config '\[1, 2\]': expected a mapping"):
+        _estimator_config("[1, 2]")
+    jobs = fault_jobs([load_scenario("depth_bias_step")], ["kf"], 1, {"q_adapt_max": 1e-5})
+    assert jobs[0].env_kwargs["estimator_config"]["q_adapt_max"] == 1e-5

@@ -174,17 +174,19 @@ class FilterBookkeeping:
         np.copyto(self.P, P)
         return True
 
-    def _gain_or_gate(self, S: np.ndarray, y: np.ndarray, cross: np.ndarray, l: int):
+    def _gain_or_gate(self, S: np.ndarray, y: np.ndarray, cross: np.ndarray, l: int,
+                      nis_offset: float = 0.0):
         """Kalman gain ``K = cross S^-1`` (``cross`` = P H' or the UKF's Pxz), or None when
         the update must not be applied: S not positive definite (handled as a divergence)
-        or NIS above the gate (counted in ``n_gated``). Sets ``nis`` and ``K``."""
+        or NIS (``y' S^-1 y + nis_offset``) above the gate (counted in ``n_gated``). Sets
+        ``nis`` and ``K``."""
         try:
             L = np.linalg.cholesky(S)
         except np.linalg.LinAlgError:
             self._diverged("update", "innovation covariance S is not positive definite", S, "S")
             return None
         w = np.linalg.solve(L, y)
-        self.nis = float(w @ w)
+        self.nis = float(w @ w) + nis_offset
         if self.nis > self._gate(l):
             self.n_gated += 1
             return None

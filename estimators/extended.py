@@ -22,6 +22,7 @@ import numpy as np
 from ._common import FilterBookkeeping
 from ._validation import as_covariance, as_matrix, as_vector
 from .angles import wrap_to_pi
+from .quantised import apply_quantum
 
 __all__ = ["ExtendedKalmanFilter", "numerical_jacobian", "wrap_angles", "wrap_to_pi"]
 
@@ -177,8 +178,11 @@ class ExtendedKalmanFilter(FilterBookkeeping):
         P = F @ self.P @ F.T + self.Q
         self._commit("predict", xn, 0.5 * (P + P.T))
 
-    def update(self, z, u=None, h=None, H_jac=None, R=None, residual=None) -> bool:
-        """Measurement update; ``h``/``H_jac``/``R``/``residual`` override the defaults.
+    def update(self, z, u=None, h=None, H_jac=None, R=None, residual=None,
+               quantum=None) -> bool:
+        """Measurement update; ``h``/``H_jac``/``R``/``residual`` override the defaults;
+        ``quantum`` = (delta, noise_var) reads the channels with ``delta > 0`` with the
+        interval model (:mod:`estimators.quantised`, as :meth:`KalmanFilter.update`).
 
         Returns True when the measurement was incorporated, False when it was gated
         (``x``/``P`` unchanged, ``n_gated`` incremented) or the filter was reset.
@@ -203,9 +207,10 @@ class ExtendedKalmanFilter(FilterBookkeeping):
         PHt = self.P @ H.T
         S = H @ PHt + R_
         S = 0.5 * (S + S.T)
+        y, S, R_, corr = apply_quantum(quantum, y, S, R_, l)
         self.y, self.S = y, S
         self.n_steps += 1
-        K = self._gain_or_gate(S, y, PHt, l)
+        K = self._gain_or_gate(S, y, PHt, l, corr)
         if K is None:
             return False
         xn = self.x + K @ y

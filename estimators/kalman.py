@@ -31,6 +31,7 @@ import numpy as np
 from . import kernels as _k
 from ._common import FilterBookkeeping
 from ._validation import as_covariance, as_matrix, as_square, as_vector
+from .quantised import apply_quantum
 
 __all__ = ["KalmanFilter"]
 
@@ -183,7 +184,7 @@ class KalmanFilter(FilterBookkeeping):
         if status != _k.STATUS_OK:
             self._handle("predict", status, u)
 
-    def update(self, z, u=None, H=None, R=None, D=None) -> bool:
+    def update(self, z, u=None, H=None, R=None, D=None, quantum=None) -> bool:
         """Measurement update with ``z`` (optionally a subset with its own ``H``, ``R``, ``D``).
 
         Sequential updates with different ``H``/``R`` fuse multi-rate sensors; when
@@ -203,6 +204,10 @@ class KalmanFilter(FilterBookkeeping):
         D : (l, m) array_like, optional
             Feedthrough for this call (default the constructor's ``D`` if ``H`` is the
             default one, else zero).
+        quantum : (delta, noise_var), two (l,) arrays, optional
+            Quantised channels (``delta > 0``, their step) read with the interval model
+            of :mod:`estimators.quantised` (``noise_var`` their white noise without the
+            quantisation's delta^2/12, which ``R`` includes); default: the white model.
 
         Returns
         -------
@@ -236,14 +241,17 @@ class KalmanFilter(FilterBookkeeping):
         if not z.flags.c_contiguous:
             z = np.ascontiguousarray(z)
         u = self._input(u)
+        corr = 0.0
+        if quantum is not None:
+            z, R_, corr = self._interval(z, u, H_, R_, D_, quantum, l)
         y, S, K = self._buffers(l)
         self.y, self.S, self.K = y, S, K
         self._remember_good()
         nis, status = _k.kf_update(
             self.x, self.P, z, H_, D_, u, R_, y, S, K, self.work,
-            self._gate(l), self.joseph, self.symmetrize,
+            self._gate(l) - corr, self.joseph, self.symmetrize,
         )
-        self.nis = nis
+        self.nis = nis + corr
         self.n_steps += 1
         if status == _k.STATUS_OK:
             return True
@@ -252,6 +260,16 @@ class KalmanFilter(FilterBookkeeping):
             return False
         self._handle("update", status, u, z)
         return False
+
+    def _interval(self, z, u, H, R, D, quantum, l):
+        """The interval model as a pseudo-measurement: (z', R', NIS correction) such that
+        the white update of z' with R' is :func:`~estimators.quantised.apply_quantum`'s
+        (y' = z' - H x - D u, S' = H P H' + R')."""
+        y = z - H @ self.x - D @ u
+        HPHt = H @ self.P @ H.T
+        S = 0.5 * (HPHt + HPHt.T) + 0.5 * (R + R.T)
+        y_new, _, R_new, corr = apply_quantum(quantum, y, S, R, l)
+        return z + (y_new - y), R_new, corr
 
     def _handle(self, step, status, u, z=None):
         if status == _k.STATUS_U_NONFINITE:

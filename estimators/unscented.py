@@ -26,6 +26,7 @@ import numpy as np
 
 from ._common import CovarianceNotPositiveDefinite, FilterBookkeeping
 from ._validation import as_covariance, as_vector
+from .quantised import apply_quantum
 
 __all__ = ["UnscentedKalmanFilter", "merwe_weights", "circular_mean"]
 
@@ -176,8 +177,11 @@ class UnscentedKalmanFilter(FilterBookkeeping):
         P = (dY.T * self.Wc) @ dY + self.Q
         self._commit("predict", xm, 0.5 * (P + P.T))
 
-    def update(self, z, u=None, h=None, R=None, residual_z=None, mean_z=None) -> bool:
-        """Unscented measurement update; ``h``/``R``/``residual_z``/``mean_z`` per call.
+    def update(self, z, u=None, h=None, R=None, residual_z=None, mean_z=None,
+               quantum=None) -> bool:
+        """Unscented measurement update; ``h``/``R``/``residual_z``/``mean_z`` per call;
+        ``quantum`` = (delta, noise_var) reads the channels with ``delta > 0`` with the
+        interval model (:mod:`estimators.quantised`, as :meth:`KalmanFilter.update`).
 
         Returns True when incorporated, False when gated or reset.
         """
@@ -199,9 +203,10 @@ class UnscentedKalmanFilter(FilterBookkeeping):
         S = 0.5 * (S + S.T)
         Pxz = (dX.T * self.Wc) @ dZ
         y = np.asarray(rz(z, zm), dtype=float).reshape(-1)
+        y, S, _, corr = apply_quantum(quantum, y, S, R_, l)
         self.y, self.S = y, S
         self.n_steps += 1
-        K = self._gain_or_gate(S, y, Pxz, l)
+        K = self._gain_or_gate(S, y, Pxz, l, corr)
         if K is None:
             return False
         P = self.P - K @ S @ K.T

@@ -114,13 +114,16 @@ def _load_update(P, H, R, D, x, z):
     return st, v
 
 
+_WHITE = (np.zeros(8), np.zeros(8))  # no quantised row (estimators.quantised): the white model
+
+
 @pytest.mark.parametrize("joseph", [False, True])
 @pytest.mark.parametrize("seed", range(5))
 def test_cholesky_column_update_equals_the_textbook_update(seed, joseph):
     rng = np.random.default_rng(seed)
     P, H, R, D, x, z, u = _sparse_problem(rng)
     st, v = _load_update(P, H, R, D, x, z)
-    nis, status = kalman_update(st[v], len(z), u, np.inf, joseph)
+    nis, status = kalman_update(st[v], len(z), u, np.inf, joseph, *_WHITE)
     # textbook: K = P H' S^-1, x + K y, (I - K H) P (numpy, by hand)
     S = H @ P @ H.T + R
     K = P @ H.T @ np.linalg.inv(S)
@@ -143,9 +146,9 @@ def test_update_gate_and_untouched_columns():
     y = z - H @ x - D @ u
     nis = y @ np.linalg.solve(S, y)
     st, v = _load_update(P, H, R, D, x, z)
-    assert kalman_update(st[v], len(z), u, nis * (1 - 1e-9), True)[1] == _k.STATUS_GATED
+    assert kalman_update(st[v], len(z), u, nis * (1 - 1e-9), True, *_WHITE)[1] == _k.STATUS_GATED
     assert np.array_equal(st["x"][v], x) and np.array_equal(st["P"][v], P)
-    assert kalman_update(st[v], len(z), u, nis * (1 + 1e-9), True)[1] == _k.STATUS_OK
+    assert kalman_update(st[v], len(z), u, nis * (1 + 1e-9), True, *_WHITE)[1] == _k.STATUS_OK
     assert np.array_equal(st["P"][v, 12:, 12:], np.eye(4)) and not st["P"][v, :12, 12:].any()
     assert np.array_equal(st["x"][v, 12:], x[12:])
 

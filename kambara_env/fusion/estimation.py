@@ -114,6 +114,7 @@ class StateEstimator:
         scale2 = self.settings.noise_scale ** 2
         self._R = [np.ascontiguousarray(s.R * scale2) for s in suite.sensors]
         self._types = [s.TYPE for s in suite.sensors]
+        self._quantum = [self._sensor_quantum(s, scale2) for s in suite.sensors]
         self._index = {s.name: i for i, s in enumerate(suite.sensors)}
         self._thrust = np.zeros(N_THRUST)
         self._work = np.empty((5, N_STATE))
@@ -156,6 +157,25 @@ class StateEstimator:
         self._bias_channels = [np.flatnonzero(s.bias_walk > 0) for s in self.suite.sensors]
         self._bias_decay = np.ones(n - N_STATE)
         self._aug_cache: dict[float, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
+
+    _KF_ROTATED = {"accelerometer": slice(0, 3), "motionpak": slice(3, 6), "dvl": slice(0, 3)}
+    """The ``kf``'s rows that are ground-frame mixtures of body axes (R_hat b): each row
+    mixes several quantised outputs, so they keep the white model."""
+
+    def _sensor_quantum(self, sensor, scale2: float):
+        """(delta, noise_var) of the sensor's outputs for ``quantisation: interval``
+        (:mod:`estimators.quantised`; the noise is R's without the delta^2/12), or None:
+        the white model (the setting, no quantised output, or none the filter reads
+        channel by channel)."""
+        if self.settings.quantisation == "white":
+            return None
+        delta = sensor.resolution
+        if self.kind == "kf" and sensor.TYPE in self._KF_ROTATED:
+            delta[self._KF_ROTATED[sensor.TYPE]] = 0.0
+        if not np.any(delta > 0):
+            return None
+        noise_var = scale2 * (sensor.filter_noise_scale * sensor.noise_std) ** 2
+        return delta, noise_var
 
     def _augmented_interval(self, h: float):
         """(F, Gamma, Q) of the state with bias states appended."""
@@ -342,9 +362,9 @@ class StateEstimator:
                 z, thrust, h=lambda x, u: self._measurement(x, u, sensor, index),
                 **({"H_jac": lambda x, u: self._measurement_jacobian(x, u, sensor, index)}
                    if self.kind == "ekf" else {}),
-                R=R, **({"residual": self._residuals[index]} if self.kind == "ekf"
-                        else {"residual_z": self._residuals[index],
-                              "mean_z": self._means[index]}))
+                R=R, quantum=self._quantum[index],
+                **({"residual": self._residuals[index]} if self.kind == "ekf"
+                   else {"residual_z": self._residuals[index], "mean_z": self._means[index]}))
             self.filter.x[PSI] = wrap_angle(self.filter.x[PSI])
         nis = self.filter.nis
         if math.isfinite(nis) and ok:

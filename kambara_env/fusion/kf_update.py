@@ -43,6 +43,7 @@ def kf_update(est, index, sensor, z, R, thrust) -> bool:
     """
     x = est.filter.x
     typ = est._types[index]
+    quantum = est._quantum[index]  # the interval model's channels (None: all white)
     H = np.zeros((sensor.dim, est.n))
     H[:, :N_STATE] = est._kf_H[index]
     bias_cols, channels = est.bias_states[index], est._bias_channels[index]
@@ -52,14 +53,14 @@ def kf_update(est, index, sensor, z, R, thrust) -> bool:
     if typ in ("tcm2", "dgs3"):
         for j, idx in enumerate(ANGLES):
             zk[j] = x[idx] + wrap_angle(zk[j] - x[idx])
-        return est.filter.update(zk, thrust, H=H, R=R)
+        return est.filter.update(zk, thrust, H=H, R=R, quantum=quantum)
     rot, *partials = rotation_and_partials(x[6], x[8], x[10])
     r = sensor.sp[P_R:P_R + 3]  # mount point in body axes
     if typ == "depth":  # z + (R r)_z: the port sits at r
         coupling = np.array([dr[2] @ r for dr in partials])
         H[0, list(ANGLES)] += coupling
         zk[0] += coupling @ x[list(ANGLES)] - rot[2] @ r
-        return est.filter.update(zk, thrust, H=H, R=R)
+        return est.filter.update(zk, thrust, H=H, R=R, quantum=quantum)
     w = x[list(RATES)]
     a = 3 if typ == "motionpak" else 0
     model = est._model
@@ -95,4 +96,4 @@ def kf_update(est, index, sensor, z, R, thrust) -> bool:
         vec = [c for c in range(len(channels)) if a <= channels[c] < a + 3]
         for c in vec:
             H[a:a + 3, bias_cols[c]] = rot[:, channels[c] - a]
-    return est.filter.update(zk, thrust, H=H, R=R, D=D)
+    return est.filter.update(zk, thrust, H=H, R=R, D=D, quantum=quantum)

@@ -61,6 +61,8 @@ def tables_dtype(n: int, n_sensors: int, k1: int) -> np.dtype:
         ("nblocks", i8), ("blocks", i8, (n, 2)),  # F's 1x1 / 2x2 blocks (-1: size one)
         ("hbase", f8, (s, d, n)), ("rbase", f8, (s, d, d)),  # each sensor's constant H, R
         ("fbias", f8, (s, d)), ("mount", f8, (s, 3)),  # believed bias, mount point r
+        # the interval model's step and noise variance per output (0: white; quantised)
+        ("qd", f8, (s, d)), ("qv", f8, (s, d)),
         ("aang", f8, (3, N_STATE)), ("bang", f8, (3, N_THRUST)),  # model's angular accel.
         ("typ", i8, (s,)), ("dims", i8, (s,)), ("hoff", i8, (s,)),  # type, outputs, offset
         ("nb", i8, (s,)), ("bch", i8, (s, d)), ("bcol", i8, (s, d)),  # bias channel -> state

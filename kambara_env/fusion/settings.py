@@ -12,6 +12,9 @@ from kambara_env.vehicle.dynamics import N_STATE, STATE_NAMES
 ACCEL_COUPLING = ("model", "measured")
 """Values of ``accel_coupling``; the index is the tables' ``acoup`` code."""
 
+QUANTISATION = ("white", "interval")
+"""Values of ``quantisation`` (:mod:`estimators.quantised`)."""
+
 Q_WHITE = 4.0e-4
 """Default ``q_linear`` and ``q_angular``: white process noise on every degree of freedom
 [(m/s^2)^2 s], [(rad/s^2)^2 s]. The fault-free thesis plant has none (see :data:`DERIVED`),
@@ -67,6 +70,13 @@ class EstimatorSettings:
     (``model``, :func:`~kambara_env.fusion.kf_update.model_specific_force`), or at the
     measured one (``measured``, the default; a tilt error then reads as heading
     information, the ``kf``'s heading transient)."""
+    quantisation: str = "white"
+    """How a quantised sensor output (``resolution`` > 0) is read: ``white`` (its step
+    Delta as white noise Delta^2/12 in R, the default) or ``interval`` (the reading as
+    the interval [z - Delta/2, z + Delta/2], :mod:`estimators.quantised`: the
+    moment-matched update of Curry 1970, for the outputs the filter reads channel by
+    channel; the ``kf``'s rotated vector sensors, the accelerometer and the DVL, stay
+    white)."""
     gate_probability: float | None = 0.9999
     """Chi-square gate on each update's NIS (None: no gating)."""
     initial_std: tuple[float, ...] = (0.3, 0.05, 0.3, 0.05, 0.1, 0.05,
@@ -81,7 +91,8 @@ class EstimatorSettings:
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
                 raise ValueError(f"estimator setting '{name}' = {v!r}; expected a positive number")
         for name, allowed in (("thrust_direction", THRUST_DIRECTION),
-                              ("accel_coupling", ACCEL_COUPLING)):
+                              ("accel_coupling", ACCEL_COUPLING),
+                              ("quantisation", QUANTISATION)):
             if getattr(self, name) not in allowed:
                 raise ValueError(f"estimator setting '{name}' = {getattr(self, name)!r}; "
                                  f"expected one of {list(allowed)}")

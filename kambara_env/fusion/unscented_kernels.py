@@ -23,6 +23,7 @@ import numpy as np
 
 from estimators import kernels as _k
 from estimators.angles import wrap_angle
+from estimators.quantised import interval_innovation
 from kambara_env.fusion.kalman_kernels import _cholesky, _whiten
 from kambara_env.fusion.nonlinear_kernels import (
     add_bias_states,
@@ -230,9 +231,10 @@ def ukf_update(tab, st, i, values, r, thrust, checked):
     for p in range(l):
         d = values[r, p] - zp[p]
         y[p] = wrap_angle(d) if tab.angle[i, p] != 0 else d
+    corr = interval_innovation(y, st.S, tab.rbase[i], tab.qd[i], tab.qv[i], l)
     if not _cholesky(st, l):
         return _not_pd(st, i, l, r, checked)
-    nis = _whiten(st, l)  # w = L^-1 y in y, G = L^-1 Pxz'
+    nis = _whiten(st, l) + corr  # w = L^-1 y in y, G = L^-1 Pxz'
     if st.iso[i] != 0:
         return tested_only(st, r, nis)
     if nis > st.gates[l]:

@@ -1,0 +1,145 @@
+"""The interval model of quantised channels (:mod:`estimators.quantised`) against
+independent computations: the truncated normal's moments against numerical integration
+and a Monte Carlo, the scalar update against brute-force Bayes on a grid, the NIS
+definition's mean by Monte Carlo, and a level vehicle's compass in the env."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from scipy import integrate, stats
+
+from estimators import ExtendedKalmanFilter, KalmanFilter, UnscentedKalmanFilter
+from estimators.quantised import interval_innovation, truncated_moments
+
+
+def _quad_moments(a, b):
+    """Mean and variance of N(0, 1) truncated to [a, b] by quadrature."""
+    mass = integrate.quad(stats.norm.pdf, a, b)[0]
+    m = integrate.quad(lambda u: u * stats.norm.pdf(u), a, b)[0] / mass
+    second = integrate.quad(lambda u: u * u * stats.norm.pdf(u), a, b)[0] / mass
+    return m, second - m * m
+
+
+@pytest.mark.parametrize("a, b", [(-0.3, 0.4), (-2.0, -1.0), (1.5, 2.5), (4.0, 4.5),
+                                  (-7.5, -6.0), (-0.01, 0.02), (-math.inf, 0.5),
+                                  (0.5, math.inf)])
+def test_truncated_moments_match_quadrature(a, b):
+    m, v, ok = truncated_moments(a, b)
+    assert ok
+    qa, qb = max(a, -40.0), min(b, 40.0)  # quad on a finite span (the rest is < 1e-300)
+    qm, qv = _quad_moments(qa, qb)
+    assert m == pytest.approx(qm, abs=1e-9)
+    assert v == pytest.approx(qv, rel=1e-6, abs=1e-10)
+
+
+def test_truncated_moments_fall_back_where_the_interval_says_nothing_new():
+    assert not truncated_moments(9.0, 10.0)[2]  # beyond TAIL sigma: an outlier
+    assert not truncated_moments(0.2, 0.2 + 1e-4)[2]  # narrower than NARROW sigma
+    assert not truncated_moments(-60.0, 60.0)[2]  # v = 1: the reading says nothing
+
+
+def test_truncated_moments_match_a_monte_carlo_of_quantised_readings():
+    """Group draws u ~ N(mu, s) by their reading z = D round(u / D): the sample mean and
+    variance of u in each group are the truncated moments around z - mu."""
+    rng = np.random.default_rng(3)
+    mu, sd, delta = 0.37, 0.5, 0.8
+    u = rng.normal(mu, sd, 400_000)
+    z = delta * np.round(u / delta)
+    for zk in np.unique(z)[1:-1]:
+        sel = u[z == zk]
+        if len(sel) < 20_000:
+            continue
+        m, v, ok = truncated_moments((zk - delta / 2 - mu) / sd, (zk + delta / 2 - mu) / sd)
+        assert ok
+        se = sel.std() / math.sqrt(len(sel))
+        assert abs(mu + sd * m - sel.mean()) < 4 * se
+        assert sd * sd * v == pytest.approx(sel.var(), rel=0.03)
+
+
+def _grid_posterior(x0, P, sigma, delta, z):
+    """Brute-force Bayes on a grid: prior N(x0, P), likelihood P(z | x) =
+    Phi((z + D/2 - x) / sigma) - Phi((z - D/2 - x) / sigma)."""
+    x = np.linspace(x0 - 12 * math.sqrt(P), x0 + 12 * math.sqrt(P), 200_001)
+    lik = (stats.norm.cdf((z + delta / 2 - x) / sigma)
+           - stats.norm.cdf((z - delta / 2 - x) / sigma))
+    w = stats.norm.pdf(x, x0, math.sqrt(P)) * lik
+    w /= w.sum()
+    mean = w @ x
+    return mean, w @ (x - mean) ** 2
+
+
+@pytest.mark.parametrize("x0, P, sigma, z", [(0.03, 0.02**2, 0.05, 0.0),
+                                             (0.11, 0.1**2, 0.05, 0.2),
+                                             (-0.05, 0.05**2, 0.2, 0.0),
+                                             (0.09, 0.03**2, 0.01, 0.2)])
+def test_scalar_update_equals_bayes_on_a_grid(x0, P, sigma, z):
+    """For u = x + n, the moment-matched update is the exact posterior's mean and variance
+    (Curry 1970): the KalmanFilter's, EKF's and UKF's with ``quantum``."""
+    delta = 0.2
+    mean, var = _grid_posterior(x0, P, sigma, delta, z)
+    R = np.array([[sigma**2 + delta**2 / 12]])
+    quantum = (np.array([delta]), np.array([sigma**2]))
+    kf = KalmanFilter(np.eye(1), np.zeros((1, 1)), np.eye(1), np.zeros((1, 1)), R,
+                      np.array([x0]), np.array([[P]]), gate_probability=None)
+    ekf = ExtendedKalmanFilter(lambda x, u: x, lambda x, u: x, np.zeros((1, 1)), R,
+                               np.array([x0]), np.array([[P]]),
+                               F_jac=lambda x, u: np.eye(1),
+                               H_jac=lambda x, u: np.eye(1), gate_probability=None)
+    ukf = UnscentedKalmanFilter(lambda x, u: x, lambda x, u: x, np.zeros((1, 1)), R,
+                                np.array([x0]), np.array([[P]]), gate_probability=None)
+    for f in (kf, ekf, ukf):
+        assert f.update(np.array([z]), quantum=quantum)
+        assert f.x[0] == pytest.approx(mean, abs=1e-7 * math.sqrt(P))
+        assert f.P[0, 0] == pytest.approx(var, rel=1e-5)
+    # the white model is the posterior only where the noise dithers the grid (sigma >=
+    # D / 2, Widrow and Kollar 2008): off by > 1 % of sigma or of P below that, and by
+    # < 1e-3 above it
+    white = KalmanFilter(np.eye(1), np.zeros((1, 1)), np.eye(1), np.zeros((1, 1)), R,
+                         np.array([x0]), np.array([[P]]), gate_probability=None)
+    white.update(np.array([z]))
+    off = abs(white.x[0] - mean) / math.sqrt(var) + abs(white.P[0, 0] - var) / var
+    assert off > 1e-2 if sigma < delta / 2 else off < 1e-3
+
+
+def _nis_draws(mu_offset, hph, sigma, delta, n, rng):
+    """NIS of n readings of u ~ N(mu, hph + sigma^2) with mu = mu_offset on the grid
+    (fixed, as for a level vehicle): interval and white."""
+    s = hph + sigma**2
+    u = mu_offset + rng.normal(0.0, math.sqrt(s), n)
+    z = delta * np.round(u / delta)
+    r = sigma**2 + delta**2 / 12
+    out = np.empty(n)
+    dl, nv = np.array([delta]), np.array([sigma**2])
+    R = np.array([[r]])
+    for k in range(n):
+        y = np.array([z[k] - mu_offset])
+        S = np.array([[hph + r]])
+        corr = interval_innovation(y, S, R, dl, nv, 1)
+        out[k] = y[0] ** 2 / S[0, 0] + corr
+    return out, (z - mu_offset) ** 2 / (hph + r)
+
+
+@pytest.mark.parametrize("offset", [0.0, 0.03, 0.1])
+@pytest.mark.parametrize("hph", [0.0, 0.02**2])
+def test_interval_nis_has_mean_one_under_the_model(offset, hph):
+    """NIS = (m^2 + v) / s: mean 1 at every position of the prediction on the grid
+    (sigma = D / 4, the TCM2's 0.05 deg on 0.2 deg), where the white NIS is biased."""
+    rng = np.random.default_rng(11)
+    nis, white = _nis_draws(offset, hph, 0.05, 0.2, 20_000, rng)
+    # (on a grid boundary every likely reading gives the same NIS: se 0, and the readings
+    # 6 sigma out that restore the exact mean 1 are not drawn, hence the floor)
+    se = nis.std() / math.sqrt(len(nis))
+    assert abs(nis.mean() - 1.0) < max(4 * se, 5e-3), (nis.mean(), se)
+    assert nis.var() <= 2.0  # no wider than chi-square(1): the windows keep their alarms
+    if offset == 0.0 and hph == 0.0:  # a level vehicle on a grid point: white reads 0.25
+        assert white.mean() < 0.5
+
+
+def test_bad_quantum_names_the_field():
+    kf = KalmanFilter(np.eye(1), np.zeros((1, 1)), np.eye(1), np.zeros((1, 1)), np.eye(1),
+                      np.zeros(1), np.eye(1))
+    with pytest.raises(ValueError, match="quantum delta"):
+        kf.update(np.zeros(1), quantum=(np.zeros(2), np.zeros(1)))

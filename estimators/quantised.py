@@ -94,6 +94,22 @@ def truncated_moments(a, b):
 
 
 @numba.njit(cache=True, fastmath=_FM, error_model="numpy")
+def _channel(y, S, R, p, d, noise_var):
+    """Channel ``p`` of :func:`interval_innovation` (step ``d``); its NIS correction."""
+    s = S[p, p] - R[p, p] + noise_var
+    if not (d > 0.0 and s > 0.0):
+        return 0.0
+    sd = math.sqrt(s)
+    m, v, ok = truncated_moments((y[p] - 0.5 * d) / sd, (y[p] + 0.5 * d) / sd)
+    if not ok:
+        return 0.0
+    keep = 1.0 - v  # (s - v_abs) / s
+    y[p] = sd * m / keep
+    S[p, p] = s / keep
+    return m * m + v - m * m / keep
+
+
+@numba.njit(cache=True, fastmath=_FM, error_model="numpy")
 def interval_innovation(y, S, R, delta, noise_var, l):
     """Apply the interval model (module docstring) to the first ``l`` channels in place:
     ``y`` (innovation z - mu), ``S`` (H P H' + R) and ``R`` (the white noise covariance S
@@ -104,32 +120,61 @@ def interval_innovation(y, S, R, delta, noise_var, l):
     the NIS y' S^-1 y computed on the rewritten y and S."""
     corr = 0.0
     for p in range(l):
-        d = delta[p]
-        if not d > 0.0:
-            continue
-        s = S[p, p] - R[p, p] + noise_var[p]
-        if not s > 0.0:
-            continue
-        sd = math.sqrt(s)
-        m, v, ok = truncated_moments((y[p] - 0.5 * d) / sd, (y[p] + 0.5 * d) / sd)
-        if not ok:
-            continue
-        keep = 1.0 - v  # (s - v_abs) / s
-        y[p] = sd * m / keep
-        S[p, p] = s / keep
-        corr += m * m + v - m * m / keep
+        corr += _channel(y, S, R, p, delta[p], noise_var[p])
+    return corr
+
+
+@numba.njit(cache=True, fastmath=_FM, error_model="numpy")
+def interval_innovation_rotated(y, S, R, delta, noise_var, l, a, T):
+    """:func:`interval_innovation` where rows ``a..a+2`` read T u of three quantised
+    channels u (T orthogonal 3 x 3: a body-frame vector turned into another frame,
+    ``delta``/``noise_var`` entries a..a+2 are u's): those rows are taken into u's
+    frame (y_u = T' y, S_u = T' S T, R_u = T' R T), read there, and S gets
+    T (S_u' - S_u) T' back; the other rows as in :func:`interval_innovation`. A linear
+    change of measurement coordinates changes no Kalman update, so this is the interval
+    model of u. ``a < 0``: :func:`interval_innovation`."""
+    if a < 0:
+        return interval_innovation(y, S, R, delta, noise_var, l)
+    corr = 0.0
+    for p in range(l):
+        if p < a or p >= a + 3:
+            corr += _channel(y, S, R, p, delta[p], noise_var[p])
+    yu, Su, Ru = np.zeros(3), np.zeros((3, 3)), np.zeros((3, 3))
+    for i in range(3):
+        for j in range(3):
+            yu[i] += T[j, i] * y[a + j]
+            for k in range(3):
+                for m in range(3):
+                    Su[i, j] += T[k, i] * S[a + k, a + m] * T[m, j]
+                    Ru[i, j] += T[k, i] * R[a + k, a + m] * T[m, j]
+    ds = np.zeros(3)
+    for i in range(3):
+        before = Su[i, i]
+        corr += _channel(yu, Su, Ru, i, delta[a + i], noise_var[a + i])
+        ds[i] = Su[i, i] - before
+    for i in range(3):
+        v = 0.0
+        for j in range(3):
+            v += T[i, j] * yu[j]
+            for k in range(3):
+                S[a + i, a + j] += T[i, k] * ds[k] * T[j, k]
+        y[a + i] = v
     return corr
 
 
 def apply_quantum(quantum, y, S, R, l):
     """The interval model (module docstring) on a filter's innovation y and its S:
-    (y, S, R and the NIS correction) with y and S rewritten, R' = R + (S' - S) on the
-    diagonal (so a Joseph form sees the same S); unchanged where ``quantum`` is None."""
+    (y, S, R and the NIS correction) with y and S rewritten, R' = R + (S' - S) (so a
+    Joseph form sees the same S); unchanged where ``quantum`` is None. ``quantum`` is
+    (delta, noise_var) or (delta, noise_var, (a, T)): rows a..a+2 read T u
+    (:func:`interval_innovation_rotated`)."""
     if quantum is None:
         return y, S, R, 0.0
     delta, noise_var = (as_vector(name, q, l, "the length of h(x, u)")
-                        for name, q in zip(("quantum delta", "quantum noise_var"), quantum,
+                        for name, q in zip(("quantum delta", "quantum noise_var"), quantum[:2],
                                            strict=True))
+    a, T = quantum[2] if len(quantum) > 2 else (-1, np.eye(3))
     y_new, S_new = y.copy(), S.copy()
-    corr = interval_innovation(y_new, S_new, R, delta, noise_var, l)
-    return y_new, S_new, R + np.diag(np.diag(S_new) - np.diag(S)), corr
+    corr = interval_innovation_rotated(y_new, S_new, R, delta, noise_var, l, int(a),
+                                       np.ascontiguousarray(T, dtype=np.float64))
+    return y_new, S_new, R + (S_new - S), corr

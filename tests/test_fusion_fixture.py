@@ -114,7 +114,7 @@ def _load_update(P, H, R, D, x, z):
     return st, v
 
 
-_WHITE = (np.zeros(8), np.zeros(8))  # no quantised row (estimators.quantised): the white model
+_WHITE = (np.zeros(8), np.zeros(8), -1)  # no quantised row (estimators.quantised): the white model
 
 
 @pytest.mark.parametrize("joseph", [False, True])

@@ -104,6 +104,31 @@ def test_scalar_update_equals_bayes_on_a_grid(x0, P, sigma, z):
     assert off > 1e-2 if sigma < delta / 2 else off < 1e-3
 
 
+def test_rotated_rows_read_the_body_axes():
+    """A filter that measures T u (a body vector turned into the ground frame, as the
+    kf's accelerometer rows) with the quantised body axes u = x + n, P diagonal: the
+    update equals three independent scalar moment matches in the body frame, computed
+    here from scipy's truncated normal (x_i + P_i m_i / s_i, P_i - P_i^2 (s_i - v_i) / s_i^2)."""
+    from kambara_env.vehicle.dynamics import rotation_matrix
+
+    T = rotation_matrix(0.1, -0.2, 2.0)
+    P = np.diag([0.02, 0.05, 0.01]) ** 2
+    sigma, delta = np.array([0.01, 0.02, 0.005]), 0.05
+    x0 = np.array([0.011, -0.03, 0.004])
+    z_body = np.array([0.0, -0.05, 0.0])
+    R_body = np.diag(sigma**2 + delta**2 / 12)
+    kf = KalmanFilter(np.eye(3), np.zeros((3, 1)), T, np.zeros((3, 3)), T @ R_body @ T.T,
+                      x0, P, gate_probability=None)
+    assert kf.update(T @ z_body, quantum=(np.full(3, delta), sigma**2, (0, T)))
+    s = np.diag(P) + sigma**2
+    lo, hi = (z_body - delta / 2 - x0) / np.sqrt(s), (z_body + delta / 2 - x0) / np.sqrt(s)
+    m, v = (np.array(t) * f for t, f in zip(stats.truncnorm.stats(lo, hi, moments="mv"),
+                                            (np.sqrt(s), s), strict=True))
+    np.testing.assert_allclose(kf.x, x0 + np.diag(P) * m / s, rtol=1e-9, atol=1e-12)
+    np.testing.assert_allclose(kf.P, np.diag(np.diag(P) - np.diag(P) ** 2 * (s - v) / s**2),
+                               rtol=1e-9, atol=1e-14)
+
+
 def _nis_draws(mu_offset, hph, sigma, delta, n, rng):
     """NIS of n readings of u ~ N(mu, hph + sigma^2) with mu = mu_offset on the grid
     (fixed, as for a level vehicle): interval and white."""
@@ -143,3 +168,76 @@ def test_bad_quantum_names_the_field():
                       np.zeros(1), np.eye(1))
     with pytest.raises(ValueError, match="quantum delta"):
         kf.update(np.zeros(1), quantum=(np.zeros(2), np.zeros(1)))
+
+
+def _env(kind, quantisation, compiled, task="StationKeeping"):
+    import gymnasium as gym
+
+    import kambara_env  # noqa: F401
+    from kambara_env.fusion.settings import DERIVED
+
+    env = gym.make(f"Kambara-{task}-v0", sensors="thesis", estimator=kind,
+                   estimator_config={**DERIVED, "quantisation": quantisation}).unwrapped
+    env.estimator.use_compiled = compiled
+    return env
+
+
+def _compass_nis_per_dof(quantisation, seed, steps):
+    """NIS/dof of the compass samples the ``kf`` fused over ``steps`` steps at rest."""
+    env = _env("kf", quantisation, False)
+    est = env.estimator
+    compass = [s.TYPE for s in est.suite.sensors].index("tcm2")
+    total = [0.0, 0]
+    fuse = est.update_index
+
+    def recorded(index, z, thrust):
+        ok = fuse(index, z, thrust)
+        if index == compass and ok:
+            total[0] += est.filter.nis
+            total[1] += 3
+        return ok
+
+    est.update_index = recorded
+    env.reset(seed=seed)
+    for _ in range(steps):
+        env.step(np.zeros(5, np.float32))
+    return total[0] / total[1], total[1]
+
+
+def test_level_vehicle_compass_nis_is_chi_square_with_the_interval_model():
+    """StationKeeping at rest (thesis suite, DERIVED, seed 0, 10 s): the TCM2's roll and
+    pitch sit on one 0.2 deg grid point. The white model's compass NIS/dof falls below
+    the chi-square 99 % interval (about 0.5, README *Consistency*); the interval model's
+    lies inside it."""
+    lo_hi = None
+    for quantisation, inside in (("white", False), ("interval", True)):
+        nis, dof = _compass_nis_per_dof(quantisation, 0, 200)
+        lo_hi = stats.chi2.ppf([0.005, 0.995], dof) / dof
+        assert (lo_hi[0] < nis < lo_hi[1]) == inside, (quantisation, nis, lo_hi)
+
+
+@pytest.mark.parametrize("kind", ["kf", "ekf", "ukf"])
+def test_compiled_interval_update_equals_the_python_path(kind):
+    """The interval model in the compiled kernels (kf, EKF, UKF) and in the Python
+    reference: the same estimate and covariance to 1e-10, the same NIS."""
+    fast, ref = _env(kind, "interval", True), _env(kind, "interval", False)
+    fast.reset(seed=5)
+    ref.reset(seed=5)
+    rng = np.random.default_rng(2)
+    for k in range(30):
+        action = rng.uniform(-0.3, 0.3, 5).astype(np.float32)
+        info_a, info_b = fast.step(action)[4], ref.step(action)[4]
+        fa, fb = fast.estimator.filter, ref.estimator.filter
+        assert info_a["counters"] == info_b["counters"], k
+        assert info_a["nis"] == pytest.approx(info_b["nis"], rel=1e-9), k
+        sd = np.sqrt(np.diag(fb.P))
+        assert np.max(np.abs(fa.x - fb.x) / (np.abs(fb.x) + sd)) < 1e-10, k
+        assert np.max(np.abs(fa.P - fb.P) / (np.abs(fb.P) + np.outer(sd, sd))) < 1e-10, k
+    assert fast.estimator._fusion[1] is not None or fast._compiled_why is None
+
+
+def test_bad_quantisation_setting_names_the_field():
+    from kambara_env.fusion.settings import EstimatorSettings
+
+    with pytest.raises(ValueError, match="'quantisation' = 'dither'"):
+        EstimatorSettings(quantisation="dither")

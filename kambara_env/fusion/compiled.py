@@ -113,7 +113,7 @@ def build_tables(est, delta: float, k: int) -> np.ndarray:
         Fa, Ga, Qa = est._augmented_interval(round(j * delta, 12))
         ftab[j], qtab[j], gb0[j], gd[j] = Fa, Qa, Ga @ b_nd, Ga[:, list(DDX_ROWS)]
     hbase, rbase, fbias, mount = z((ns, d, n)), z((ns, d, d)), z((ns, d)), z((ns, 3))
-    qd, qv = z((ns, d)), z((ns, d))
+    qd, qv, qrot = z((ns, d)), z((ns, d)), np.full(ns, -1, i8)
     typ, dims, nb, hoff = z(ns, i8), z(ns, i8), z(ns, i8), z(ns, i8)
     bch, bcol = z((ns, d), i8), z((ns, d), i8)
     offset = 0
@@ -130,15 +130,17 @@ def build_tables(est, delta: float, k: int) -> np.ndarray:
         nb[i] = len(chans)
         if est._quantum[i] is not None:
             qd[i, :m], qv[i, :m] = est._quantum[i]
+            if est.kind == "kf":
+                qrot[i] = est.KF_ROTATED.get(sensor.TYPE, -1)
         bch[i, :len(chans)], bcol[i, :len(chans)] = chans, cols
     rows = [r + 1 for r in (6, 8, 10)]
     consts = np.array([model.inv_mass, model.gravity[2], delta])
     blocks = _blocks(ftab)
     tab = np.zeros(1, tables_dtype(n, ns, k + 1))
     fields = dict(ftab=ftab, qtab=qtab, gb0=gb0, gd=gd, nblocks=len(blocks), hbase=hbase,
-                  rbase=rbase, fbias=fbias, qd=qd, qv=qv, mount=mount, aang=model.a[rows],
-                  bang=model.b[rows], typ=typ, dims=dims, nb=nb, bch=bch, bcol=bcol,
-                  hoff=hoff, consts=consts,
+                  rbase=rbase, fbias=fbias, qd=qd, qv=qv, qrot=qrot, mount=mount,
+                  aang=model.a[rows], bang=model.b[rows], typ=typ, dims=dims, nb=nb,
+                  bch=bch, bcol=bcol, hoff=hoff, consts=consts,
                   tdir=THRUST_DIRECTION.index(est.settings.thrust_direction),
                   acoup=ACCEL_COUPLING.index(est.settings.accel_coupling))
     for name, value in fields.items():

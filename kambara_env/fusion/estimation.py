@@ -158,21 +158,18 @@ class StateEstimator:
         self._bias_decay = np.ones(n - N_STATE)
         self._aug_cache: dict[float, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
 
-    _KF_ROTATED = {"accelerometer": slice(0, 3), "motionpak": slice(3, 6), "dvl": slice(0, 3)}
-    """The ``kf``'s rows that are ground-frame mixtures of body axes (R_hat b): each row
-    mixes several quantised outputs, so they keep the white model."""
+    KF_ROTATED = {"accelerometer": 0, "motionpak": 3, "dvl": 0}
+    """The first of the three rows the ``kf`` reads as R_hat b (a body-frame vector in
+    the ground frame, :func:`~kambara_env.fusion.kf_update.kf_update`): its interval
+    model reads b's quantised axes there
+    (:func:`~estimators.quantised.interval_innovation_rotated`)."""
 
     def _sensor_quantum(self, sensor, scale2: float):
         """(delta, noise_var) of the sensor's outputs for ``quantisation: interval``
         (:mod:`estimators.quantised`; the noise is R's without the delta^2/12), or None:
-        the white model (the setting, no quantised output, or none the filter reads
-        channel by channel)."""
-        if self.settings.quantisation == "white":
-            return None
+        the white model (the setting, or no quantised output)."""
         delta = sensor.resolution
-        if self.kind == "kf" and sensor.TYPE in self._KF_ROTATED:
-            delta[self._KF_ROTATED[sensor.TYPE]] = 0.0
-        if not np.any(delta > 0):
+        if self.settings.quantisation == "white" or not np.any(delta > 0):
             return None
         noise_var = scale2 * (sensor.filter_noise_scale * sensor.noise_std) ** 2
         return delta, noise_var

@@ -24,7 +24,7 @@ import numba
 import numpy as np
 
 from estimators import kernels as _k
-from estimators.quantised import interval_innovation
+from estimators.quantised import interval_innovation_rotated
 from kambara_env.fusion.records import FASTMATH
 from kambara_env.vehicle.dynamics import N_THRUST
 
@@ -213,12 +213,13 @@ def _downdate(st, l, joseph):
 
 
 @numba.njit(cache=True, fastmath=FASTMATH, error_model="numpy")
-def innovation_nis(st, l, thrust, qd, qv):
+def innovation_nis(st, l, thrust, qd, qv, qa):
     """y, S, its Cholesky factor, w and G of the loaded z, H, R, D (``l`` rows), nothing
     fused: (nis, status) with :func:`estimators.kernels.kf_update`'s codes (the test of
     an isolated sensor, and the first half of :func:`kalman_update`). The rows with
     ``qd > 0`` are read with the interval model
-    (:func:`estimators.quantised.interval_innovation`; ``qv`` their noise variance)."""
+    (:func:`estimators.quantised.interval_innovation_rotated`; ``qv`` their noise
+    variance; rows ``qa..qa+2`` read R_hat b, ``st.rot[0]``, if ``qa >= 0``)."""
     z = st.z
     for p in range(l):
         if not math.isfinite(z[p]):
@@ -227,14 +228,14 @@ def innovation_nis(st, l, thrust, qd, qv):
         if not math.isfinite(thrust[j]):
             return np.nan, _k.STATUS_U_NONFINITE
     _innovation(st, l, thrust)
-    corr = interval_innovation(st.y, st.S, st.R, qd, qv, l)
+    corr = interval_innovation_rotated(st.y, st.S, st.R, qd, qv, l, qa, st.rot[0])
     if not _cholesky(st, l):
         return np.nan, _k.STATUS_S_NOT_PD
     return _whiten(st, l) + corr, _k.STATUS_OK
 
 
 @numba.njit(cache=True, fastmath=FASTMATH, error_model="numpy")
-def kalman_update(st, l, thrust, gate, joseph, qd, qv):
+def kalman_update(st, l, thrust, gate, joseph, qd, qv, qa):
     """The update of the module docstring on vehicle ``v``'s z, H, R, D (``l`` rows);
     returns (nis, status) with :func:`estimators.kernels.kf_update`'s codes (without its
     final health check)."""
@@ -243,7 +244,7 @@ def kalman_update(st, l, thrust, gate, joseph, qd, qv):
     G = st.G
     y = st.y
     n = x.shape[0]
-    nis, status = innovation_nis(st, l, thrust, qd, qv)
+    nis, status = innovation_nis(st, l, thrust, qd, qv, qa)
     if status != _k.STATUS_OK:
         return nis, status
     if nis > gate:

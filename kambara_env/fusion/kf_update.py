@@ -96,4 +96,6 @@ def kf_update(est, index, sensor, z, R, thrust) -> bool:
         vec = [c for c in range(len(channels)) if a <= channels[c] < a + 3]
         for c in vec:
             H[a:a + 3, bias_cols[c]] = rot[:, channels[c] - a]
+    if quantum is not None and offset is not None:  # rows a..a+2 read R_hat b
+        quantum = (*quantum, (a, rot))
     return est.filter.update(zk, thrust, H=H, R=R, D=D, quantum=quantum)

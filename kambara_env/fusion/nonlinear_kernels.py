@@ -264,12 +264,12 @@ def ekf_update(tab, st, i, values, r, thrust, checked):
         for c in range(N_THRUST):
             st.D[p, c] = 0.0
     if st.iso[i] != 0:
-        nis, status = innovation_nis(st, l, thrust, tab.qd[i], tab.qv[i])
+        nis, status = innovation_nis(st, l, thrust, tab.qd[i], tab.qv[i], tab.qrot[i])
         if status == _k.STATUS_U_NONFINITE:
             return status
         return tested_only(st, r, nis)
     nis, status = kalman_update(st, l, thrust, st.gates[l], st.flags[FLAG_JOSEPH] != 0,
-                                tab.qd[i], tab.qv[i])
+                                tab.qd[i], tab.qv[i], tab.qrot[i])
     if status == _k.STATUS_U_NONFINITE:
         return status
     if status != _k.STATUS_OK and status != _k.STATUS_GATED and not checked:

@@ -63,6 +63,7 @@ def tables_dtype(n: int, n_sensors: int, k1: int) -> np.dtype:
         ("fbias", f8, (s, d)), ("mount", f8, (s, 3)),  # believed bias, mount point r
         # the interval model's step and noise variance per output (0: white; quantised)
         ("qd", f8, (s, d)), ("qv", f8, (s, d)),
+        ("qrot", i8, (s,)),  # kf: the first of the rows read as R_hat b (-1: none)
         ("aang", f8, (3, N_STATE)), ("bang", f8, (3, N_THRUST)),  # model's angular accel.
         ("typ", i8, (s,)), ("dims", i8, (s,)), ("hoff", i8, (s,)),  # type, outputs, offset
         ("nb", i8, (s,)), ("bch", i8, (s, d)), ("bcol", i8, (s, d)),  # bias channel -> state

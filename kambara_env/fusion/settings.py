@@ -74,9 +74,9 @@ class EstimatorSettings:
     """How a quantised sensor output (``resolution`` > 0) is read: ``white`` (its step
     Delta as white noise Delta^2/12 in R, the default) or ``interval`` (the reading as
     the interval [z - Delta/2, z + Delta/2], :mod:`estimators.quantised`: the
-    moment-matched update of Curry 1970, for the outputs the filter reads channel by
-    channel; the ``kf``'s rotated vector sensors, the accelerometer and the DVL, stay
-    white)."""
+    moment-matched update of Curry 1970, every quantised output of every sensor; the
+    ``kf`` reads its ground-frame accelerometer and DVL rows in the body frame of the
+    quantised axes)."""
     gate_probability: float | None = 0.9999
     """Chi-square gate on each update's NIS (None: no gating)."""
     initial_std: tuple[float, ...] = (0.3, 0.05, 0.3, 0.05, 0.1, 0.05,

@@ -253,7 +253,7 @@ def update(tab, st, i, values, r, thrust, checked):
     l = dims[i]
     compensate(tab, st, i, values, r, thrust)
     if st.iso[i] != 0:  # tested, not fused
-        nis, status = innovation_nis(st, l, thrust, tab.qd[i], tab.qv[i])
+        nis, status = innovation_nis(st, l, thrust, tab.qd[i], tab.qv[i], tab.qrot[i])
         if status == _k.STATUS_Z_NONFINITE or status == _k.STATUS_U_NONFINITE:
             return status
         st.snis[r] = nis
@@ -262,7 +262,7 @@ def update(tab, st, i, values, r, thrust, checked):
     for c in range(x.shape[0]):
         xgood[c] = x[c]
     nis, status = kalman_update(st, l, thrust, gates[l], flags[FLAG_JOSEPH] != 0,
-                                tab.qd[i], tab.qv[i])
+                                tab.qd[i], tab.qv[i], tab.qrot[i])
     if status == _k.STATUS_OK:
         status = checked_status(st, checked)
     elif status != _k.STATUS_GATED and not checked:

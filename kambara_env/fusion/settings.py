@@ -25,11 +25,11 @@ off for the rest of the episode (README *Robustness*), and a 100 s run of random
 overconfident in roll and pitch."""
 
 LEGACY = {"q_linear": Q_WHITE, "q_angular": Q_WHITE, "thrust_direction": "off",
-          "accel_coupling": "measured"}
+          "accel_coupling": "measured", "quantisation": "white"}
 """The ``estimator_config`` of the filters before issue 11 section 3 (and the defaults):
 white process noise 4e-4 on every degree of freedom, no thrust-direction term, the
-accelerometer's attitude coupling at the measured specific force. The exactness fixtures
-(``tests/test_step_fixture.py``) were recorded with it."""
+accelerometer's attitude coupling at the measured specific force, quantisation as white
+noise. The exactness fixtures (``tests/test_step_fixture.py``) were recorded with it."""
 
 Q_FLOOR = 1.0e-15
 """``q_linear`` and ``q_angular`` of :data:`DERIVED`: the fault-free thesis plant has no
@@ -42,11 +42,13 @@ episode) of compass samples leave without it (4 R / N = 3.5e-8 rad^2)."""
 
 
 DERIVED = {"q_linear": Q_FLOOR, "q_angular": Q_FLOOR, "thrust_direction": "linearised",
-           "accel_coupling": "model"}
+           "accel_coupling": "model", "quantisation": "interval"}
 """The consistent tuning for the fault-free plant (issue 11 section 3, README
 *Consistency*): process noise only from the models (a :data:`Q_FLOOR` of white noise, the
-``kf``'s thrust-direction error linearised) and the accelerometer's coupling at the
-model's specific force. ``estimator_config=DERIVED`` (or any of its entries); not the
+``kf``'s thrust-direction error linearised), the accelerometer's coupling at the
+model's specific force, and quantised outputs read as intervals (the TCM2's 0.2 deg grid
+holds a level vehicle's roll and pitch on one grid point: NIS/dof 0.95 with ``white``,
+1.00 with ``interval``, README). ``estimator_config=DERIVED`` (or any of its entries); not the
 default, for the reason given at :data:`Q_WHITE`."""
 
 

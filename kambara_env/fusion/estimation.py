@@ -171,8 +171,7 @@ class StateEstimator:
         delta = sensor.resolution
         if self.settings.quantisation == "white" or not np.any(delta > 0):
             return None
-        noise_var = scale2 * (sensor.filter_noise_scale * sensor.noise_std) ** 2
-        return delta, noise_var
+        return delta, scale2 * sensor.noise_var
 
     def _augmented_interval(self, h: float):
         """(F, Gamma, Q) of the state with bias states appended."""

@@ -118,6 +118,10 @@ class SensorDescription:
     (None: random walk), for estimators that carry bias states. ``output_range``
     (dim, 2): the saturation limits [low, high] (a reading at a limit is clipped). ``model``: the
     :class:`~kambara_env.sensors.base.Sensor` itself, for estimators that want more.
+    ``resolution`` (dim,): each output's quantisation step (0: none) and ``noise_var``
+    (dim,): its white-noise variance without the step's resolution^2/12 that ``R``
+    includes: what :mod:`estimators.quantised` (``quantum=(resolution, noise_var)`` of
+    the library's filters) reads a quantised output with.
     """
 
     name: str
@@ -134,6 +138,8 @@ class SensorDescription:
     bias_tau_s: float | None
     output_range: np.ndarray
     model: object = None
+    resolution: np.ndarray | None = None
+    noise_var: np.ndarray | None = None
 
 
 @runtime_checkable
@@ -161,7 +167,9 @@ def describe_sensors(suite, noise_scale: float = 1.0) -> list[SensorDescription]
             rate_hz=float(s.rate_hz), latency_s=float(s.latency_s), h=s.h,
             jacobian=s.jacobian, R=np.array(s.R * noise_scale**2),
             angle_components=tuple(s.angle_components), bias_walk=s.bias_walk.copy(),
-            bias_tau_s=s.bias_tau_s, output_range=s.output_range, model=s))
+            bias_tau_s=s.bias_tau_s, output_range=s.output_range, model=s,
+            resolution=s.resolution,
+            noise_var=s.noise_var * noise_scale**2))
     return out
 
 

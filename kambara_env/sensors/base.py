@@ -268,10 +268,15 @@ class Sensor:
     def R(self) -> np.ndarray:
         """Noise covariance the filter believes: (filter noise_scale x noise_std)^2 plus
         the quantisation noise LSB^2/12. Drift and faults are not in R."""
-        m = self.dim
-        q = self.comp[K.C_Q, :m]
-        sig = self.filter_noise_scale * self.comp[K.C_NOISE, :m]
-        return np.diag(sig**2 + q**2 / 12.0)
+        q = self.comp[K.C_Q, :self.dim]
+        return np.diag(self.noise_var + q**2 / 12.0)
+
+    @property
+    def noise_var(self) -> np.ndarray:
+        """The believed white-noise variance per output, (filter noise_scale x
+        noise_std)^2: R's diagonal without the quantisation (what the interval model of
+        :mod:`estimators.quantised` reads a quantised output with)."""
+        return (self.filter_noise_scale * self.comp[K.C_NOISE, :self.dim]) ** 2
 
     @property
     def noise_std(self) -> np.ndarray:

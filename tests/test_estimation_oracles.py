@@ -46,7 +46,7 @@ class _Innovation:
         self.sensors = env.suite.sensors
         self._seen = {}
 
-        def capture(z, u, H=None, R=None, D=None):
+        def capture(z, u, H=None, R=None, D=None, quantum=None):
             self._seen.update(z=np.array(z, float), H=np.array(H), D=D)
             return True
 

@@ -120,7 +120,7 @@ def test_accelerometer_attitude_coupling_matches_finite_differences_of_h(couplin
     x_true[[6, 8]] += 0.05
     captured = {}
 
-    def capture(z, u, H=None, R=None, D=None):
+    def capture(z, u, H=None, R=None, D=None, quantum=None):
         captured["H"] = H
         return True
 

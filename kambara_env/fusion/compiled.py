@@ -117,6 +117,7 @@ def build_tables(est, delta: float, k: int) -> np.ndarray:
         ftab[j], qtab[j], gb0[j], gd[j] = Fa, Qa, Ga @ b_nd, Ga[:, list(DDX_ROWS)]
         qadd[j] = ceiling_noise(n, h, est.settings.q_adapt_max)
     hbase, rbase, fbias, mount = z((ns, d, n)), z((ns, d, d)), z((ns, d)), z((ns, 3))
+    qd, qv, qrot = z((ns, d)), z((ns, d)), np.full(ns, -1, i8)
     typ, dims, nb, hoff = z(ns, i8), z(ns, i8), z(ns, i8), z(ns, i8)
     bch, bcol = z((ns, d), i8), z((ns, d), i8)
     offset = 0
@@ -131,15 +132,19 @@ def build_tables(est, delta: float, k: int) -> np.ndarray:
         hbase[i, :m], rbase[i, :m, :m] = H, est._R[i]
         fbias[i, :m], mount[i] = sensor.filter_bias, sensor.sp[SK.P_R:SK.P_R + 3]
         nb[i] = len(chans)
+        if est._quantum[i] is not None:
+            qd[i, :m], qv[i, :m] = est._quantum[i]
+            if est.kind == "kf":
+                qrot[i] = est.KF_ROTATED.get(sensor.TYPE, -1)
         bch[i, :len(chans)], bcol[i, :len(chans)] = chans, cols
     rows = [r + 1 for r in (6, 8, 10)]
     consts = np.array([model.inv_mass, model.gravity[2], delta])
     blocks = _blocks(ftab)
     tab = np.zeros(1, tables_dtype(n, ns, k + 1))
     fields = dict(ftab=ftab, qtab=qtab, gb0=gb0, gd=gd, nblocks=len(blocks), hbase=hbase,
-                  rbase=rbase, fbias=fbias, mount=mount, aang=model.a[rows],
-                  bang=model.b[rows], typ=typ, dims=dims, nb=nb, bch=bch, bcol=bcol,
-                  hoff=hoff, consts=consts,
+                  rbase=rbase, fbias=fbias, qd=qd, qv=qv, qrot=qrot, mount=mount,
+                  aang=model.a[rows], bang=model.b[rows], typ=typ, dims=dims, nb=nb,
+                  bch=bch, bcol=bcol, hoff=hoff, consts=consts,
                   tdir=THRUST_DIRECTION.index(est.settings.thrust_direction),
                   acoup=ACCEL_COUPLING.index(est.settings.accel_coupling),
                   qadd=qadd, aqc=config_array(est.settings))

@@ -119,6 +119,7 @@ class StateEstimator:
         scale2 = self.settings.noise_scale ** 2
         self._R = [np.ascontiguousarray(s.R * scale2) for s in suite.sensors]
         self._types = [s.TYPE for s in suite.sensors]
+        self._quantum = [self._sensor_quantum(s, scale2) for s in suite.sensors]
         self._index = {s.name: i for i, s in enumerate(suite.sensors)}
         self._thrust = np.zeros(N_THRUST)
         self._work = np.empty((5, N_STATE))
@@ -161,6 +162,21 @@ class StateEstimator:
         self._bias_channels = [np.flatnonzero(s.bias_walk > 0) for s in self.suite.sensors]
         self._bias_decay = np.ones(n - N_STATE)
         self._aug_cache: dict[float, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
+
+    KF_ROTATED = {"accelerometer": 0, "motionpak": 3, "dvl": 0}
+    """The first of the three rows the ``kf`` reads as R_hat b (a body-frame vector in
+    the ground frame, :func:`~kambara_env.fusion.kf_update.kf_update`): its interval
+    model reads b's quantised axes there
+    (:func:`~estimators.quantised.interval_innovation_rotated`)."""
+
+    def _sensor_quantum(self, sensor, scale2: float):
+        """(delta, noise_var) of the sensor's outputs for ``quantisation: interval``
+        (:mod:`estimators.quantised`; the noise is R's without the delta^2/12), or None:
+        the white model (the setting, or no quantised output)."""
+        delta = sensor.resolution
+        if self.settings.quantisation == "white" or not np.any(delta > 0):
+            return None
+        return delta, scale2 * sensor.noise_var
 
     def _augmented_interval(self, h: float):
         """(F, Gamma, Q) of the state with bias states appended."""
@@ -351,9 +367,9 @@ class StateEstimator:
                 z, thrust, h=lambda x, u: self._measurement(x, u, sensor, index),
                 **({"H_jac": lambda x, u: self._measurement_jacobian(x, u, sensor, index)}
                    if self.kind == "ekf" else {}),
-                R=R, **({"residual": self._residuals[index]} if self.kind == "ekf"
-                        else {"residual_z": self._residuals[index],
-                              "mean_z": self._means[index]}))
+                R=R, quantum=self._quantum[index],
+                **({"residual": self._residuals[index]} if self.kind == "ekf"
+                   else {"residual_z": self._residuals[index], "mean_z": self._means[index]}))
             self.filter.x[PSI] = wrap_angle(self.filter.x[PSI])
         nis = self.filter.nis
         self._note(index, nis, len(z))

@@ -12,6 +12,9 @@ from kambara_env.vehicle.dynamics import N_STATE, STATE_NAMES
 ACCEL_COUPLING = ("model", "measured")
 """Values of ``accel_coupling``; the index is the tables' ``acoup`` code."""
 
+QUANTISATION = ("white", "interval")
+"""Values of ``quantisation`` (:mod:`estimators.quantised`)."""
+
 Q_WHITE = 4.0e-4
 """Default ``q_linear`` and ``q_angular``: white process noise on every degree of freedom
 [(m/s^2)^2 s], [(rad/s^2)^2 s]. The fault-free thesis plant has none (see :data:`DERIVED`),
@@ -22,11 +25,11 @@ off for the rest of the episode (README *Robustness*), and a 100 s run of random
 overconfident in roll and pitch."""
 
 LEGACY = {"q_linear": Q_WHITE, "q_angular": Q_WHITE, "thrust_direction": "off",
-          "accel_coupling": "measured"}
+          "accel_coupling": "measured", "quantisation": "white"}
 """The ``estimator_config`` of the filters before issue 11 section 3 (and the defaults):
 white process noise 4e-4 on every degree of freedom, no thrust-direction term, the
-accelerometer's attitude coupling at the measured specific force. The exactness fixtures
-(``tests/test_step_fixture.py``) were recorded with it."""
+accelerometer's attitude coupling at the measured specific force, quantisation as white
+noise. The exactness fixtures (``tests/test_step_fixture.py``) were recorded with it."""
 
 Q_FLOOR = 1.0e-15
 """``q_linear`` and ``q_angular`` of :data:`DERIVED`: the fault-free thesis plant has no
@@ -39,11 +42,13 @@ episode) of compass samples leave without it (4 R / N = 3.5e-8 rad^2)."""
 
 
 DERIVED = {"q_linear": Q_FLOOR, "q_angular": Q_FLOOR, "thrust_direction": "linearised",
-           "accel_coupling": "model"}
+           "accel_coupling": "model", "quantisation": "interval"}
 """The consistent tuning for the fault-free plant (issue 11 section 3, README
 *Consistency*): process noise only from the models (a :data:`Q_FLOOR` of white noise, the
-``kf``'s thrust-direction error linearised) and the accelerometer's coupling at the
-model's specific force. ``estimator_config=DERIVED`` (or any of its entries); not the
+``kf``'s thrust-direction error linearised), the accelerometer's coupling at the
+model's specific force, and quantised outputs read as intervals (the TCM2's 0.2 deg grid
+holds a level vehicle's roll and pitch on one grid point: NIS/dof 0.95 with ``white``,
+1.00 with ``interval``, README). ``estimator_config=DERIVED`` (or any of its entries); not the
 default, for the reason given at :data:`Q_WHITE`."""
 
 ADAPTIVE = {**DERIVED, "q_adapt_max": Q_WHITE}
@@ -90,6 +95,13 @@ class EstimatorSettings:
     q_adapt_time_s: float = 1.0
     """Time constant [s] of the factor's log-domain controller: a window NIS per dof of r
     multiplies it by r every ``q_adapt_time_s`` seconds."""
+    quantisation: str = "white"
+    """How a quantised sensor output (``resolution`` > 0) is read: ``white`` (its step
+    Delta as white noise Delta^2/12 in R, the default) or ``interval`` (the reading as
+    the interval [z - Delta/2, z + Delta/2], :mod:`estimators.quantised`: the
+    moment-matched update of Curry 1970, every quantised output of every sensor; the
+    ``kf`` reads its ground-frame accelerometer and DVL rows in the body frame of the
+    quantised axes)."""
     gate_probability: float | None = 0.9999
     """Chi-square gate on each update's NIS (None: no gating)."""
     initial_std: tuple[float, ...] = (0.3, 0.05, 0.3, 0.05, 0.1, 0.05,
@@ -117,7 +129,8 @@ class EstimatorSettings:
             raise ValueError(f"estimator setting 'q_adapt_false_alarm' = {v!r}; expected a "
                              "probability in (0, 0.5)")
         for name, allowed in (("thrust_direction", THRUST_DIRECTION),
-                              ("accel_coupling", ACCEL_COUPLING)):
+                              ("accel_coupling", ACCEL_COUPLING),
+                              ("quantisation", QUANTISATION)):
             if getattr(self, name) not in allowed:
                 raise ValueError(f"estimator setting '{name}' = {getattr(self, name)!r}; "
                                  f"expected one of {list(allowed)}")

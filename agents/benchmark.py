@@ -88,7 +88,7 @@ _OTHER_LAYOUT = {"filtered": "truth", "truth": "filtered"}   # the same 14-entry
 # rollout per run, 200-step (10 s) episodes (evaluation had been most of a quick run's
 # time) and 500 resamples (the statistics took minutes at 2000).
 PROFILES = {
-    "default": dict(seeds=10, timesteps=200_000, eval_seeds=10, curve_points=10,
+    "default": dict(seeds=10, timesteps=300_000, eval_seeds=10, curve_points=12,
                     episode_steps=None, reps=N_REPS),
     "quick": dict(seeds=2, timesteps=2048, eval_seeds=2, curve_points=2,
                   episode_steps=200, reps=500),

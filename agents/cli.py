@@ -80,11 +80,11 @@ def _benchmark_parser(sub) -> None:
     b.add_argument("--seeds", type=int, default=None,
                    help="training seeds per learner (default: 10, --quick 2)")
     b.add_argument("--timesteps", type=int, default=None,
-                   help="env steps per training run (default: 200000, --quick 2048)")
+                   help="env steps per training run (default: 300000, --quick 2048)")
     b.add_argument("--eval-seeds", type=int, default=None,
                    help="paired evaluation episodes per run (default: 10, --quick 2)")
     b.add_argument("--curve-points", type=int, default=None,
-                   help="learning-curve evaluations per run, one episode each (default: 10, "
+                   help="learning-curve evaluations per run, one episode each (default: 12, "
                    "--quick 2)")
     b.add_argument("--methods", nargs="+", default=None, metavar="METHOD",
                    help=f"methods of the grid (default: every one whose train configs are "

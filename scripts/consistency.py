@@ -175,7 +175,7 @@ def main(argv=None) -> int:
                     help="estimator_config q_linear, q_angular (default: the settings')")
     ap.add_argument("--config", action="append", default=[], metavar="KEY=VALUE",
                     help="an estimator_config entry, e.g. thrust_direction=consider or "
-                         "the legacy tuning q_linear=4e-4 (repeatable)")
+                         "q_linear=1e-6 (repeatable; the default is LEGACY's, q = 4e-4)")
     ap.add_argument("--derived", action="store_true",
                     help="the consistent tuning kambara_env.fusion.settings.DERIVED (q floor, "
                          "thrust direction linearised, accelerometer coupling at the model); "

@@ -8,13 +8,10 @@ import pytest
 
 from kambara_env.envs.env import KambaraEnv
 from kambara_env.fusion.compiled import FLAG_JOSEPH, time_grid
+from tests.data.suites import FAULTY_POSITIONING as FAULTY_ALL
 
 FAULTY_ACCEL = {"include": "thesis", "sensors": {"accelerometer": {
     "dropout_prob": 0.2, "spike_prob": 0.1, "spike_magnitude": 3.0}}}
-FAULTY_ALL = {"include": "positioning", "sensors": {
-    "accelerometer": {"dropout_prob": 0.1, "spike_prob": 0.05, "spike_magnitude": 2.0},
-    "depth": {"dropout_prob": 0.05, "spike_prob": 0.02, "spike_magnitude": 0.5},
-    "compass": {"dropout_prob": 0.1}}}
 DGS3 = {"include": "thesis", "sensors": {"compass": {"enabled": False},
                                          "gyrocompass": {"type": "dgs3", "rate_hz": 20}}}
 

@@ -20,12 +20,9 @@ from kambara_env.fusion.kalman_kernels import kalman_update
 from kambara_env.fusion.kernels import predict
 from kambara_env.fusion.settings import LEGACY  # the settings the episodes were recorded with
 from kambara_env.sensors._kernels import MAX_DIM
+from tests.data.suites import FAULTY_POSITIONING as FAULTY
 
 DATA = np.load(Path(__file__).parent / "data" / "fusion_episodes.npz")
-FAULTY = {"include": "positioning", "sensors": {
-    "accelerometer": {"dropout_prob": 0.1, "spike_prob": 0.05, "spike_magnitude": 2.0},
-    "depth": {"dropout_prob": 0.05, "spike_prob": 0.02, "spike_magnitude": 0.5},
-    "compass": {"dropout_prob": 0.1}}}
 EPISODES = {"thesis": "thesis", "positioning": "positioning", "motionpak": "motionpak",
             "faulty": FAULTY}
 FULL_EVERY = 12

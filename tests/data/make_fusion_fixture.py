@@ -25,11 +25,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[2]))
 
 from kambara_env.envs.env import KambaraEnv  # noqa: E402
 from kambara_env.fusion.settings import LEGACY  # noqa: E402
+from tests.data.suites import FAULTY_POSITIONING as FAULTY  # noqa: E402
 
-FAULTY = {"include": "positioning", "sensors": {
-    "accelerometer": {"dropout_prob": 0.1, "spike_prob": 0.05, "spike_magnitude": 2.0},
-    "depth": {"dropout_prob": 0.05, "spike_prob": 0.02, "spike_magnitude": 0.5},
-    "compass": {"dropout_prob": 0.1}}}
 EPISODES = {"thesis": ("thesis", 11), "positioning": ("positioning", 12),
             "motionpak": ("motionpak", 13), "faulty": (FAULTY, 14)}
 STEPS = 240

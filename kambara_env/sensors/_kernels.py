@@ -21,7 +21,6 @@ import numpy as np
 from estimators.angles import wrap_angle  # noqa: F401  (base.py calls K.wrap_angle)
 
 MAX_DIM = 6
-TWO_PI = 2.0 * math.pi
 TIME_TOL = 1e-9
 """Tolerance [s] when deciding in which control step a sample tick falls."""
 

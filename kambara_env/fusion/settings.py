@@ -55,8 +55,11 @@ ADAPTIVE = {**DERIVED, "q_adapt_max": Q_WHITE}
 """:data:`DERIVED` with process noise raised from the filter's own innovations when they
 say its model is wrong, up to the old white :data:`Q_WHITE`
 (:mod:`kambara_env.fusion.adaptive_noise`): the floor's filter on the plant it models,
-the :data:`LEGACY` margin where the plant differs (a failed thruster, the hydrodynamic
-truth)."""
+and bounded where the plant differs (the hydrodynamic truth: NEES/dof 10-39 where
+:data:`DERIVED` reaches 5e10). Not the default: at a thruster fault's onset it has less
+margin than :data:`LEGACY` (a dead T3 leaves NEES/dof 1e5 and false alarms after it, a
+stuck T1 an unobservable y 10 sigma off without a flag; README *Adaptive process
+noise*)."""
 
 PRESETS = {"LEGACY": LEGACY, "DERIVED": DERIVED, "ADAPTIVE": ADAPTIVE}
 """The named tunings (``kambara faults --estimator-config NAME``)."""

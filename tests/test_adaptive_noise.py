@@ -169,22 +169,12 @@ def test_env_compiled_and_python_paths_adapt_alike():
 def test_vector_env_adapts_bit_for_bit_as_single_envs():
     """Deterministic: the compiled vector step and the loop of single envs give the same
     bits, the adaptation's state included, on a run where the factor rises."""
-    from kambara_env.envs.vector_env import KambaraVectorEnv
+    from tests.vector_pairs import paired_steps
 
     kw = dict(task="DepthHeading", sensors="thesis", estimator="ekf",
               estimator_config=ADAPTIVE, thruster_failures=DEAD_T3)
-    vec = KambaraVectorEnv(num_envs=2, max_episode_steps=40, **kw)
-    ref = KambaraVectorEnv(num_envs=2, max_episode_steps=40, compiled=False, **kw)
-    assert vec.compiled and not ref.compiled
-    vec.reset(seed=4)
-    ref.reset(seed=4)
-    rng = np.random.default_rng(1)
     raised = 0.0
-    for k in range(45):  # one autoreset
-        a = rng.uniform(-1.2, 1.2, (2, 5)).astype(np.float32)
-        ra, rb = vec.step(a), ref.step(a)
-        for x, y in zip(ra[:4], rb[:4], strict=True):
-            np.testing.assert_array_equal(x, y, err_msg=f"step {k}")
+    for _, _, _, vec, ref in paired_steps(2, 40, 45, 1.2, **kw):  # one autoreset
         np.testing.assert_array_equal(vec.FP, np.stack([e.estimator.filter.P for e in ref.envs]))
         adapt = np.stack([e.estimator.filter.adapt for e in ref.envs])
         np.testing.assert_array_equal(vec._rows.fstate["aq"], adapt)

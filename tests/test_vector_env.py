@@ -5,6 +5,7 @@ import pytest
 
 from kambara_env.envs.env import KambaraEnv
 from kambara_env.envs.vector_env import KambaraVectorEnv, quiet_omp_wait
+from tests.vector_pairs import paired_steps
 
 
 def _same_infos(ia, ib, k):
@@ -68,17 +69,7 @@ def test_compiled_equals_single_envs_seeded():
 def test_compiled_nonlinear_filters_equal_the_python_loop(kind):
     # the ekf/ukf run inside the one compiled step too (their records pick the filter)
     kw = dict(task="DepthHeading", sensors="thesis", estimator=kind)
-    vec = KambaraVectorEnv(num_envs=2, max_episode_steps=15, **kw)
-    ref = KambaraVectorEnv(num_envs=2, max_episode_steps=15, compiled=False, **kw)
-    assert vec.compiled and not ref.compiled
-    vec.reset(seed=4)
-    ref.reset(seed=4)
-    rng = np.random.default_rng(1)
-    for k in range(20):  # one autoreset
-        a = rng.uniform(-0.5, 0.5, (2, 5)).astype(np.float32)
-        ra, rb = vec.step(a), ref.step(a)
-        for x, y in zip(ra[:4], rb[:4], strict=True):
-            np.testing.assert_array_equal(x, y, err_msg=f"step {k}")
+    for k, ra, rb, vec, ref in paired_steps(2, 15, 20, 0.5, **kw):  # one autoreset
         _same_infos(ra[4], rb[4], k)
         np.testing.assert_array_equal(vec.FP, np.stack([e.estimator.filter.P for e in ref.envs]))
 

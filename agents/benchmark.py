@@ -330,7 +330,7 @@ def _bar(total: int, enabled: bool):
     return tqdm(total=total, desc="benchmark runs", unit="run")
 
 
-def benchmark(out: str | Path = DEFAULT_OUT, quick: bool = False,
+def benchmark(out: str | Path | None = None, quick: bool = False,
               seeds: int | None = None, timesteps: int | None = None,
               eval_seeds: int | None = None, methods=None, tasks=None, workers: int = 2,
               backend: str = "local", address: str | None = None,
@@ -339,7 +339,9 @@ def benchmark(out: str | Path = DEFAULT_OUT, quick: bool = False,
               reps: int | None = None, log=print) -> Path:
     """Run the grid and write the report; returns the published folder. ``seeds``,
     ``timesteps``, ``eval_seeds``, ``curve_points``, ``episode_steps`` and ``reps``
-    default to the profile's (:data:`PROFILES`)."""
+    default to the profile's (:data:`PROFILES`). ``out`` defaults to :data:`DEFAULT_OUT`,
+    or with ``resume`` to the interrupted run's own ``<out>`` (the partial folder's name
+    without ``.partial-<pid>``, beside it)."""
     from agents.benchmark_report import write_benchmark_report
 
     require_rl("kambara benchmark (it trains PPO)")
@@ -355,6 +357,7 @@ def benchmark(out: str | Path = DEFAULT_OUT, quick: bool = False,
     for n in notes:
         log(f"benchmark: {n}")
     t0 = time.time()
+    out = out_folder(out, resume)
     folder = _work_folder(out, resume)
     log(f"benchmark: building the results in {folder} (resume with --resume {folder})")
     seed_list = list(range(EVAL_SEED_BASE + seed, EVAL_SEED_BASE + seed + eval_seeds))
@@ -378,6 +381,18 @@ def benchmark(out: str | Path = DEFAULT_OUT, quick: bool = False,
     final = publish_dir(folder, out)
     log(f"benchmark: wrote {final} in {time.time() - t0:.0f} s")
     return final
+
+
+def out_folder(out, resume) -> Path:
+    """Where the report is published: ``out`` if given, else the interrupted run's own
+    ``<out>`` when resuming (``runs/grid.partial-123`` -> ``runs/grid``), else
+    :data:`DEFAULT_OUT`."""
+    if out is not None:
+        return Path(out)
+    if resume is None:
+        return Path(DEFAULT_OUT)
+    folder = Path(resume)
+    return folder.with_name(folder.name.split(".partial-")[0])
 
 
 def _work_folder(out, resume) -> Path:

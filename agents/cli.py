@@ -95,7 +95,9 @@ def _benchmark_parser(sub) -> None:
     b.add_argument("--backend", default="local", choices=("local", "ray"),
                    help="local processes or a Ray cluster (default: %(default)s)")
     b.add_argument("--address", default=None, help="Ray cluster address (backend ray)")
-    b.add_argument("--out", default=DEFAULT_OUT, help=_OUT_HELP)
+    b.add_argument("--out", default=None,
+                   help=_OUT_HELP.replace("%(default)s", f"{DEFAULT_OUT}, or with --resume the "
+                                          "interrupted run's own <out>"))
     b.add_argument("--resume", default=None, metavar="PARTIAL",
                    help="the <out>.partial-<pid> folder of an interrupted benchmark: its "
                    "complete runs are reused, the others are trained")

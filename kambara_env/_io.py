@@ -95,8 +95,10 @@ def partial_dir(out: str | Path) -> Path:
 
 def publish_dir(partial: str | Path, out: str | Path) -> Path:
     """Rename the complete ``partial`` folder to ``out`` (or ``out-2``, ``out-3``, ...
-    if taken): an existing run is never overwritten. Returns the final path."""
+    if taken): an existing run is never overwritten. Returns the final path. ``out``'s
+    parent is created if missing (a resumed partial folder may live elsewhere)."""
     out = Path(out)
+    out.parent.mkdir(parents=True, exist_ok=True)
     for path in run_names(out.parent, out.name):
         try:
             _rename_noreplace(Path(partial), path)

@@ -1,6 +1,8 @@
 """The kambara CLI: --help everywhere, clear errors on bad arguments, evaluate and
 sweep end to end on tiny grids, results directories never overwritten."""
 
+from pathlib import Path
+
 import pytest
 import yaml
 
@@ -159,6 +161,25 @@ def test_publish_never_replaces_an_existing_run(tmp_path):
     assert final == tmp_path / "out-3" and (final / "new.txt").read_text() == "new"
     assert (tmp_path / "out" / "keep.txt").read_text() == "old"
     assert list((tmp_path / "out-2").iterdir()) == [] and not partial.exists()
+
+
+def test_publish_creates_a_missing_parent(tmp_path):
+    # a resumed partial folder published to an `out` in a folder that does not exist yet
+    from kambara_env._io import partial_dir, publish_dir
+
+    partial = partial_dir(tmp_path / "elsewhere" / "grid")
+    (partial / "r.txt").write_text("r")
+    final = publish_dir(partial, tmp_path / "results" / "memory")
+    assert final == tmp_path / "results" / "memory" and (final / "r.txt").read_text() == "r"
+
+
+def test_benchmark_resume_publishes_beside_the_partial_folder(tmp_path):
+    from agents.benchmark import DEFAULT_OUT, out_folder
+
+    partial = tmp_path / "grid5" / "priority.partial-12851"
+    assert out_folder(None, partial) == tmp_path / "grid5" / "priority"
+    assert out_folder("x/y", partial) == Path("x/y")
+    assert out_folder(None, None) == Path(DEFAULT_OUT)
 
 
 def _train_config(tmp_path):

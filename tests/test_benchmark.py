@@ -117,10 +117,11 @@ def test_default_out_is_apart_from_the_recorded_benchmarks():
     default folder must be neither that folder nor inside it."""
     from pathlib import PurePath
 
+    from agents.benchmark import out_folder
     from agents.cli import _parser
 
     args = _parser().parse_args(["benchmark"])
-    out = PurePath(args.out)
+    out = PurePath(out_folder(args.out, args.resume))
     assert out == PurePath("results/memory")
     recorded = PurePath("results/benchmark")
     assert out != recorded and recorded not in out.parents

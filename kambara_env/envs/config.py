@@ -252,6 +252,9 @@ def _estimator_config(s, source) -> None:
                     ("noise_scale", MAX_NOISE_SCALE)):
         if key in cfg:
             _number(cfg[key], f"estimator_config.{key}", source, 0.0, hi)
+    if "q_thrusting" in cfg:
+        _number(cfg["q_thrusting"], "estimator_config.q_thrusting", source, 0.0,
+                MAX_PROCESS_NOISE, lo_open=False)
     gate = cfg.get("gate_probability")
     if gate is not None:
         _number(gate, "estimator_config.gate_probability", source, 0.0, 1.0)

@@ -52,9 +52,8 @@ import numba
 import numpy as np
 from scipy import stats
 
-from kambara_env.fusion.linear_kf import process_noise
+from kambara_env.fusion.process_noise import white_noise
 from kambara_env.fusion.records import FASTMATH, N_AQC
-from kambara_env.vehicle.dynamics import N_STATE
 
 AQ_BETA = 0
 """``aq[AQ_BETA]``: the factor; then per sensor ``i`` its window, ``aq[1 + 3 i + AQ_S]`` the
@@ -139,17 +138,10 @@ def adapt_predict(aq, cfg, h):
     return beta
 
 
-def ceiling_noise(n: int, h: float, q_max: float) -> np.ndarray:
-    """The ceiling's white process noise over ``h`` on the 12 vehicle states of an
-    ``n``-state filter (bias states get none): the ``qadd`` the compiled tables hold."""
-    Q = np.zeros((n, n))
-    Q[:N_STATE, :N_STATE] = process_noise(h, q_max, q_max)
-    return Q
-
-
 def adaptive_noise(est, Q: np.ndarray, h: float) -> np.ndarray:
     """The Python reference's white process noise of a predict over ``h``: ``Q`` plus the
-    factor of :func:`adapt_predict` times :func:`ceiling_noise` (``est`` a
+    factor of :func:`adapt_predict` times the ceiling's
+    :func:`~kambara_env.fusion.process_noise.white_noise` (``est`` a
     :class:`~kambara_env.fusion.estimation.StateEstimator`; ``Q`` itself when off or at
     the floor). The compiled predicts add the same after F P F' + Q
     (:func:`kambara_env.fusion.kernels.filter_step_predict`)."""
@@ -158,7 +150,7 @@ def adaptive_noise(est, Q: np.ndarray, h: float) -> np.ndarray:
     beta = adapt_predict(est.filter.adapt, est._aqc, h)
     if beta == 0.0:
         return Q
-    return Q + beta * ceiling_noise(est.n, h, est.settings.q_adapt_max)
+    return Q + beta * white_noise(est.n, h, est.settings.q_adapt_max)
 
 
 @numba.njit(cache=True, fastmath=FASTMATH, error_model="numpy")

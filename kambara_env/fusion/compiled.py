@@ -41,14 +41,14 @@ import numpy as np
 
 from estimators import kernels as _k
 from estimators._common import ResetEvent, gate_threshold
-from kambara_env.fusion.adaptive_noise import ceiling_noise, config_array
+from kambara_env.fusion.adaptive_noise import config_array
 from kambara_env.fusion.kernels import (  # noqa: F401  (re-exported)
     _K_TOL,
     GRID_RTOL,
     MAX_TABLE,
     fuse_kernel,
 )
-from kambara_env.fusion.process_noise import THRUST_DIRECTION
+from kambara_env.fusion.process_noise import THRUST_DIRECTION, white_noise
 from kambara_env.fusion.records import (  # noqa: F401  (re-exported)
     C_DELTA,
     C_G,
@@ -110,12 +110,13 @@ def build_tables(est, delta: float, k: int) -> np.ndarray:
     b_nd[list(DDX_ROWS)] = 0.0
     ftab, qtab, gb0, gd = z((k + 1, n, n)), z((k + 1, n, n)), z((k + 1, n, N_THRUST)), \
         z((k + 1, n, 3))
-    qadd = z((k + 1, n, n))
+    qadd, qthr = z((k + 1, n, n)), z((k + 1, n, n))
     for j in range(k + 1):
         h = round(j * delta, 12)
         Fa, Ga, Qa = est._augmented_interval(h)
         ftab[j], qtab[j], gb0[j], gd[j] = Fa, Qa, Ga @ b_nd, Ga[:, list(DDX_ROWS)]
-        qadd[j] = ceiling_noise(n, h, est.settings.q_adapt_max)
+        qadd[j] = white_noise(n, h, est.settings.q_adapt_max)
+        qthr[j] = white_noise(n, h, est.settings.q_thrusting)
     hbase, rbase, fbias, mount = z((ns, d, n)), z((ns, d, d)), z((ns, d)), z((ns, 3))
     qd, qv, qrot = z((ns, d)), z((ns, d)), np.full(ns, -1, i8)
     typ, dims, nb, hoff = z(ns, i8), z(ns, i8), z(ns, i8), z(ns, i8)
@@ -138,7 +139,7 @@ def build_tables(est, delta: float, k: int) -> np.ndarray:
                 qrot[i] = est.KF_ROTATED.get(sensor.TYPE, -1)
         bch[i, :len(chans)], bcol[i, :len(chans)] = chans, cols
     rows = [r + 1 for r in (6, 8, 10)]
-    consts = np.array([model.inv_mass, model.gravity[2], delta])
+    consts = np.array([model.inv_mass, model.gravity[2], delta, est.settings.q_thrusting])
     blocks = _blocks(ftab)
     tab = np.zeros(1, tables_dtype(n, ns, k + 1))
     fields = dict(ftab=ftab, qtab=qtab, gb0=gb0, gd=gd, nblocks=len(blocks), hbase=hbase,
@@ -147,7 +148,7 @@ def build_tables(est, delta: float, k: int) -> np.ndarray:
                   bch=bch, bcol=bcol, hoff=hoff, consts=consts,
                   tdir=THRUST_DIRECTION.index(est.settings.thrust_direction),
                   acoup=ACCEL_COUPLING.index(est.settings.accel_coupling),
-                  qadd=qadd, aqc=config_array(est.settings))
+                  qadd=qadd, aqc=config_array(est.settings), qthr=qthr)
     for name, value in fields.items():
         tab[name][0] = value
     tab["blocks"][0, :len(blocks)] = blocks

@@ -56,7 +56,7 @@ from estimators.unscented import circular_mean
 from kambara_env.fusion.adaptive_noise import adapt_note, adaptive_noise, aq_size, config_array
 from kambara_env.fusion.kf_update import kf_update
 from kambara_env.fusion.linear_kf import LinearKFModel, measurement_matrix
-from kambara_env.fusion.process_noise import kf_process_noise
+from kambara_env.fusion.process_noise import kf_process_noise, midpoint_angles, thrusting_noise
 from kambara_env.fusion.protocol import UpdateResult
 from kambara_env.fusion.settings import EstimatorSettings  # noqa: F401  (re-exported)
 from kambara_env.vehicle.dynamics import (
@@ -298,14 +298,16 @@ class StateEstimator:
         f = self.filter
         if self.kind == "kf":
             F, gamma, Q = self._augmented_interval(h)
-            Q = adaptive_noise(self, Q, h)
+            Q = thrusting_noise(self, adaptive_noise(self, Q, h), h, thrust)
             x = f.x
             f.F = F
-            f.GQGt = kf_process_noise(self, F, gamma, Q, thrust)
-            np.copyto(f.B, gamma @ self._model.rotate_input(rotation_matrix(x[6], x[8], x[10])))
+            f.GQGt = kf_process_noise(self, F, gamma, Q, thrust, h)
+            angles = ((x[6], x[8], x[10]) if self.settings.thrust_direction == "off"
+                      else midpoint_angles(x, h))
+            np.copyto(f.B, gamma @ self._model.rotate_input(rotation_matrix(*angles)))
         else:
             F, _, Q = self._augmented_interval(h)
-            Q = adaptive_noise(self, Q, h)
+            Q = thrusting_noise(self, adaptive_noise(self, Q, h), h, thrust)
             self._h = h
             self._bias_decay = np.diag(F)[N_STATE:]
             f.Q = Q

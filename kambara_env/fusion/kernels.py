@@ -29,11 +29,14 @@ from kambara_env.fusion.process_noise import (
     TD_LINEARISED,
     TD_OFF,
     add_thrust_direction,
+    midpoint_angles,
     thrust_direction_terms,
+    thrusting,
 )
 from kambara_env.fusion.records import (
     C_DELTA,
     C_INV_MASS,
+    C_QTHR,
     ERR_OFF_GRID,
     ERR_U_NONFINITE,
     ERR_Z_NONFINITE,
@@ -48,7 +51,7 @@ from kambara_env.fusion.records import (
 )
 from kambara_env.fusion.unscented_kernels import ukf_predict, ukf_update
 from kambara_env.fusion.update_kernels import update
-from kambara_env.vehicle.dynamics import N_THRUST
+from kambara_env.vehicle.dynamics import N_THRUST, rotation_partials_kernel
 
 MAX_TABLE = 4096
 """Largest number of grid intervals tabulated; beyond it the Python path is used."""
@@ -92,7 +95,8 @@ def _block_transition(tab, k, x, xn):
 
 @numba.njit(cache=True, fastmath=FASTMATH, error_model="numpy")
 def _state_predict(tab, st, k, thrust):
-    """x <- F x + Gamma (b_nd + B_rot(R(x_hat))) u; False if the thrust is not finite."""
+    """x <- F x + Gamma (b_nd + B_rot(st.rot)) u; False if the thrust is not finite
+    (``st.rot`` as :func:`predict` sets it)."""
     consts = tab.consts
     ftab = tab.ftab
     gb0 = tab.gb0
@@ -104,7 +108,6 @@ def _state_predict(tab, st, k, thrust):
     for j in range(N_THRUST):
         if not math.isfinite(thrust[j]):
             return False
-    refresh_rotation(st)
     inv_m = consts[C_INV_MASS]
     acc0 = acc1 = acc2 = 0.0  # B_rot u: the thrust's ground-frame acceleration
     for j in range(N_THRUST):
@@ -214,8 +217,12 @@ def predict(tab, st, k, thrust, checked):
     for i in range(n):
         xgood[i] = x[i]
     coupled = False  # the thrust-direction terms (process_noise), from the prior P
-    if tab.tdir != TD_OFF:
+    if tab.tdir == TD_OFF:
         refresh_rotation(st)
+    else:  # the thrust turned at the interval's midpoint attitude (process_noise)
+        phi, theta, psi = midpoint_angles(x, k * tab.consts[C_DELTA])
+        rotation_partials_kernel(phi, theta, psi, st.rot)
+        st.rot_at[0], st.rot_at[1], st.rot_at[2] = phi, theta, psi
         coupled = thrust_direction_terms(tab.ftab[k], tab.gd[k], st.rot, thrust,
                                          tab.consts[C_INV_MASS], st.P, st.tdc, st.tdfe,
                                          st.tdpa)
@@ -261,12 +268,16 @@ def _filter_predict(tab, st, k, h, thrust, checked):
 def filter_step_predict(tab, st, k, h, thrust, checked):
     """Every predict of the sample loop: the adaptive process noise's factor
     (:func:`~kambara_env.fusion.adaptive_noise.adapt_predict`), the filter's predict
-    (:func:`filter_predict`), then that factor times the ceiling's Q of the interval."""
+    (:func:`filter_predict`), then that factor times the ceiling's Q of the interval and,
+    while thrusting, the ``q_thrusting`` floor's
+    (:func:`~kambara_env.fusion.process_noise.thrusting_noise`)."""
     beta = adapt_predict(st.aq, tab.aqc, h)
     if not filter_predict(tab, st, k, h, thrust, checked):
         return False
     if beta > 0.0:
         add_scaled(st.P, tab.qadd[k], beta)
+    if tab.consts[C_QTHR] > 0.0 and thrusting(thrust):
+        add_scaled(st.P, tab.qthr[k], 1.0)
     return True
 
 

@@ -30,6 +30,24 @@ What the fault-free thesis plant has and the ``kf``'s model does not:
   independent noise of the attitude's current covariance, Schmidt's consider
   covariance); ``off`` neither (the filter before this module).
 
+*The attitude's change over the interval.* The ``kf`` holds the thrust over each sample
+interval h; the plant turns it with the attitude as it changes. Turned with the attitude
+at the interval's start, the velocity gains an error of h^2 / 2 (dR/dt) T_b / M per
+interval, a drift of h / 2 psi' |T_b| / M across the thrust (at 0.5 rad/s, 30 N and
+h = 5 ms, 3.4e-4 m/s^2, against velocity sigmas of order 1e-3 m/s): the ``kf``'s overconfident
+velocities under PID on Waypoint with the positioning suite (e^2/P of dx, dy 3.9 and
+4.4). With ``thrust_direction`` not ``off`` the ``kf`` turns the thrust (and takes J) at
+the midpoint attitude theta_hat + h/2 theta_hat' (:func:`midpoint_angles`), which is
+second order (the plant's transition over a control step, from states of a PID
+episode: RMS velocity residual 2.9e-6 -> 1.8e-9 m/s). Its dependence on the rate
+error, h/2 e_rate, is left out of J (h/2 sigma_rate is below 1e-7 rad there).
+
+*A floor while thrusting* (``q_thrusting``, :func:`thrusting_noise`, every kind): white
+noise on every degree of freedom added only while some thrust is not zero, for the
+numerical difference between the plant's and the filter's computation of a moving
+trajectory (:data:`~kambara_env.fusion.settings.Q_THRUSTING`); at rest the plant is at
+its equilibrium exactly and there is none.
+
 Both functions work on plain arrays, so the Python reference
 (:meth:`~kambara_env.fusion.estimation.StateEstimator.predict`) and the compiled predict
 (:func:`kambara_env.fusion.kernels.predict`) call the same code. At zero thrust C = 0 and
@@ -41,9 +59,9 @@ from __future__ import annotations
 import numba
 import numpy as np
 
-from kambara_env.fusion.linear_kf import body_thrust_gain
+from kambara_env.fusion.linear_kf import body_thrust_gain, process_noise
 from kambara_env.fusion.records import FASTMATH
-from kambara_env.vehicle.dynamics import DDX_ROWS, N_THRUST
+from kambara_env.vehicle.dynamics import DDX_ROWS, N_STATE, N_THRUST
 from kambara_env.vehicle.linear import rotation_and_partials
 
 THRUST_DIRECTION = ("off", "consider", "linearised")
@@ -53,16 +71,31 @@ _ANG = (6, 8, 10)
 
 
 @numba.njit(cache=True, fastmath=FASTMATH, error_model="numpy")
+def thrusting(thrust):
+    """Whether any thruster pushes (the thrust-direction terms and the ``q_thrusting``
+    floor apply only then)."""
+    for j in range(N_THRUST):
+        if thrust[j] != 0.0:
+            return True
+    return False
+
+
+@numba.njit(cache=True, fastmath=FASTMATH, error_model="numpy")
+def midpoint_angles(x, h):
+    """The estimated attitude half way through a predict of ``h`` seconds at the
+    estimated rates, (phi, theta, psi) + h/2 (phi', theta', psi'): where the ``kf`` turns
+    the held thrust into the ground frame when ``thrust_direction`` is not ``off``
+    (module docstring, *the attitude's change over the interval*)."""
+    return x[6] + 0.5 * h * x[7], x[8] + 0.5 * h * x[9], x[10] + 0.5 * h * x[11]
+
+
+@numba.njit(cache=True, fastmath=FASTMATH, error_model="numpy")
 def thrust_direction_terms(F, gd, rot, thrust, inv_mass, P, C, FE, paa):
     """C = Gamma_DDX J (n x 3), FE = F P[:, angles] (n x 3) and P_aa (3 x 3) from the prior
     P, at the estimated attitude (``rot``: R and dR/d(phi, theta, psi), (4, 3, 3)) and
     the held ``thrust``; returns False (nothing to add) at zero thrust.
     ``F`` (n x n) and ``gd`` (n x 3) are the interval's transition and Gamma[:, DDX]."""
-    moving = False
-    for j in range(N_THRUST):
-        if thrust[j] != 0.0:
-            moving = True
-    if not moving:
+    if not thrusting(thrust):
         return False
     n = P.shape[0]
     for i in range(n):
@@ -111,18 +144,39 @@ def add_thrust_direction(P, C, FE, paa, linearised):
             P[j, i] = v
 
 
-def kf_process_noise(est, F, gamma, Q, thrust) -> np.ndarray:
+def white_noise(n: int, h: float, q: float) -> np.ndarray:
+    """White process noise of spectral density ``q`` over ``h`` on the 12 vehicle states
+    of an ``n``-state filter (bias states get none): the ``qthr`` (``q_thrusting``) and
+    ``qadd`` (the adaptive ceiling, :mod:`~kambara_env.fusion.adaptive_noise`) tables."""
+    Q = np.zeros((n, n))
+    Q[:N_STATE, :N_STATE] = process_noise(h, q, q)
+    return Q
+
+
+def thrusting_noise(est, Q: np.ndarray, h: float, thrust) -> np.ndarray:
+    """The Python reference's white process noise of a predict over ``h`` (any kind):
+    ``Q`` plus the ``q_thrusting`` floor on every (position, rate) pair while any thrust
+    is not zero (module docstring). The compiled predicts add the same table after
+    F P F' + Q (:func:`kambara_env.fusion.kernels.filter_step_predict`)."""
+    q = est.settings.q_thrusting
+    if q == 0.0 or not thrusting(np.asarray(thrust, dtype=np.float64)):
+        return Q
+    return Q + white_noise(est.n, h, q)
+
+
+def kf_process_noise(est, F, gamma, Q, thrust, h) -> np.ndarray:
     """The Python ``kf``'s process noise of one interval: ``Q`` (white, tabulated) plus the
     thrust-direction terms from the prior P at the estimate (``est`` a
     :class:`~kambara_env.fusion.estimation.StateEstimator`; ``F``, ``gamma`` (n x 12)
-    its augmented interval). The compiled predict adds the same terms to P after
-    F P F' + Q (:func:`kambara_env.fusion.kernels.predict`)."""
+    its augmented interval, ``h`` its length: J is taken at :func:`midpoint_angles`).
+    The compiled predict adds the same terms to P after F P F' + Q
+    (:func:`kambara_env.fusion.kernels.predict`)."""
     mode = THRUST_DIRECTION.index(est.settings.thrust_direction)
     if mode == TD_OFF:
         return Q
     f, n = est.filter, est.n
     C, FE, paa = np.zeros((n, 3)), np.zeros((n, 3)), np.zeros((3, 3))
-    rot = np.stack(rotation_and_partials(f.x[6], f.x[8], f.x[10]))
+    rot = np.stack(rotation_and_partials(*midpoint_angles(f.x, h)))
     gd = np.ascontiguousarray(gamma[:, list(DDX_ROWS)])
     if not thrust_direction_terms(F, gd, rot, np.asarray(thrust, dtype=np.float64),
                                   est._model.inv_mass, f.P, C, FE, paa):

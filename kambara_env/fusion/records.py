@@ -50,7 +50,7 @@ NIS_SUM, NIS_LAST = range(2)
 # FusionState.flags columns
 FLAG_JOSEPH = 0
 # FusionTables.consts entries
-C_INV_MASS, C_G, C_DELTA = range(3)
+C_INV_MASS, C_G, C_DELTA, C_QTHR = range(4)
 N_AQC = 4
 """Size of the adaptive process noise's rule (:mod:`~kambara_env.fusion.adaptive_noise`)."""
 
@@ -70,11 +70,13 @@ def tables_dtype(n: int, n_sensors: int, k1: int) -> np.dtype:
         ("aang", f8, (3, N_STATE)), ("bang", f8, (3, N_THRUST)),  # model's angular accel.
         ("typ", i8, (s,)), ("dims", i8, (s,)), ("hoff", i8, (s,)),  # type, outputs, offset
         ("nb", i8, (s,)), ("bch", i8, (s, d)), ("bcol", i8, (s, d)),  # bias channel -> state
-        ("consts", f8, (3,)),  # C_INV_MASS, C_G, C_DELTA
+        ("consts", f8, (4,)),  # C_INV_MASS, C_G, C_DELTA, C_QTHR (q_thrusting)
         # settings: thrust_direction (process_noise.TD_*), accel_coupling (0 model, 1 measured)
         ("tdir", i8), ("acoup", i8),
         # adaptive process noise (adaptive_noise): the ceiling's Q per interval, the rule
         ("qadd", f8, (k1, n, n)), ("aqc", f8, (N_AQC,)),
+        # the white process noise added while thrusting (process_noise.thrusting_noise)
+        ("qthr", f8, (k1, n, n)),
     ], align=True)
 
 

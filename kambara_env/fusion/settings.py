@@ -31,21 +31,44 @@ white process noise 4e-4 on every degree of freedom, no thrust-direction term, t
 accelerometer's attitude coupling at the measured specific force, quantisation as white
 noise. The exactness fixtures (``tests/test_step_fixture.py``) were recorded with it."""
 
-Q_FLOOR = 1.0e-15
+Q_FLOOR = 1.0e-50
 """``q_linear`` and ``q_angular`` of :data:`DERIVED`: the fault-free thesis plant has no
-white process noise, so this is only a numerical floor that keeps every rate's variance from
-decaying towards rounding over long runs. It is small enough not to matter within an
-episode: on the best-read state, the heading (compass 2.3 mrad at 20 Hz, R dt =
-2.6e-7 rad^2 s), a white angular acceleration q sets the steady variance
-sqrt(2) q^(1/4) (R dt)^(3/4) = 2.8e-9 rad^2 for q = 1e-15, 8 % of what 30 s (one
-episode) of compass samples leave without it (4 R / N = 3.5e-8 rad^2)."""
+white process noise, so this is only a floor that keeps the covariance of the stable modes
+in the normal range of doubles over long runs. Its share of the posterior, from the
+noise models (README *Consistency*): the linear model's roll, pitch and rate modes and the
+velocities are damped (roll: eigenvalues -0.50 +- 4.0i), so with no process noise their
+posterior variance decays like the error itself, exp(2 Re(lambda) t); a white acceleration
+of density q holds it at the model's stationary variance q L (Lyapunov:
+A L + L A' + G G' = 0; L = 0.031 rad^2 per unit q for roll, 0.50 for its rate, 1.3 for
+the heading rate, 5.5 for each velocity). On a 90 s Waypoint episode at rest the
+filter's own P of roll is 8e-48 rad^2 at the end (its rate 1e-46, pitch 1e-45, heading
+rate 4e-38), so q = 1e-15 set roll's P 1e29 times too high there (NEES/dof 0.56) and
+q <= 5e-48 keeps the floor below 3 %; 1e-50 leaves it below 0.05 %. Without any floor,
+roll's P would leave the normal doubles (2.2e-308) after about 700 s at rest; with it,
+it settles near 3e-52. Where the vehicle moves, the floor of :data:`Q_THRUSTING` is
+added."""
+
+Q_THRUSTING = 1.0e-22
+"""``q_thrusting`` of :data:`DERIVED`: white process noise [(m/s^2)^2 s], [(rad/s^2)^2 s]
+on every degree of freedom while any thruster pushes. A moving plant and the filter's
+model of it are two computations of the same trajectory that differ in their rounding
+and truncation (the plant's RK4 at 25 ms and Hermite-interpolated samples; the ``ekf``'s
+RK4 per sample interval; the ``kf``'s exact exponential): measured on Waypoint under PID
+(20 seeds, thesis suite), the estimate's pitch and heading-rate errors stall at
+1e-19-1e-16 where, with the 1e-50 floor alone, P reaches 1e-44 (e^2/P of pitch 3e10).
+At rest, with no thrust, the plant sits at its equilibrium exactly and there is no such
+error. The value is the smallest power of ten tried (1e-50, 1e-30, 1e-22, 1e-15) at
+which none of those 20 PID episodes runs away (1e-30: one seed's heading rate e^2/P 4e5);
+a measured bound on numerical error, not a physical noise."""
 
 
-DERIVED = {"q_linear": Q_FLOOR, "q_angular": Q_FLOOR, "thrust_direction": "linearised",
-           "accel_coupling": "model", "quantisation": "interval"}
+DERIVED = {"q_linear": Q_FLOOR, "q_angular": Q_FLOOR, "q_thrusting": Q_THRUSTING,
+           "thrust_direction": "linearised", "accel_coupling": "model",
+           "quantisation": "interval"}
 """The consistent tuning for the fault-free plant (issue 11 section 3, README
-*Consistency*): process noise only from the models (a :data:`Q_FLOOR` of white noise, the
-``kf``'s thrust-direction error linearised), the accelerometer's coupling at the
+*Consistency*): process noise only from the models (a :data:`Q_FLOOR` of white noise,
+:data:`Q_THRUSTING` more while thrusting, the ``kf``'s thrust-direction error linearised
+and its thrust turned at the interval's midpoint attitude), the accelerometer's coupling at the
 model's specific force, and quantised outputs read as intervals (the TCM2's 0.2 deg grid
 holds a level vehicle's roll and pitch on one grid point: NIS/dof 0.95 with ``white``,
 1.00 with ``interval``, README). ``estimator_config=DERIVED`` (or any of its entries); not the
@@ -74,6 +97,11 @@ class EstimatorSettings:
     derived process noise (:data:`Q_WHITE`; :data:`DERIVED` sets the :data:`Q_FLOOR`)."""
     q_angular: float = Q_WHITE
     """Spectral density of unmodelled white angular acceleration [(rad/s^2)^2 s]."""
+    q_thrusting: float = 0.0
+    """Spectral density of white acceleration, linear and angular alike (units of
+    ``q_linear`` / ``q_angular``), added to them on every degree of freedom while any
+    thrust is not zero (:func:`~kambara_env.fusion.process_noise.thrusting_noise`;
+    :data:`DERIVED` sets :data:`Q_THRUSTING`); 0, the default, adds nothing."""
     thrust_direction: str = "off"
     """``kf`` only: the thrust turned with the estimated attitude
     (:mod:`kambara_env.fusion.process_noise`): ``linearised`` (its exact linearisation,
@@ -118,10 +146,12 @@ class EstimatorSettings:
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
                 raise ValueError(f"estimator setting '{name}' = {v!r}; expected a positive number")
-        v = self.q_adapt_max
-        if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
-            raise ValueError(f"estimator setting 'q_adapt_max' = {v!r}; expected a number "
-                             ">= 0 (0: no adaptive process noise)")
+        for name, off in (("q_adapt_max", "no adaptive process noise"),
+                          ("q_thrusting", "none added while thrusting")):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
+                raise ValueError(f"estimator setting '{name}' = {v!r}; expected a number "
+                                 f">= 0 (0: {off})")
         for name in ("q_adapt_window_s", "q_adapt_time_s"):
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):

@@ -105,7 +105,7 @@ def test_at_rest_the_kfs_pessimism_was_its_process_noise_the_plant_has_none():
     # Step (c) of the diagnosis: the fault-free thesis plant at rest has no process noise,
     # so the old default q (4e-4, LEGACY) only inflates P; dz and the rates read 0.2-0.3
     # of their variance (the matched model with its plant noise off gives the same
-    # 0.26-0.37). With the derived tuning (DERIVED: q a 1e-15 floor, the accelerometer's
+    # 0.26-0.37). With the derived tuning (DERIVED: q a 1e-50 floor, the accelerometer's
     # coupling at the model's specific force) the same filter on the same samples is consistent: a
     # chi-square(1) mean of 1.
     from kambara_env.fusion.settings import DERIVED, LEGACY

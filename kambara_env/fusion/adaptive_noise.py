@@ -2,7 +2,7 @@
 its model is wrong (issue 11, section 3: a default that is consistent *and* keeps a margin).
 
 The white process noise of a filter is ``q_linear`` / ``q_angular`` (a floor; the
-``DERIVED`` tuning's 1e-15) plus ``beta`` times a ceiling ``q_adapt_max`` on every degree of
+``DERIVED`` tuning's 1e-50) plus ``beta`` times a ceiling ``q_adapt_max`` on every degree of
 freedom, ``0 <= beta <= 1``. ``beta`` is a covariance-inflation factor driven by a
 windowed NIS test over ALL the filter's samples (accepted, gated, or only tested while a
 sensor is isolated), the idea of innovation-based adaptive estimation (Mehra 1972,

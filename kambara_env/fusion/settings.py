@@ -55,10 +55,10 @@ model of it are two computations of the same trajectory that differ in their rou
 and truncation (the plant's RK4 at 25 ms and Hermite-interpolated samples; the ``ekf``'s
 RK4 per sample interval; the ``kf``'s exact exponential): measured on Waypoint under PID
 (20 seeds, thesis suite), the estimate's pitch and heading-rate errors stall at
-1e-19-1e-16 where, with the 1e-50 floor alone, P reaches 1e-44 (e^2/P of pitch 3e10).
+1e-19-1e-16 where, with the 1e-50 floor alone, P reaches 1e-44 (e^2/P of pitch 2e9-4e9).
 At rest, with no thrust, the plant sits at its equilibrium exactly and there is no such
-error. The value is the smallest power of ten tried (1e-50, 1e-30, 1e-22, 1e-15) at
-which none of those 20 PID episodes runs away (1e-30: one seed's heading rate e^2/P 4e5);
+error. The value is the smallest of those tried (1e-26, 1e-24, 1e-22, 1e-18) at which no
+state of those 20 PID episodes runs away (1e-26: heading-rate e^2/P 80; 1e-24: 3.0);
 a measured bound on numerical error, not a physical noise."""
 
 

@@ -165,3 +165,39 @@ def test_the_kf_turns_the_thrust_at_the_intervals_midpoint_attitude():
     err_mid = np.hypot(*(mid - truth)[[DX, DY]])
     assert err_start == pytest.approx(across, rel=0.1), (err_start, across)
     assert err_mid < 0.01 * across, (err_mid, across)
+
+
+@pytest.mark.parametrize("kind", ["kf", "ekf"])
+def test_q_thrusting_adds_white_acceleration_only_while_thrusting(kind):
+    # One predict of h from the same prior: with thrust the covariance gains exactly the
+    # white-acceleration block q [[h^3/3, h^2/2], [h^2/2, h]] on each (position, rate)
+    # pair (hand-written here), with zero thrust nothing.
+    params = VehicleParams()
+    suite = SensorSuite("thesis", params=params)
+    x0 = np.zeros(12)
+    x0[4], x0[PSI], x0[11] = 1.5, 0.3, 0.2
+    h, q = 0.005, 1e-6
+
+    def after(thrust, q_thrusting):
+        est = StateEstimator(kind, suite, params,
+                             EstimatorSettings(**{**DERIVED, "q_thrusting": q_thrusting}))
+        est.reset(x0)
+        est.predict(np.asarray(thrust, dtype=float), h)
+        return est.filter.P.copy()
+
+    block = q * np.array([[h**3 / 3, h**2 / 2], [h**2 / 2, h]])
+    expected = np.zeros_like(after(np.zeros(5), 0.0))
+    for i in range(0, 12, 2):
+        expected[i:i + 2, i:i + 2] = block
+    thrust = [10.0, 8.0, 3.0, 3.0, 2.0]
+    # atol: the rounding of P's largest entries (0.09), eps x 0.09 = 2e-17
+    np.testing.assert_allclose(after(thrust, q) - after(thrust, 0.0), expected,
+                               rtol=1e-9, atol=1e-16)
+    np.testing.assert_array_equal(after(np.zeros(5), q), after(np.zeros(5), 0.0))
+
+
+def test_a_negative_q_thrusting_is_refused_with_its_name_and_value():
+    with pytest.raises(ValueError, match=r"'q_thrusting' = -1e-22; expected a number >= 0"):
+        EstimatorSettings(q_thrusting=-1e-22)
+    with pytest.raises(ValueError, match=r"estimator_config.q_thrusting"):
+        KambaraEnv(task="DepthHeading", estimator_config={"q_thrusting": float("nan")})

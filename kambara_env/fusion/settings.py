@@ -39,10 +39,10 @@ noise models (README *Consistency*): the linear model's roll, pitch and rate mod
 velocities are damped (roll: eigenvalues -0.50 +- 4.0i), so with no process noise their
 posterior variance decays like the error itself, exp(2 Re(lambda) t); a white acceleration
 of density q holds it at the model's stationary variance q L (Lyapunov:
-A L + L A' + G G' = 0; L = 0.031 rad^2 per unit q for roll, 0.50 for its rate, 1.3 for
-the heading rate, 5.5 for each velocity). On a 90 s Waypoint episode at rest the
+A L + L A' + G G' = 0; L = 0.031 s^3 for roll, 0.50 s for its rate, 1.3 s for the
+heading rate, 5.5 s for each velocity). On a 90 s Waypoint episode at rest the
 filter's own P of roll is 8e-48 rad^2 at the end (its rate 1e-46, pitch 1e-45, heading
-rate 4e-38), so q = 1e-15 set roll's P 1e29 times too high there (NEES/dof 0.56) and
+rate 4e-38), so q = 1e-15 set roll's P 4e30 times too high there (NEES/dof 0.56-0.58) and
 q <= 5e-48 keeps the floor below 3 %; 1e-50 leaves it below 0.05 %. Without any floor,
 roll's P would leave the normal doubles (2.2e-308) after about 700 s at rest; with it,
 it settles near 3e-52. Where the vehicle moves, the floor of :data:`Q_THRUSTING` is

@@ -53,7 +53,7 @@ import numpy as np
 from scipy import stats
 
 from kambara_env.fusion.linear_kf import process_noise
-from kambara_env.fusion.records import FASTMATH, N_AQC
+from kambara_env.fusion.records import KERNEL_OPTIONS, N_AQC
 from kambara_env.vehicle.dynamics import N_STATE
 
 AQ_BETA = 0
@@ -85,7 +85,7 @@ def config_array(settings) -> np.ndarray:
                      settings.q_adapt_window_s, settings.q_adapt_time_s])
 
 
-@numba.njit(cache=True, fastmath=FASTMATH, error_model="numpy")
+@numba.njit(**KERNEL_OPTIONS)
 def chi2_ratio_quantile(nu, z):
     """chi2.ppf(p, nu) / nu with z = norm.ppf(p), Wilson-Hilferty:
     (1 - 2/(9 nu) + z sqrt(2/(9 nu)))^3."""
@@ -94,7 +94,7 @@ def chi2_ratio_quantile(nu, z):
     return c * c * c
 
 
-@numba.njit(cache=True, fastmath=FASTMATH, error_model="numpy")
+@numba.njit(**KERNEL_OPTIONS)
 def adapt_note(aq, sensor, nis, dim, gate):
     """One sample's NIS (``dim`` outputs, per-sample gate ``gate``; NaN: nothing) into
     sensor ``sensor``'s window."""
@@ -106,7 +106,7 @@ def adapt_note(aq, sensor, nis, dim, gate):
     aq[o + AQ_E] += dim
 
 
-@numba.njit(cache=True, fastmath=FASTMATH, error_model="numpy")
+@numba.njit(**KERNEL_OPTIONS)
 def adapt_predict(aq, cfg, h):
     """Advance the factor over a predict of ``h`` seconds (module docstring) and fade the
     window; returns the factor this predict applies to the ceiling's process noise."""
@@ -161,7 +161,7 @@ def adaptive_noise(est, Q: np.ndarray, h: float) -> np.ndarray:
     return Q + beta * ceiling_noise(est.n, h, est.settings.q_adapt_max)
 
 
-@numba.njit(cache=True, fastmath=FASTMATH, error_model="numpy")
+@numba.njit(**KERNEL_OPTIONS)
 def add_scaled(P, Qk, beta):
     """P += beta Qk (Qk symmetric), upper triangle mirrored so P stays exactly symmetric."""
     n = P.shape[0]

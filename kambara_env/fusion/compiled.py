@@ -83,6 +83,7 @@ def new_state(N: int, n: int, cap: int, n_sensors: int = 16) -> np.ndarray:
     ``n`` states with room for ``cap`` reset events and samples per step and
     ``n_sensors`` sensors (no sensor isolated)."""
     st = np.zeros(N, state_dtype(n, cap, n_sensors))
+    st["n"] = n
     st["rot_at"] = np.nan  # no rotation computed yet
     return st
 

@@ -7,13 +7,18 @@ The update, with S = H P H' + R = L L':
 
     G = L^-1 H P,  w = L^-1 y,  NIS = w'w,  x <- x + G' w,  P <- P - G' G
 
-(K = P H' S^-1 = G' L^-1, so K y = G' w and K H P = G' G). The Joseph form adds
-E' K' with E = L G - H P, the residual of the gain equation (zero in exact
-arithmetic), which is what makes it first-order insensitive to errors in K:
-(I - K H) P (I - K H)' + K R K' = P - K H P + (K S - P H') K'. Only the columns where
-G is non-zero are touched; the upper triangle is computed and mirrored, so P stays
-exactly symmetric. The gate, the status codes and their order are those of
-:func:`estimators.kernels.kf_update`.
+(K = P H' S^-1 = G' L^-1, so K y = G' w and K H P = G' G in exact arithmetic). The
+Joseph form (I - K H) P (I - K H)' + K R K' = P - K H P - P H' K' + K S K' of the gain
+K = G' L^-1 as computed is first-order insensitive to the errors in G. With
+E = L G - H P (the residual of the gain equation, zero in exact arithmetic) and
+F = L^-1 E, K H P = G' (G - F) and K S K' = G' G, so it equals
+
+    P - G' G + G' F + F' G = P - G~' G~ + F' F,   G~ = G - F
+
+exactly: the simple downdate with the corrected G~, plus the second-order F' F. Only
+the rows where G is non-zero are touched, each along the whole row, in an order that
+keeps P exactly symmetric (:func:`_downdate`). The gate, the status codes and their
+order are those of :func:`estimators.kernels.kf_update`.
 """
 
 from __future__ import annotations
@@ -25,11 +30,11 @@ import numpy as np
 
 from estimators import kernels as _k
 from estimators.quantised import interval_innovation_rotated
-from kambara_env.fusion.records import FASTMATH
+from kambara_env.fusion.records import FASTMATH, KERNEL_OPTIONS
 from kambara_env.vehicle.dynamics import N_THRUST
 
 
-@numba.njit(cache=True, fastmath=FASTMATH, error_model="numpy")
+@numba.njit(**KERNEL_OPTIONS)
 def _innovation(st, l, thrust):
     """Nonzeros of H's rows, H P (over them), S = H P H' + R (symmetrised) and
     y = z - H x - D u. S and y sum over every column, as ``kf_update`` does, so that a
@@ -46,6 +51,7 @@ def _innovation(st, l, thrust):
     D = st.D
     y = st.y
     n = x.shape[0]
+    nr = st.n  # = n, for the row loops (records.state_dtype)
     for p in range(l):
         cnt = 0
         for c in range(n):
@@ -53,12 +59,12 @@ def _innovation(st, l, thrust):
                 hnz[p, cnt] = c
                 cnt += 1
         hcnt[p] = cnt
-        for j in range(n):
+        for j in range(nr):
             HP[p, j] = 0.0
         for e in range(cnt):
             c = hnz[p, e]
             h = H[p, c]
-            for j in range(n):
+            for j in range(nr):
                 HP[p, j] += h * P[c, j]
     for p in range(l):
         for q in range(p, l):
@@ -76,7 +82,7 @@ def _innovation(st, l, thrust):
         y[p] = s
 
 
-@numba.njit(cache=True, fastmath=FASTMATH, error_model="numpy")
+@numba.njit(**KERNEL_OPTIONS)
 def _cholesky(st, l):
     """L L' = S into the lower triangle of ``st.L``; False if S is not positive definite
     (the library's in-place factorisation, on a copy of S's lower triangle)."""
@@ -88,7 +94,21 @@ def _cholesky(st, l):
     return _k._cholesky_lower(L, l)
 
 
-@numba.njit(cache=True, fastmath=FASTMATH, error_model="numpy")
+@numba.njit(**KERNEL_OPTIONS)
+def _solve_lower_rows(L, A, l, nr):
+    """A <- L^-1 A for the first ``l`` rows of A (``nr`` columns), row by row: each row
+    is combined from whole earlier rows, so every loop runs along a row."""
+    for p in range(l):
+        d = 1.0 / L[p, p]
+        for q in range(p):
+            c = L[p, q]
+            for j in range(nr):
+                A[p, j] -= c * A[q, j]
+        for j in range(nr):
+            A[p, j] *= d
+
+
+@numba.njit(**KERNEL_OPTIONS)
 def _whiten(st, l):
     """y <- w = L^-1 y (returns NIS = w'w) and G = L^-1 H P; the columns where G is not
     zero into ``st.cols`` (count last)."""
@@ -99,6 +119,7 @@ def _whiten(st, l):
     G = st.G
     cols = st.cols
     n = x.shape[0]
+    nr = st.n  # = n, for the row loops (records.state_dtype)
     nis = 0.0
     for p in range(l):
         s = y[p]
@@ -107,16 +128,10 @@ def _whiten(st, l):
         s /= L[p, p]
         y[p] = s
         nis += s * s
-    for p in range(l):  # G = L^-1 (H P), row by row (contiguous in j)
-        d = 1.0 / L[p, p]
-        for j in range(n):
+    for p in range(l):
+        for j in range(nr):
             G[p, j] = HP[p, j]
-        for q in range(p):
-            c = L[p, q]
-            for j in range(n):
-                G[p, j] -= c * G[q, j]
-        for j in range(n):
-            G[p, j] *= d
+    _solve_lower_rows(L, G, l, nr)
     m = 0
     for j in range(n):
         nz = False
@@ -130,89 +145,87 @@ def _whiten(st, l):
     return nis
 
 
-@numba.njit(cache=True, fastmath=FASTMATH, error_model="numpy")
+@numba.njit(**KERNEL_OPTIONS)
 def _joseph_terms(st, l):
-    """E = L G - H P into ``st.HP`` and K' = L^-T G into ``st.Kt``."""
-    x = st.x
+    """The Joseph form's F = L^-1 E (E = L G - H P) into ``st.HP`` (H P is not needed
+    after it) and G~ = G - F into ``st.G`` (the module docstring)."""
     L = st.L
-    HP = st.HP
+    E = st.HP
     G = st.G
-    Kt = st.Kt
-    n = x.shape[0]
+    nr = st.n  # = n, for the row loops (records.state_dtype)
     for p in range(l):  # E = L G - H P, in place of H P
-        for j in range(n):
-            HP[p, j] = -HP[p, j]
+        for j in range(nr):
+            E[p, j] = -E[p, j]
         for q in range(p + 1):
             c = L[p, q]
-            for j in range(n):
-                HP[p, j] += c * G[q, j]
-    for p in range(l - 1, -1, -1):  # L' K' = G, backwards
-        d = 1.0 / L[p, p]
-        for j in range(n):
-            Kt[p, j] = G[p, j]
-        for q in range(p + 1, l):
-            c = L[q, p]
-            for j in range(n):
-                Kt[p, j] -= c * Kt[q, j]
-        for j in range(n):
-            Kt[p, j] *= d
+            for j in range(nr):
+                E[p, j] += c * G[q, j]
+    _solve_lower_rows(L, E, l, nr)
+    for p in range(l):
+        for j in range(nr):
+            G[p, j] -= E[p, j]
 
 
-@numba.njit(cache=True, fastmath=FASTMATH, error_model="numpy")
+@numba.njit(**KERNEL_OPTIONS)
 def _downdate(st, l, joseph):
-    """P <- P - G' G (+ E' K' in the Joseph form) on the rows of the touched columns
-    (``G[:, i] = 0`` leaves row and column i as they are), one pass per row: each upper
-    entry is accumulated over the ``l`` rows of G in order and written to both halves,
-    so P stays exactly symmetric. One and three rows (depth, the vector sensors) keep
-    the row's coefficients in registers; the stores into P may alias G for all the
-    compiler knows, so in the general loop it reloads them for every entry."""
+    """P <- P - G' G, or in the Joseph form P - G~' G~ + F' F (:func:`_joseph_terms`),
+    on the rows of the touched columns (``G[:, i] = 0`` leaves row and column i as they
+    are), each row whole. Entry (i, j) is accumulated over the ``l`` rows of G in order
+    as ``(s - G[p, i] G[p, j]) + F[p, i] F[p, j]``, the same bits as entry (j, i)
+    (products and sums of two commute), so a symmetric P stays exactly symmetric with
+    no mirroring. With one or three rows of G (depth, the vector sensors) the row of P
+    is updated in registers; otherwise once per row of G, in the same order."""
     x = st.x
     cols = st.cols
     G = st.G
     P = st.P
-    E = st.HP  # E = L G - H P, after _joseph_terms
-    Kt = st.Kt
+    F = st.HP  # F = L^-1 E, after _joseph_terms
     n = x.shape[0]
+    nr = st.n  # = n, for the row loops (records.state_dtype)
     for a in range(cols[n]):
         i = cols[a]
         if l == 1:
             g0 = G[0, i]
-            e0 = E[0, i] if joseph else 0.0
-            for j in range(i, n):
-                s = P[i, j] - g0 * G[0, j]
-                if joseph:
-                    s += e0 * Kt[0, j]
-                P[i, j] = s
-                P[j, i] = s
+            if joseph:
+                f0 = F[0, i]
+                for j in range(nr):
+                    P[i, j] = (P[i, j] - g0 * G[0, j]) + f0 * F[0, j]
+            else:
+                for j in range(nr):
+                    P[i, j] = P[i, j] - g0 * G[0, j]
         elif l == 3:
             g0, g1, g2 = G[0, i], G[1, i], G[2, i]
-            e0 = E[0, i] if joseph else 0.0
-            e1 = E[1, i] if joseph else 0.0
-            e2 = E[2, i] if joseph else 0.0
-            for j in range(i, n):
-                s = P[i, j] - g0 * G[0, j]
-                if joseph:
-                    s += e0 * Kt[0, j]
-                s -= g1 * G[1, j]
-                if joseph:
-                    s += e1 * Kt[1, j]
-                s -= g2 * G[2, j]
-                if joseph:
-                    s += e2 * Kt[2, j]
-                P[i, j] = s
-                P[j, i] = s
+            if joseph:
+                f0, f1, f2 = F[0, i], F[1, i], F[2, i]
+                for j in range(nr):
+                    s = (P[i, j] - g0 * G[0, j]) + f0 * F[0, j]
+                    s = (s - g1 * G[1, j]) + f1 * F[1, j]
+                    P[i, j] = (s - g2 * G[2, j]) + f2 * F[2, j]
+            else:
+                for j in range(nr):
+                    P[i, j] = ((P[i, j] - g0 * G[0, j]) - g1 * G[1, j]) - g2 * G[2, j]
         else:
-            for j in range(i, n):
-                s = P[i, j]
-                for p in range(l):
-                    s -= G[p, i] * G[p, j]
-                    if joseph:
-                        s += E[p, i] * Kt[p, j]
-                P[i, j] = s
-                P[j, i] = s
+            for p in range(l):
+                g = G[p, i]
+                f = F[p, i] if joseph else 0.0
+                if joseph:
+                    for j in range(nr):
+                        P[i, j] = (P[i, j] - g * G[p, j]) + f * F[p, j]
+                else:
+                    for j in range(nr):
+                        P[i, j] = P[i, j] - g * G[p, j]
 
 
-@numba.njit(cache=True, fastmath=FASTMATH, error_model="numpy")
+@numba.njit(cache=True, fastmath=FASTMATH, error_model="numpy", _nrt=True)
+def _interval(st, l, qd, qv, qa):
+    """:func:`~estimators.quantised.interval_innovation_rotated` on the loaded y, S, R:
+    compiled with numba's reference counting, which the kernels leave off
+    (:data:`~kambara_env.fusion.records.KERNEL_OPTIONS`), since it allocates its scratch
+    (a callee inherits the setting unless it sets its own)."""
+    return interval_innovation_rotated(st.y, st.S, st.R, qd, qv, l, qa, st.rot[0])
+
+
+@numba.njit(**KERNEL_OPTIONS)
 def innovation_nis(st, l, thrust, qd, qv, qa):
     """y, S, its Cholesky factor, w and G of the loaded z, H, R, D (``l`` rows), nothing
     fused: (nis, status) with :func:`estimators.kernels.kf_update`'s codes (the test of
@@ -228,34 +241,39 @@ def innovation_nis(st, l, thrust, qd, qv, qa):
         if not math.isfinite(thrust[j]):
             return np.nan, _k.STATUS_U_NONFINITE
     _innovation(st, l, thrust)
-    corr = interval_innovation_rotated(st.y, st.S, st.R, qd, qv, l, qa, st.rot[0])
+    interval = qa >= 0  # the interval model changes nothing without a quantised row
+    for p in range(l):
+        if qd[p] > 0.0:
+            interval = True
+    corr = _interval(st, l, qd, qv, qa) if interval else 0.0
     if not _cholesky(st, l):
         return np.nan, _k.STATUS_S_NOT_PD
     return _whiten(st, l) + corr, _k.STATUS_OK
 
 
-@numba.njit(cache=True, fastmath=FASTMATH, error_model="numpy")
+@numba.njit(**KERNEL_OPTIONS)
 def kalman_update(st, l, thrust, gate, joseph, qd, qv, qa):
     """The update of the module docstring on vehicle ``v``'s z, H, R, D (``l`` rows);
     returns (nis, status) with :func:`estimators.kernels.kf_update`'s codes (without its
     final health check)."""
     x = st.x
-    cols = st.cols
     G = st.G
     y = st.y
-    n = x.shape[0]
+    nr = st.n  # = n, for the row loops (records.state_dtype)
     nis, status = innovation_nis(st, l, thrust, qd, qv, qa)
     if status != _k.STATUS_OK:
         return nis, status
     if nis > gate:
         return nis, _k.STATUS_GATED
-    m = cols[n]
-    for e in range(m):
-        j = cols[e]
-        s = 0.0
-        for p in range(l):
-            s += G[p, j] * y[p]
-        x[j] += s
+    dx = st.W  # dx = G' w into the free scratch row W[0], then x += dx
+    for j in range(nr):
+        dx[0, j] = 0.0
+    for p in range(l):
+        w = y[p]
+        for j in range(nr):
+            dx[0, j] += G[p, j] * w
+    for j in range(nr):
+        x[j] += dx[0, j]
     if joseph:
         _joseph_terms(st, l)
     _downdate(st, l, joseph)

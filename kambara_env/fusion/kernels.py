@@ -7,9 +7,8 @@ records (:mod:`kambara_env.fusion.nonlinear`): :func:`filter_predict` and
 numba compiles the step, so the sample loop is written once.
 
 The vehicle's state and the shared tables are the records of
-:mod:`kambara_env.fusion.records`; the predict uses the 1x1 / 2x2 block structure of
-the tabulated F (the linear model couples each position or angle with its rate only;
-the bias states are diagonal), with a dense fallback.
+:mod:`kambara_env.fusion.records`; the ``kf`` predict is in
+:mod:`kambara_env.fusion.predict_kernels`.
 """
 
 from __future__ import annotations
@@ -20,35 +19,25 @@ import numba
 from numba.extending import overload
 
 from estimators import kernels as _k
-from estimators.angles import wrap_angle
 from kambara_env.fusion.adaptive_noise import AQC_ON, adapt_note, adapt_predict, add_scaled
 from kambara_env.fusion.health import S_NONE
-from kambara_env.fusion.linear_kf import body_thrust_gain
 from kambara_env.fusion.nonlinear_kernels import ekf_predict, ekf_update
-from kambara_env.fusion.process_noise import (
-    TD_LINEARISED,
-    TD_OFF,
-    add_thrust_direction,
-    thrust_direction_terms,
-)
+from kambara_env.fusion.predict_kernels import predict
 from kambara_env.fusion.records import (
     C_DELTA,
-    C_INV_MASS,
     ERR_OFF_GRID,
     ERR_U_NONFINITE,
     ERR_Z_NONFINITE,
-    FASTMATH,
+    KERNEL_OPTIONS,
     N_OUT,
     NIS_SUM,
     O_ROW,
+    OVERLOAD_OPTIONS,
     TROUBLE,
     checked_status,
-    record_reset,
-    refresh_rotation,
 )
 from kambara_env.fusion.unscented_kernels import ukf_predict, ukf_update
 from kambara_env.fusion.update_kernels import update
-from kambara_env.vehicle.dynamics import N_THRUST
 
 MAX_TABLE = 4096
 """Largest number of grid intervals tabulated; beyond it the Python path is used."""
@@ -58,7 +47,7 @@ _K_TOL = 1e-6
 """Tolerance, in grid steps, for an interval of a step to count as on the grid."""
 
 
-@numba.njit(cache=True, inline="always", fastmath=FASTMATH, error_model="numpy")
+@numba.njit(inline="always", **KERNEL_OPTIONS)
 def _grid_index(h, delta, kmax):
     """k with h = k delta (within _K_TOL), or -1."""
     q = h / delta
@@ -68,174 +57,6 @@ def _grid_index(h, delta, kmax):
     return k
 
 
-@numba.njit(cache=True, fastmath=FASTMATH, error_model="numpy")
-def _block_transition(tab, k, x, xn):
-    """xn <- F x for F made of 1x1 / 2x2 diagonal blocks (tab.blocks, a < b): each row
-    sums over its block's columns in ascending order, skipping zeros, as the dense sum."""
-    ftab = tab.ftab
-    blocks = tab.blocks
-    for bi in range(tab.nblocks):
-        a, b = blocks[bi, 0], blocks[bi, 1]
-        for i in (a, b):
-            if i < 0:
-                continue
-            s = 0.0
-            f = ftab[k, i, a]
-            if f != 0.0:
-                s += f * x[a]
-            if b >= 0:
-                f = ftab[k, i, b]
-                if f != 0.0:
-                    s += f * x[b]
-            xn[i] = s
-
-
-@numba.njit(cache=True, fastmath=FASTMATH, error_model="numpy")
-def _state_predict(tab, st, k, thrust):
-    """x <- F x + Gamma (b_nd + B_rot(R(x_hat))) u; False if the thrust is not finite."""
-    consts = tab.consts
-    ftab = tab.ftab
-    gb0 = tab.gb0
-    gd = tab.gd
-    x = st.x
-    rot = st.rot
-    W = st.W
-    n = x.shape[0]
-    for j in range(N_THRUST):
-        if not math.isfinite(thrust[j]):
-            return False
-    refresh_rotation(st)
-    inv_m = consts[C_INV_MASS]
-    acc0 = acc1 = acc2 = 0.0  # B_rot u: the thrust's ground-frame acceleration
-    for j in range(N_THRUST):
-        u = thrust[j]
-        acc0 += body_thrust_gain(rot[0, 0, 0], rot[0, 0, 2], j, inv_m) * u
-        acc1 += body_thrust_gain(rot[0, 1, 0], rot[0, 1, 2], j, inv_m) * u
-        acc2 += body_thrust_gain(rot[0, 2, 0], rot[0, 2, 2], j, inv_m) * u
-    xn = W[0]  # x_new in the scratch row W[0]
-    if tab.nblocks > 0:
-        _block_transition(tab, k, x, xn)
-    else:
-        for i in range(n):
-            s = 0.0
-            for c in range(n):
-                f = ftab[k, i, c]
-                if f != 0.0:
-                    s += f * x[c]
-            xn[i] = s
-    for i in range(n):
-        s = xn[i]
-        for j in range(N_THRUST):
-            s += gb0[k, i, j] * thrust[j]
-        s += gd[k, i, 0] * acc0 + gd[k, i, 1] * acc1 + gd[k, i, 2] * acc2
-        W[0, i] = s
-    for i in range(n):
-        x[i] = W[0, i]
-    return True
-
-
-@numba.njit(cache=True, fastmath=FASTMATH, error_model="numpy")
-def _covariance_predict_blocks(tab, st, k):
-    """P <- F P F' + Q for F made of 1x1 / 2x2 diagonal blocks: each block of P maps to
-    itself, F_I P_IJ F_J' + Q_IJ, so P is updated in place, upper blocks mirrored."""
-    blocks = tab.blocks
-    ftab = tab.ftab
-    qtab = tab.qtab
-    P = st.P
-    nb = tab.nblocks
-    for bi in range(nb):
-        a, b = blocks[bi, 0], blocks[bi, 1]
-        faa = ftab[k, a, a]
-        fab = ftab[k, a, b] if b >= 0 else 0.0
-        fba = ftab[k, b, a] if b >= 0 else 0.0
-        fbb = ftab[k, b, b] if b >= 0 else 0.0
-        for bj in range(bi, nb):
-            c, d = blocks[bj, 0], blocks[bj, 1]
-            fcc = ftab[k, c, c]
-            fcd = ftab[k, c, d] if d >= 0 else 0.0
-            fdc = ftab[k, d, c] if d >= 0 else 0.0
-            fdd = ftab[k, d, d] if d >= 0 else 0.0
-            pac = P[a, c]
-            pad = P[a, d] if d >= 0 else 0.0
-            pbc = P[b, c] if b >= 0 else 0.0
-            pbd = P[b, d] if b >= 0 and d >= 0 else 0.0
-            # T = F_I P_IJ, then T F_J'
-            tac, tad = faa * pac + fab * pbc, faa * pad + fab * pbd
-            tbc, tbd = fba * pac + fbb * pbc, fba * pad + fbb * pbd
-            nac = tac * fcc + tad * fcd + qtab[k, a, c]
-            P[a, c] = nac
-            P[c, a] = nac
-            if d >= 0:
-                nad = tac * fdc + tad * fdd + qtab[k, a, d]
-                P[a, d] = nad
-                P[d, a] = nad
-            if b >= 0:
-                nbc = tbc * fcc + tbd * fcd + qtab[k, b, c]
-                P[b, c] = nbc
-                P[c, b] = nbc
-            if b >= 0 and d >= 0:
-                nbd = tbc * fdc + tbd * fdd + qtab[k, b, d]
-                P[b, d] = nbd
-                P[d, b] = nbd
-
-
-@numba.njit(cache=True, fastmath=FASTMATH, error_model="numpy")
-def _covariance_predict_dense(tab, st, k):
-    """P <- F P F' + Q for any F (W = F P, then the upper triangle of W F', mirrored)."""
-    ftab = tab.ftab
-    qtab = tab.qtab
-    x = st.x
-    P = st.P
-    W = st.W
-    n = x.shape[0]
-    for i in range(n):
-        for j in range(n):
-            s = 0.0
-            for c in range(n):
-                s += ftab[k, i, c] * P[c, j]
-            W[i, j] = s
-    for i in range(n):
-        for j in range(i, n):
-            s = qtab[k, i, j]
-            for c in range(n):
-                s += W[i, c] * ftab[k, j, c]
-            P[i, j] = s
-            P[j, i] = s
-
-
-@numba.njit(cache=True, fastmath=FASTMATH, error_model="numpy")
-def predict(tab, st, k, thrust, checked):
-    """StateEstimator.predict (kf) over ``k`` grid steps. Returns False if the thrust is
-    not finite, or, unchecked, where the checked predict could differ (a negative or
-    NaN diagonal); checked, a covariance failing :func:`checked_status` is reset."""
-    x = st.x
-    xgood = st.xgood
-    n = x.shape[0]
-    for i in range(n):
-        xgood[i] = x[i]
-    coupled = False  # the thrust-direction terms (process_noise), from the prior P
-    if tab.tdir != TD_OFF:
-        refresh_rotation(st)
-        coupled = thrust_direction_terms(tab.ftab[k], tab.gd[k], st.rot, thrust,
-                                         tab.consts[C_INV_MASS], st.P, st.tdc, st.tdfe,
-                                         st.tdpa)
-    if not _state_predict(tab, st, k, thrust):
-        return False
-    if tab.nblocks > 0:
-        _covariance_predict_blocks(tab, st, k)
-    else:
-        _covariance_predict_dense(tab, st, k)
-    if coupled:
-        add_thrust_direction(st.P, st.tdc, st.tdfe, st.tdpa, tab.tdir == TD_LINEARISED)
-    status = checked_status(st, checked)
-    if status == TROUBLE:
-        return False
-    if status != _k.STATUS_OK:
-        record_reset(st, 0, status)
-    x[10] = wrap_angle(x[10])
-    return True
-
-
 def filter_predict(tab, st, k, h, thrust, checked):
     """The predict over ``h`` = ``k`` grid steps of the filter ``tab`` holds the tables
     of: :func:`predict` (``kf`` records), or the ``ekf``'s / ``ukf``'s (records with the
@@ -243,7 +64,7 @@ def filter_predict(tab, st, k, h, thrust, checked):
     raise NotImplementedError("filter_predict is called from compiled code only")
 
 
-@overload(filter_predict, jit_options={"fastmath": FASTMATH, "error_model": "numpy"})
+@overload(filter_predict, jit_options=OVERLOAD_OPTIONS)
 def _filter_predict(tab, st, k, h, thrust, checked):
     if "kind" not in tab.fields:
         return lambda tab, st, k, h, thrust, checked: predict(tab, st, k, thrust, checked)
@@ -257,7 +78,7 @@ def _filter_predict(tab, st, k, h, thrust, checked):
     return nonlinear
 
 
-@numba.njit(cache=True, fastmath=FASTMATH, error_model="numpy")
+@numba.njit(**KERNEL_OPTIONS)
 def filter_step_predict(tab, st, k, h, thrust, checked):
     """Every predict of the sample loop: the adaptive process noise's factor
     (:func:`~kambara_env.fusion.adaptive_noise.adapt_predict`), the filter's predict
@@ -277,7 +98,7 @@ def filter_update(tab, st, i, values, r, thrust, checked):
     raise NotImplementedError("filter_update is called from compiled code only")
 
 
-@overload(filter_update, jit_options={"fastmath": FASTMATH, "error_model": "numpy"})
+@overload(filter_update, jit_options=OVERLOAD_OPTIONS)
 def _filter_update(tab, st, i, values, r, thrust, checked):
     if "kind" not in tab.fields:
         return lambda tab, st, i, values, r, thrust, checked: update(tab, st, i, values, r,
@@ -290,7 +111,7 @@ def _filter_update(tab, st, i, values, r, thrust, checked):
     return nonlinear
 
 
-@numba.njit(cache=True, fastmath=FASTMATH, error_model="numpy")
+@numba.njit(**KERNEL_OPTIONS)
 def _on_grid(tab, t, dt, n_samples, times, valid):
     """True if every interval of the step is a multiple of the grid step."""
     consts = tab.consts
@@ -305,7 +126,7 @@ def _on_grid(tab, t, dt, n_samples, times, valid):
     return _grid_index(t + dt - tf, delta, kmax) >= 0
 
 
-@numba.njit(cache=True, fastmath=FASTMATH, error_model="numpy")
+@numba.njit(**KERNEL_OPTIONS)
 def _run(tab, st, t, dt, thrust, n_samples, sensor_idx, times, values, valid, held,
          checked):
     """One pass over the step's samples; 0, an ``ERR_*`` code, or ``TROUBLE``."""
@@ -354,7 +175,7 @@ def _run(tab, st, t, dt, thrust, n_samples, sensor_idx, times, values, valid, he
     return 0
 
 
-@numba.njit(cache=True, fastmath=FASTMATH, error_model="numpy")
+@numba.njit(**KERNEL_OPTIONS)
 def save_estimate(st):
     """x, P into ``st.xsave``, ``st.psave`` (before the unchecked pass of a step)."""
     n = st.x.shape[0]
@@ -366,7 +187,7 @@ def save_estimate(st):
             st.psave[i, j] = st.P[i, j]
 
 
-@numba.njit(cache=True, fastmath=FASTMATH, error_model="numpy")
+@numba.njit(**KERNEL_OPTIONS)
 def restore_estimate(st):
     """Undo the unchecked pass: x, P from :func:`save_estimate`'s copy."""
     n = st.x.shape[0]
@@ -378,7 +199,7 @@ def restore_estimate(st):
             st.P[i, j] = st.psave[i, j]
 
 
-@numba.njit(cache=True, fastmath=FASTMATH, error_model="numpy")
+@numba.njit(**KERNEL_OPTIONS)
 def fuse_kernel(tables, states, v, t, dt, thrust, n_samples, sensor_idx, times, values, valid,
                 held):
     """Fuse vehicle ``v``'s step [t, t + dt): every valid sample of the rows

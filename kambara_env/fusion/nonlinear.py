@@ -109,6 +109,7 @@ class NonlinearFusion(CompiledFusion):
     @staticmethod
     def _new_state(N: int, n: int, cap: int, n_sensors: int) -> np.ndarray:
         st = np.zeros(N, nonlinear_state_dtype(n, cap, n_sensors))
+        st["n"] = n
         st["rot_at"] = np.nan
         return st
 

@@ -42,7 +42,7 @@ import numba
 import numpy as np
 
 from kambara_env.fusion.linear_kf import body_thrust_gain
-from kambara_env.fusion.records import FASTMATH
+from kambara_env.fusion.records import KERNEL_OPTIONS
 from kambara_env.vehicle.dynamics import DDX_ROWS, N_THRUST
 from kambara_env.vehicle.linear import rotation_and_partials
 
@@ -52,7 +52,7 @@ TD_OFF, TD_CONSIDER, TD_LINEARISED = range(3)
 _ANG = (6, 8, 10)
 
 
-@numba.njit(cache=True, fastmath=FASTMATH, error_model="numpy")
+@numba.njit(**KERNEL_OPTIONS)
 def thrust_direction_terms(F, gd, rot, thrust, inv_mass, P, C, FE, paa):
     """C = Gamma_DDX J (n x 3), FE = F P[:, angles] (n x 3) and P_aa (3 x 3) from the prior
     P, at the estimated attitude (``rot``: R and dR/d(phi, theta, psi), (4, 3, 3)) and
@@ -91,7 +91,7 @@ def thrust_direction_terms(F, gd, rot, thrust, inv_mass, P, C, FE, paa):
     return True
 
 
-@numba.njit(cache=True, fastmath=FASTMATH, error_model="numpy")
+@numba.njit(**KERNEL_OPTIONS)
 def add_thrust_direction(P, C, FE, paa, linearised):
     """P += C P_aa C' (+ C FE' + FE C' if ``linearised``): the terms of the module
     docstring, upper triangle computed and mirrored so P stays exactly symmetric."""

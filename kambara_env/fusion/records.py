@@ -30,6 +30,13 @@ FASTMATH = False
 process (its LLVM IR inlined) or loaded from numba's cache (object code linked): the same
 seed gave other last bits with a warm cache than with a cold one (the recorded benchmark's
 checksum differed)."""
+KERNEL_OPTIONS = {"cache": True, "fastmath": FASTMATH, "error_model": "numpy", "_nrt": False}
+"""The jit options of the fusion kernels. ``_nrt=False``: they allocate nothing, and
+without numba's reference counting an array argument costs nothing per call (with it,
+every non-inlined function increments and decrements each array argument's reference
+count through two out-of-line calls, even for the record fields, which have none)."""
+OVERLOAD_OPTIONS = {k: v for k, v in KERNEL_OPTIONS.items() if k != "cache"}
+"""The same for the ``@overload`` implementations (their callers' cache holds them)."""
 TROUBLE = 100
 """Unchecked pass: something may differ from the checked path (re-run the step)."""
 
@@ -80,17 +87,29 @@ def tables_dtype(n: int, n_sensors: int, k1: int) -> np.dtype:
 
 def state_dtype(n: int, cap: int, n_sensors: int) -> np.dtype:
     """The record of one filter's state and scratch (``cap`` reset events and samples per
-    step, ``n_sensors`` sensors)."""
+    step, ``n_sensors`` sensors).
+
+    Its field ``n`` holds the number of states again, as data: the kernels' loops along
+    a row (``for j in range(st.n)``) read their trip count from it, not from
+    ``x.shape[0]``. A record's array shapes are compile-time constants, so a loop over
+    ``x.shape[0]`` is fully unrolled into scalar code before LLVM's loop vectoriser runs
+    (and numba leaves LLVM's SLP vectoriser, which would pack unrolled code, off); over
+    a count read from memory the loop vectoriser packs every row loop that carries no
+    reduction (``a[j] += c * b[j]``). IEEE semantics are kept (:data:`FASTMATH` off), so
+    each entry gets the same operations in the same order as in the scalar loop.
+    Reductions (``s += a[c] * b[c]``) stay scalar either way (packing them would
+    reassociate the sum) and keep the constant count."""
     d, f8, i8 = MAX_DIM, np.float64, np.int64
     return np.dtype([
         ("x", f8, (n,)), ("P", f8, (n, n)),  # the filter's estimate and covariance
+        ("n", i8),  # n again, as data: the row loops' trip count
         ("xinit", f8, (n,)), ("p0r", f8, (n, n)),  # the filter's x0 and P0_reset
         ("gates", f8, (d + 1,)), ("flags", i8, (2,)),  # NIS gate per dof; FLAG_JOSEPH
         ("out", i8, (N_OUT,)), ("events", i8, (cap, 3)), ("nis", f8, (2,)),  # step results
         ("xgood", f8, (n,)), ("xsave", f8, (n,)), ("psave", f8, (n, n)),  # resets, re-runs
         ("rot", f8, (4, 3, 3)), ("rot_at", f8, (3,)),  # R, dR/d(angles) at angles rot_at
         ("z", f8, (d,)), ("y", f8, (d,)), ("H", f8, (d, n)), ("R", f8, (d, d)),  # an update
-        ("D", f8, (d, N_THRUST)), ("HP", f8, (d, n)), ("G", f8, (d, n)), ("Kt", f8, (d, n)),
+        ("D", f8, (d, N_THRUST)), ("HP", f8, (d, n)), ("G", f8, (d, n)),
         ("S", f8, (d, d)), ("L", f8, (d, d)),
         ("hnz", i8, (d, n)), ("hcnt", i8, (d,)), ("cols", i8, (n + 1,)),  # nonzeros of H, G
         ("W", f8, (n, n)),  # dense predict, Cholesky test and small scratch
@@ -105,7 +124,7 @@ def state_dtype(n: int, cap: int, n_sensors: int) -> np.dtype:
     ], align=True)
 
 
-@numba.njit(cache=True, fastmath=FASTMATH, error_model="numpy")
+@numba.njit(**KERNEL_OPTIONS)
 def refresh_rotation(st):
     """R(x_hat) and its partials in ``st.rot``, recomputed only when the estimated
     angles differ from those it was computed at (an update or predict moved them)."""
@@ -120,7 +139,7 @@ def refresh_rotation(st):
     at[0], at[1], at[2] = phi, theta, psi
 
 
-@numba.njit(cache=True, fastmath=FASTMATH, error_model="numpy")
+@numba.njit(**KERNEL_OPTIONS)
 def record_reset(st, step, status):
     """Divergence recovery (:func:`estimators.kernels.kf_reset`), counted and logged."""
     x = st.x
@@ -137,7 +156,7 @@ def record_reset(st, step, status):
     out[O_RESETS] += 1
 
 
-@numba.njit(cache=True, fastmath=FASTMATH, error_model="numpy")
+@numba.njit(**KERNEL_OPTIONS)
 def checked_status(st, checked):
     """Checked: :func:`estimators.kernels.covariance_health` of vehicle ``v``. Unchecked:
     ``STATUS_OK`` if every diagonal of P is >= 0, else ``TROUBLE``."""

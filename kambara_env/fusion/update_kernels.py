@@ -21,8 +21,8 @@ from kambara_env.fusion.linear_kf import add_lever_arm, body_thrust_gain
 from kambara_env.fusion.records import (
     C_G,
     C_INV_MASS,
-    FASTMATH,
     FLAG_JOSEPH,
+    KERNEL_OPTIONS,
     NIS_LAST,
     NIS_SUM,
     O_DOF,
@@ -38,7 +38,7 @@ from kambara_env.sensors import _kernels as SK
 from kambara_env.vehicle.dynamics import N_STATE, N_THRUST, RATES
 
 
-@numba.njit(cache=True, fastmath=FASTMATH, error_model="numpy")
+@numba.njit(**KERNEL_OPTIONS)
 def _load(tab, st, i, values, r):
     """z = sample - believed bias; H, R from the tables; D = 0."""
     dims = tab.dims
@@ -61,7 +61,7 @@ def _load(tab, st, i, values, r):
             D[p, c] = 0.0
 
 
-@numba.njit(cache=True, fastmath=FASTMATH, error_model="numpy")
+@numba.njit(**KERNEL_OPTIONS)
 def _depth(tab, st, i):
     """Depth port at r: z + (R r)_z, linearised in the angles (skipped for r = 0)."""
     mount = tab.mount
@@ -81,7 +81,7 @@ def _depth(tab, st, i):
     z[0] += cx - (rot[0, 2, 0] * r0 + rot[0, 2, 1] * r1 + rot[0, 2, 2] * r2)
 
 
-@numba.njit(cache=True, fastmath=FASTMATH, error_model="numpy")
+@numba.njit(**KERNEL_OPTIONS)
 def _body_vector(tab, st, i, a, thrust):
     """The body-frame vector b of a vector sensor at output ``a``: accelerometer
     f - alpha x r - w x (w x r) (alpha from the filter's model; D gets the thrust rows),
@@ -119,7 +119,7 @@ def _body_vector(tab, st, i, a, thrust):
             z[a + 2] - (al0 * r1 - al1 * r0) - (wx * cy - wy * cx))
 
 
-@numba.njit(cache=True, fastmath=FASTMATH, error_model="numpy")
+@numba.njit(**KERNEL_OPTIONS)
 def _rotate_noise(tab, st, i, a):
     """R_sub <- R_hat R_sub R_hat' for the three rotated outputs."""
     rbase = tab.rbase
@@ -141,7 +141,7 @@ def _rotate_noise(tab, st, i, a):
             R[a + p, a + q] = s
 
 
-@numba.njit(cache=True, fastmath=FASTMATH, error_model="numpy")
+@numba.njit(**KERNEL_OPTIONS)
 def _model_specific_force(tab, st, a):
     """R_hat' (a_hat - g) without the thrust's share, a_hat = H_a x_hat (the loaded H's
     vehicle columns of rows ``a..a+2``): where the accelerometer's attitude coupling is
@@ -161,7 +161,7 @@ def _model_specific_force(tab, st, a):
             rot[0, 0, 2] * v0 + rot[0, 1, 2] * v1 + rot[0, 2, 2] * v2)
 
 
-@numba.njit(cache=True, fastmath=FASTMATH, error_model="numpy")
+@numba.njit(**KERNEL_OPTIONS)
 def _vector(tab, st, i, thrust):
     """Accelerometer, MotionPak accelerations, DVL, USBL: y = R_hat b (+ g), USBL z - R_hat r,
     with the attitude error through the partials M[:, q] = dR/d(angle_q) b."""
@@ -217,7 +217,7 @@ def _vector(tab, st, i, thrust):
                     H[a + p, bcol[i, c]] = rot[0, p, ch - a]
 
 
-@numba.njit(cache=True, fastmath=FASTMATH, error_model="numpy")
+@numba.njit(**KERNEL_OPTIONS)
 def compensate(tab, st, i, values, r, thrust):
     """z, H, R, D of sample row ``r`` of sensor ``i`` in the linear model's frame."""
     typ = tab.typ
@@ -236,7 +236,7 @@ def compensate(tab, st, i, values, r, thrust):
         _vector(tab, st, i, thrust)
 
 
-@numba.njit(cache=True, fastmath=FASTMATH, error_model="numpy")
+@numba.njit(**KERNEL_OPTIONS)
 def update(tab, st, i, values, r, thrust, checked):
     """StateEstimator.update (kf) of sample row ``r`` of sensor ``i``: the kf_update
     status, or (unchecked) ``TROUBLE`` where the checked update could differ. The

@@ -30,7 +30,7 @@ import numpy as np
 
 from estimators import kernels as _k
 from estimators.quantised import interval_innovation_rotated
-from kambara_env.fusion.records import FASTMATH, KERNEL_OPTIONS
+from kambara_env.fusion.records import KERNEL_OPTIONS, REFCOUNTED_OPTIONS
 from kambara_env.vehicle.dynamics import N_THRUST
 
 
@@ -216,12 +216,11 @@ def _downdate(st, l, joseph):
                         P[i, j] = P[i, j] - g * G[p, j]
 
 
-@numba.njit(cache=True, fastmath=FASTMATH, error_model="numpy", _nrt=True)
+@numba.njit(**REFCOUNTED_OPTIONS)
 def _interval(st, l, qd, qv, qa):
-    """:func:`~estimators.quantised.interval_innovation_rotated` on the loaded y, S, R:
-    compiled with numba's reference counting, which the kernels leave off
-    (:data:`~kambara_env.fusion.records.KERNEL_OPTIONS`), since it allocates its scratch
-    (a callee inherits the setting unless it sets its own)."""
+    """:func:`~estimators.quantised.interval_innovation_rotated` on the loaded y, S, R,
+    with reference counting (it allocates its scratch:
+    :data:`~kambara_env.fusion.records.REFCOUNTED_OPTIONS`)."""
     return interval_innovation_rotated(st.y, st.S, st.R, qd, qv, l, qa, st.rot[0])
 
 

@@ -35,7 +35,6 @@ from estimators.angles import wrap_angle
 from kambara_env.fusion.health import S_FUSED, S_REJECTED
 from kambara_env.fusion.kalman_kernels import innovation_nis, kalman_update
 from kambara_env.fusion.records import (
-    FASTMATH,
     FLAG_JOSEPH,
     NIS_LAST,
     NIS_SUM,
@@ -43,6 +42,7 @@ from kambara_env.fusion.records import (
     O_GATED,
     O_STEPS,
     O_UPDATES,
+    REFCOUNTED_OPTIONS,
     TROUBLE,
     checked_status,
     record_reset,
@@ -51,7 +51,7 @@ from kambara_env.sensors import model_kernels as MK
 from kambara_env.vehicle.dynamics import N_STATE, N_THRUST, PSI, jacobian_kernel, rk4_kernel
 
 
-@numba.njit(cache=True, fastmath=FASTMATH, error_model="numpy")
+@numba.njit(**REFCOUNTED_OPTIONS)
 def thrust_ok(thrust):
     for j in range(N_THRUST):
         if not math.isfinite(thrust[j]):
@@ -59,7 +59,7 @@ def thrust_ok(thrust):
     return True
 
 
-@numba.njit(cache=True, fastmath=FASTMATH, error_model="numpy")
+@numba.njit(**REFCOUNTED_OPTIONS)
 def transition(tab, st, s, h, k, thrust):
     """s <- f(s): RK4 of the vehicle states over ``h``, bias states decayed."""
     rk4_kernel(s, thrust, tab.c, h, st.rk)
@@ -67,7 +67,7 @@ def transition(tab, st, s, h, k, thrust):
         s[i] *= tab.ftab[k, i, i]
 
 
-@numba.njit(cache=True, fastmath=FASTMATH, error_model="numpy")
+@numba.njit(**REFCOUNTED_OPTIONS)
 def measured_state(tab, st, i, s):
     """``st.sd`` = the vehicle state sensor ``i``'s sample was measured at: s[:12], or for
     a sensor delivered L s late e^{-A L} s[:12]
@@ -85,7 +85,7 @@ def measured_state(tab, st, i, s):
     return sd
 
 
-@numba.njit(cache=True, fastmath=FASTMATH, error_model="numpy")
+@numba.njit(**REFCOUNTED_OPTIONS)
 def predicted(tab, st, i, s, thrust, out):
     """out[:m] = the sensor's h(s, u) at the measured state plus its bias states (sensor
     frame)."""
@@ -94,14 +94,14 @@ def predicted(tab, st, i, s, thrust, out):
     add_bias_states(tab, i, s, out)
 
 
-@numba.njit(cache=True, fastmath=FASTMATH, error_model="numpy")
+@numba.njit(**REFCOUNTED_OPTIONS)
 def add_bias_states(tab, i, s, out):
     """out += sensor ``i``'s bias states of ``s`` on their channels."""
     for c in range(tab.nb[i]):
         out[tab.bch[i, c]] += s[tab.bcol[i, c]]
 
 
-@numba.njit(cache=True, fastmath=FASTMATH, error_model="numpy")
+@numba.njit(**REFCOUNTED_OPTIONS)
 def _finite_status(st):
     """The finiteness part of the health check (the UKF update checks no more)."""
     x, P = st.x, st.P
@@ -116,7 +116,7 @@ def _finite_status(st):
     return _k.STATUS_OK
 
 
-@numba.njit(cache=True, fastmath=FASTMATH, error_model="numpy")
+@numba.njit(**REFCOUNTED_OPTIONS)
 def settle(st, step, status, checked, psd):
     """After a call: the health check of the filter's commit (``psd``: finite and
     positive semi-definite, else finite only; unchecked: every diagonal >= 0), then a
@@ -134,7 +134,7 @@ def settle(st, step, status, checked, psd):
     return _k.STATUS_OK
 
 
-@numba.njit(cache=True, fastmath=FASTMATH, error_model="numpy")
+@numba.njit(**REFCOUNTED_OPTIONS)
 def ekf_predict(tab, st, k, h, thrust, checked):
     """ExtendedKalmanFilter.predict over ``h`` (grid index ``k``); False if the thrust is
     not finite, or, unchecked, where the checked predict could differ."""
@@ -189,7 +189,7 @@ def ekf_predict(tab, st, k, h, thrust, checked):
     return settle(st, 0, _k.STATUS_OK, checked, True) == _k.STATUS_OK
 
 
-@numba.njit(cache=True, fastmath=FASTMATH, error_model="numpy")
+@numba.njit(**REFCOUNTED_OPTIONS)
 def book(st, l, nis, status, r):
     """The step's counters after an update of sample row ``r``, and the sample's NIS and
     health code (as :func:`update_kernels.update`)."""
@@ -207,7 +207,7 @@ def book(st, l, nis, status, r):
         out[O_GATED] += 1
 
 
-@numba.njit(cache=True, fastmath=FASTMATH, error_model="numpy")
+@numba.njit(**REFCOUNTED_OPTIONS)
 def tested_only(st, r, nis):
     """An isolated sensor's sample (``st.iso``): its NIS recorded, nothing fused, no
     filter counter changed (:mod:`kambara_env.fusion.health`)."""
@@ -216,7 +216,7 @@ def tested_only(st, r, nis):
     return _k.STATUS_GATED
 
 
-@numba.njit(cache=True, fastmath=FASTMATH, error_model="numpy")
+@numba.njit(**REFCOUNTED_OPTIONS)
 def sample_ok(tab, i, values, r):
     for p in range(tab.dims[i]):
         if not math.isfinite(values[r, p]):
@@ -224,7 +224,7 @@ def sample_ok(tab, i, values, r):
     return True
 
 
-@numba.njit(cache=True, fastmath=FASTMATH, error_model="numpy")
+@numba.njit(**REFCOUNTED_OPTIONS)
 def ekf_update(tab, st, i, values, r, thrust, checked):
     """ExtendedKalmanFilter.update of sample row ``r`` of sensor ``i`` with the sensor's
     h and Jacobian (bias states appended); a status of :func:`update_kernels.update`."""

@@ -37,6 +37,10 @@ every non-inlined function increments and decrements each array argument's refer
 count through two out-of-line calls, even for the record fields, which have none)."""
 OVERLOAD_OPTIONS = {k: v for k, v in KERNEL_OPTIONS.items() if k != "cache"}
 """The same for the ``@overload`` implementations (their callers' cache holds them)."""
+REFCOUNTED_OPTIONS = {**KERNEL_OPTIONS, "_nrt": True}
+"""For the kernels that allocate or return a view of a record field (the ``ekf``/``ukf``
+kernels, the interval model), which numba compiles only with reference counting: a
+callee that does not set ``_nrt`` itself inherits its caller's setting."""
 TROUBLE = 100
 """Unchecked pass: something may differ from the checked path (re-run the step)."""
 

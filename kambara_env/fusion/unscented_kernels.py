@@ -36,12 +36,12 @@ from kambara_env.fusion.nonlinear_kernels import (
     thrust_ok,
     transition,
 )
-from kambara_env.fusion.records import FASTMATH, TROUBLE, record_reset
+from kambara_env.fusion.records import REFCOUNTED_OPTIONS, TROUBLE, record_reset
 from kambara_env.sensors import model_kernels as MK
 from kambara_env.vehicle.dynamics import N_STATE, PSI
 
 
-@numba.njit(cache=True, fastmath=FASTMATH, error_model="numpy")
+@numba.njit(**REFCOUNTED_OPTIONS)
 def _sigma_points(tab, st):
     """The 2n + 1 scaled sigma points of N(x, P) into ``st.sig``: x, x + L[:, i],
     x - L[:, i] with L L' = (n + lambda) P; False if P is not finite or that has no
@@ -67,7 +67,7 @@ def _sigma_points(tab, st):
     return True
 
 
-@numba.njit(cache=True, fastmath=FASTMATH, error_model="numpy")
+@numba.njit(**REFCOUNTED_OPTIONS)
 def _sigmas_or_reset(tab, st, step, checked):
     """Sigma points; a P without them is a reset (checked) or False (unchecked)."""
     if _sigma_points(tab, st):
@@ -78,7 +78,7 @@ def _sigmas_or_reset(tab, st, step, checked):
     return _sigma_points(tab, st)
 
 
-@numba.njit(cache=True, fastmath=FASTMATH, error_model="numpy")
+@numba.njit(**REFCOUNTED_OPTIONS)
 def _weighted_mean(W, pts, count, j, angle, out):
     """out[j] = sum_s W_s pts[s, j], or the circular mean atan2(sum W sin, sum W cos)."""
     if angle:
@@ -94,7 +94,7 @@ def _weighted_mean(W, pts, count, j, angle, out):
         out[j] = m
 
 
-@numba.njit(cache=True, fastmath=FASTMATH, error_model="numpy")
+@numba.njit(**REFCOUNTED_OPTIONS)
 def _weighted_outer(Wc, X, ns, n, P):
     """P[:n, :n] += sum_s Wc_s X[s]' X[s], the upper triangle mirrored. Whole rows (the
     lower half is overwritten by the mirror): a fixed-length inner loop along contiguous
@@ -110,7 +110,7 @@ def _weighted_outer(Wc, X, ns, n, P):
             P[j, i] = P[i, j]
 
 
-@numba.njit(cache=True, fastmath=FASTMATH, error_model="numpy")
+@numba.njit(**REFCOUNTED_OPTIONS)
 def ukf_predict(tab, st, k, h, thrust, checked):
     """UnscentedKalmanFilter.predict over ``h`` (grid index ``k``); False as
     :func:`~kambara_env.fusion.nonlinear_kernels.ekf_predict`."""
@@ -146,7 +146,7 @@ def ukf_predict(tab, st, k, h, thrust, checked):
     return settle(st, 0, _k.STATUS_OK, checked, True) == _k.STATUS_OK
 
 
-@numba.njit(cache=True, fastmath=FASTMATH, error_model="numpy")
+@numba.njit(**REFCOUNTED_OPTIONS)
 def _readings(tab, st, i, thrust):
     """Z[s] = h(X[s]) into ``st.sigz`` for every sigma point; the centre and the points
     of a bias column take the centre's reading (in ``st.zp``) plus their bias states
@@ -164,7 +164,7 @@ def _readings(tab, st, i, thrust):
             predicted(tab, st, i, X[s], thrust, Z[s])
 
 
-@numba.njit(cache=True, fastmath=FASTMATH, error_model="numpy")
+@numba.njit(**REFCOUNTED_OPTIONS)
 def _ukf_moments(tab, st, i, thrust):
     """Z = h(X) into ``st.sigz``, its mean (``st.zp``), S (into st.S, symmetrised, plus
     R) and Pxz' (into st.HP, where the ``kf``'s whitening reads H P); sigma-point
@@ -200,7 +200,7 @@ def _ukf_moments(tab, st, i, thrust):
                 st.HP[p, j] += a * X[s, j]
 
 
-@numba.njit(cache=True, fastmath=FASTMATH, error_model="numpy")
+@numba.njit(**REFCOUNTED_OPTIONS)
 def _not_pd(st, i, l, r, checked):
     """The update of a sample whose S has no Cholesky factor."""
     if not checked:
@@ -212,7 +212,7 @@ def _not_pd(st, i, l, r, checked):
     return _k.STATUS_S_NOT_PD
 
 
-@numba.njit(cache=True, fastmath=FASTMATH, error_model="numpy")
+@numba.njit(**REFCOUNTED_OPTIONS)
 def ukf_update(tab, st, i, values, r, thrust, checked):
     """UnscentedKalmanFilter.update of sample row ``r`` of sensor ``i``:
     S = L L', G = L^-1 Pxz', w = L^-1 y, NIS = w'w, x <- x + G' w, P <- P - G' G

@@ -60,7 +60,7 @@ import numba
 import numpy as np
 
 from kambara_env.fusion.linear_kf import body_thrust_gain, process_noise
-from kambara_env.fusion.records import FASTMATH
+from kambara_env.fusion.records import KERNEL_OPTIONS
 from kambara_env.vehicle.dynamics import DDX_ROWS, N_STATE, N_THRUST
 from kambara_env.vehicle.linear import rotation_and_partials
 
@@ -70,7 +70,7 @@ TD_OFF, TD_CONSIDER, TD_LINEARISED = range(3)
 _ANG = (6, 8, 10)
 
 
-@numba.njit(cache=True, fastmath=FASTMATH, error_model="numpy")
+@numba.njit(**KERNEL_OPTIONS)
 def thrusting(thrust):
     """Whether any thruster pushes (the thrust-direction terms and the ``q_thrusting``
     floor apply only then)."""
@@ -80,7 +80,7 @@ def thrusting(thrust):
     return False
 
 
-@numba.njit(cache=True, fastmath=FASTMATH, error_model="numpy")
+@numba.njit(**KERNEL_OPTIONS)
 def midpoint_angles(x, h):
     """The estimated attitude half way through a predict of ``h`` seconds at the
     estimated rates, (phi, theta, psi) + h/2 (phi', theta', psi'): where the ``kf`` turns
@@ -89,7 +89,7 @@ def midpoint_angles(x, h):
     return x[6] + 0.5 * h * x[7], x[8] + 0.5 * h * x[9], x[10] + 0.5 * h * x[11]
 
 
-@numba.njit(cache=True, fastmath=FASTMATH, error_model="numpy")
+@numba.njit(**KERNEL_OPTIONS)
 def thrust_direction_terms(F, gd, rot, thrust, inv_mass, P, C, FE, paa):
     """C = Gamma_DDX J (n x 3), FE = F P[:, angles] (n x 3) and P_aa (3 x 3) from the prior
     P, at the estimated attitude (``rot``: R and dR/d(phi, theta, psi), (4, 3, 3)) and
@@ -124,7 +124,7 @@ def thrust_direction_terms(F, gd, rot, thrust, inv_mass, P, C, FE, paa):
     return True
 
 
-@numba.njit(cache=True, fastmath=FASTMATH, error_model="numpy")
+@numba.njit(**KERNEL_OPTIONS)
 def add_thrust_direction(P, C, FE, paa, linearised):
     """P += C P_aa C' (+ C FE' + FE C' if ``linearised``): the terms of the module
     docstring, upper triangle computed and mirrored so P stays exactly symmetric."""

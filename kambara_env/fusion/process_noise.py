@@ -50,7 +50,7 @@ its equilibrium exactly and there is none.
 
 Both functions work on plain arrays, so the Python reference
 (:meth:`~kambara_env.fusion.estimation.StateEstimator.predict`) and the compiled predict
-(:func:`kambara_env.fusion.kernels.predict`) call the same code. At zero thrust C = 0 and
+(:func:`kambara_env.fusion.predict_kernels.predict`) call the same code. At zero thrust C = 0 and
 nothing changes (at rest the filter is the white-noise filter bit for bit).
 """
 
@@ -170,7 +170,7 @@ def kf_process_noise(est, F, gamma, Q, thrust, h) -> np.ndarray:
     :class:`~kambara_env.fusion.estimation.StateEstimator`; ``F``, ``gamma`` (n x 12)
     its augmented interval, ``h`` its length: J is taken at :func:`midpoint_angles`).
     The compiled predict adds the same terms to P after F P F' + Q
-    (:func:`kambara_env.fusion.kernels.predict`)."""
+    (:func:`kambara_env.fusion.predict_kernels.predict`)."""
     mode = THRUST_DIRECTION.index(est.settings.thrust_direction)
     if mode == TD_OFF:
         return Q

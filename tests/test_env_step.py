@@ -122,6 +122,28 @@ def test_vector_env_equals_single_envs():
         np.testing.assert_allclose(states[:, i], single, atol=1e-9)
 
 
+def test_the_clock_is_the_step_count_times_dt():
+    # The closed form t = k dt (one rounding) at every step and at any episode length:
+    # summing dt drifts (0.05 summed six times is already not 6 x 0.05) until, near
+    # 100,000 steps, the sample intervals leave the fusion's time grid and the step raises.
+    from kambara_env.envs.step_kernel import next_step_time
+    t, dt = 0.0, 0.05
+    for k in range(1, 200_001):
+        t = next_step_time(t, dt)
+        assert t == k * dt
+    for compiled in (True, False):
+        env = KambaraEnv(task="DepthHeading")
+        env.reset(seed=3)
+        env.estimator.use_compiled = compiled
+        times = [env.step(np.zeros(5))[4]["time"] for _ in range(120)]
+        assert times == [k * env.dt for k in range(1, 121)], compiled
+    vec = gym.make_vec("Kambara-DepthHeading-v0", num_envs=2)
+    vec.reset(seed=0)
+    for _ in range(120):
+        info = vec.step(np.zeros((2, 5), np.float32))[4]
+    assert info["time"].tolist() == [120 * 0.05] * 2
+
+
 def test_vector_env_autoresets_on_the_next_step():
     vec = gym.make_vec("Kambara-DepthHeading-v0", num_envs=2, max_episode_steps=3)
     vec.reset(seed=0)

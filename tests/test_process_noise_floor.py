@@ -5,11 +5,8 @@ thrust turned at the interval's midpoint attitude against the plant's integratio
 
 ``KAMBARA_LONG_RUN_STEPS`` (default 20000, 1000 s of simulated time: past the 700 s at
 which roll's variance would leave the normal doubles without a floor) sets the length of
-the compiled long runs (the ``ekf``/``ukf`` run a quarter of it). Much longer runs stop
-on the env's clock, not on the filter: with 100000 steps the compiled step raises "a
-fusion interval fell off the sensor time grid" (the control step's time is summed, its
-rounding, about N ulp(t) / 2 = 4e-8 s at 5000 s, passes the grid's tolerance of 1e-6
-steps of 5 ms = 5e-9 s somewhere past 20000 steps)."""
+the compiled long runs (the ``ekf``/``ukf`` run a quarter of it); any length runs (the
+env's clock is the step count times dt, ``tests/test_env_step.py``)."""
 
 import math
 import os

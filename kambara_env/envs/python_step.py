@@ -17,6 +17,7 @@ import numpy as np
 
 from estimators.angles import wrap_angle
 from kambara_env.envs import step_info
+from kambara_env.envs.step_kernel import next_step_time
 from kambara_env.fusion.hosted import fuse_step
 from kambara_env.sensors._kernels import K_DROPOUTS, K_INVALID, K_SPIKES
 from kambara_env.vehicle.dynamics import PSI, STATE_NAMES, integrate_nodes_kernel
@@ -35,7 +36,7 @@ def step(env, action):
     n = env.suite.step_arrays(env.t, env.dt, env._nodes, env._derivs,
                               env.plant_thrusters.thrust, env.np_random)
     fuse(env, n)
-    env.t += env.dt
+    env.t = next_step_time(env.t, env.dt)
     env.n_steps += 1
     env.task.advance_schedule(env.t)
     env.task.update(env.state)

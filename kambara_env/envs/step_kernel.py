@@ -88,6 +88,16 @@ SETUP_DTYPE = np.dtype([
 
 
 @numba.njit(cache=True)
+def next_step_time(t, dt):
+    """The clock after one more control step from ``t`` = k ``dt`` (k steps since the
+    reset): (k + 1) ``dt``, one rounding from the exact time however long the episode.
+    Adding ``dt`` at every step let the rounding grow as about k ulp(t) / 2, until the
+    sample intervals left the fusion's time grid (tolerance 1e-6 grid steps) near
+    100,000 steps."""
+    return (math.floor(t / dt + 0.5) + 1.0) * dt
+
+
+@numba.njit(cache=True)
 def _thrusters(v, cmd):
     """Targets (at the step's start time, the failure windows) and lag of the plant's and
     the filter's thrusters; the number clipped."""
@@ -218,7 +228,7 @@ def vehicle_step(vehicles, i, setup, tables, fstates, htables, hstates, hydro, c
     fs = fstates[i]
     health_update(htables[0], hstates[i], v.n_out, v.out_sensor, v.out_value, fs.snis,
                   fs.scode, fs.out[O_RESETS], fs.P, fs.iso)
-    v.t += c.dt
+    v.t = next_step_time(v.t, c.dt)
     ref = np.empty(3)
     heading, horizontal, done = _task(v, c, cmd, ref)
     v.terminated = out_of_bounds(v.state, c.max_depth, c.attitude_limit) or done

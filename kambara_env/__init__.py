@@ -1,12 +1,17 @@
 """kambara_env: the AUV Kambara as a Gymnasium environment (see README.md).
 
 Importing the package registers the environments (Gymnasium 1.x has no plugin entry
-points): ``gym.make("Kambara-DepthHeading-v0", observation="filtered")``.
+points): ``gym.make("Kambara-DepthHeading-v0", observation="filtered")``, and points
+numba's cache at a directory keyed by the sources (:mod:`kambara_env._numba_cache`).
 """
 
-from gymnasium.envs.registration import register, registry
+from kambara_env._numba_cache import use_keyed_cache
 
-from kambara_env.vehicle.params import VehicleParams
+use_keyed_cache()  # before any kernel is defined: a cache that cannot go stale
+
+from gymnasium.envs.registration import register, registry  # noqa: E402
+
+from kambara_env.vehicle.params import VehicleParams  # noqa: E402
 
 TASK_IDS = {
     "Kambara-StationKeeping-v0": ("StationKeeping", 600),

@@ -1,4 +1,5 @@
-"""The suite compiles into its own numba cache, keyed by the kernel sources (conftest)."""
+"""The numba cache keyed by the kernel sources (kambara_env._numba_cache), which the suite
+and every import of the package use."""
 
 import os
 import shutil
@@ -8,6 +9,7 @@ from pathlib import Path
 
 import numba.core.config
 
+from kambara_env._numba_cache import cache_root
 from tests.conftest import NUMBA_CACHE_DIR, REPO, numba_source_key, prune_caches
 
 
@@ -99,3 +101,24 @@ def test_only_the_most_recently_used_caches_are_kept(tmp_path):
         os.utime(d, (1_000_000 - age, 1_000_000 - age))
     prune_caches(tmp_path, dirs[5], keep=3)       # the oldest is in use again
     assert sorted(p.name for p in tmp_path.iterdir()) == ["key0", "key1", "key5"]
+
+
+def _cache_dir_after_import(env: dict) -> str:
+    code = "import kambara_env, numba.core.config as c; print(c.CACHE_DIR)"
+    return subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                          check=True, env=env, cwd=REPO).stdout.strip()
+
+
+def test_importing_the_package_keys_the_cache_unless_the_user_chose_one(tmp_path):
+    # Users get the suite's protection too: numba's own __pycache__ can go stale.
+    env = {k: v for k, v in os.environ.items() if k != "NUMBA_CACHE_DIR"}
+    assert _cache_dir_after_import(env) == str(REPO / ".numba_cache" / numba_source_key())
+    env["NUMBA_CACHE_DIR"] = str(tmp_path / "mine")
+    assert _cache_dir_after_import(env) == str(tmp_path / "mine")
+
+
+def test_an_installed_package_caches_in_the_users_cache_folder(tmp_path, monkeypatch):
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "xdg"))
+    assert cache_root(tmp_path) == tmp_path / "xdg" / "kambara-env" / "numba"
+    (tmp_path / "pyproject.toml").write_text("")  # a source checkout
+    assert cache_root(tmp_path) == tmp_path / ".numba_cache"

@@ -53,6 +53,10 @@ returned after the step (the caller decides how to recover); code 4 leaves
 The matrix products are written as explicit loops that exploit the low rank of
 ``K H``: ``(I-KH) P = P - K (H P)`` and ``(I-KH) P (I-KH)' = W - (W H') K'``
 with ``W = (I-KH) P``, about ``4 n^2 l`` multiply-adds instead of ``2 n^3``.
+
+The predicts are here; the status codes, the health check, the reset and the Cholesky
+factor in :mod:`estimators.kernel_checks`, the update in :mod:`estimators.update_kernels`.
+Import them from this module (it re-exports both).
 """
 
 from __future__ import annotations
@@ -62,27 +66,25 @@ import math
 import numba
 import numpy as np
 
-_FM = False  # IEEE semantics: the same bits whether compiled now or loaded from the cache
-
-STATUS_OK = 0
-STATUS_GATED = -1
-STATUS_X_NONFINITE = 1
-STATUS_P_NONFINITE = 2
-STATUS_P_NOT_PSD = 3
-STATUS_S_NOT_PD = 4
-STATUS_Z_NONFINITE = 5
-STATUS_U_NONFINITE = 6
-
-STATUS_TEXT = {
-    STATUS_OK: "ok",
-    STATUS_GATED: "measurement gated (NIS above threshold)",
-    STATUS_X_NONFINITE: "state estimate is not finite",
-    STATUS_P_NONFINITE: "covariance is not finite",
-    STATUS_P_NOT_PSD: "covariance is not positive semi-definite",
-    STATUS_S_NOT_PD: "innovation covariance S is not positive definite",
-    STATUS_Z_NONFINITE: "measurement z is not finite",
-    STATUS_U_NONFINITE: "input u is not finite",
-}
+from .kernel_checks import (  # noqa: F401  (re-exported: the library's public kernels)
+    _FM,
+    STATUS_GATED,
+    STATUS_OK,
+    STATUS_P_NONFINITE,
+    STATUS_P_NOT_PSD,
+    STATUS_S_NOT_PD,
+    STATUS_TEXT,
+    STATUS_U_NONFINITE,
+    STATUS_X_NONFINITE,
+    STATUS_Z_NONFINITE,
+    _cholesky_lower,
+    covariance_health,
+    kf_diag_ok,
+    kf_health,
+    kf_reset,
+    make_work,
+)
+from .update_kernels import kf_update, kf_update_unchecked  # noqa: F401  (re-exported)
 
 __all__ = [
     "kf_predict",
@@ -97,72 +99,6 @@ __all__ = [
     "make_work",
     "STATUS_TEXT",
 ]
-
-
-def make_work(n: int, l: int = 0) -> np.ndarray:
-    """Allocate the ``(3, w, w)`` scratch buffer, ``w = max(n, l)``."""
-    w = max(n, l)
-    return np.zeros((3, w, w))
-
-
-@numba.njit(cache=True, fastmath=_FM, error_model="numpy")
-def _cholesky_lower(A, k):
-    """In-place lower Cholesky factor of ``A[:k, :k]``; False if not PD."""
-    for j in range(k):
-        s = A[j, j]
-        for p in range(j):
-            s -= A[j, p] * A[j, p]
-        if not s > 0.0:
-            return False
-        d = math.sqrt(s)
-        A[j, j] = d
-        for i in range(j + 1, k):
-            t = A[i, j]
-            for p in range(j):
-                t -= A[i, p] * A[j, p]
-            A[i, j] = t / d
-    return True
-
-
-@numba.njit(cache=True, fastmath=_FM, error_model="numpy")
-def kf_health(x, P, work):
-    """Return a status code for the state ``x`` and covariance ``P``."""
-    return covariance_health(x, P, work[2])
-
-
-@numba.njit(cache=True, fastmath=_FM, error_model="numpy")
-def kf_reset(x, P, x_good, x_initial, P0_reset):
-    """Divergence recovery in place: ``x`` <- the last good estimate (its non-finite
-    entries from ``x_initial``), ``P`` <- ``P0_reset``."""
-    n = x.shape[0]
-    for i in range(n):
-        x[i] = x_good[i] if math.isfinite(x_good[i]) else x_initial[i]
-        for j in range(n):
-            P[i, j] = P0_reset[i, j]
-
-
-@numba.njit(cache=True, fastmath=_FM, error_model="numpy")
-def covariance_health(x, P, A):
-    """:func:`kf_health` with the ``(n, n)`` scratch ``A`` for the Cholesky test."""
-    n = x.shape[0]
-    for i in range(n):
-        if not math.isfinite(x[i]):
-            return STATUS_X_NONFINITE
-    dmax = 0.0
-    for i in range(n):
-        for j in range(n):
-            if not math.isfinite(P[i, j]):
-                return STATUS_P_NONFINITE
-        if abs(P[i, i]) > dmax:
-            dmax = abs(P[i, i])
-    jitter = 1e-9 * dmax + 1e-300
-    for i in range(n):
-        for j in range(i + 1):
-            A[i, j] = P[i, j]
-        A[i, i] += jitter
-    if not _cholesky_lower(A, n):
-        return STATUS_P_NOT_PSD
-    return STATUS_OK
 
 
 @numba.njit(cache=True, fastmath=_FM, error_model="numpy")
@@ -304,159 +240,3 @@ def block2_layout(matrices) -> np.ndarray | None:
                 return None
         blk[i, :len(cols)] = cols
     return blk
-
-
-@numba.njit(cache=True, fastmath=_FM, error_model="numpy")
-def kf_diag_ok(P):
-    """True if every diagonal entry of ``P`` is >= 0 (not NaN): the cheap part of
-    :func:`kf_health`, for a caller that runs the full check later."""
-    for i in range(P.shape[0]):
-        if not P[i, i] >= 0.0:
-            return False
-    return True
-
-
-@numba.njit(cache=True, fastmath=_FM, error_model="numpy")
-def kf_update(x, P, z, H, D, u, R, y, S, K, work, gate, joseph, symmetrize):
-    """Measurement update in place; see the module docstring for shapes."""
-    nis, status = kf_update_unchecked(x, P, z, H, D, u, R, y, S, K, work, gate, joseph,
-                                      symmetrize)
-    if status != STATUS_OK:
-        return nis, status
-    return nis, kf_health(x, P, work)
-
-
-@numba.njit(cache=True, fastmath=_FM, error_model="numpy")
-def kf_update_unchecked(x, P, z, H, D, u, R, y, S, K, work, gate, joseph, symmetrize):
-    """:func:`kf_update` without the final :func:`kf_health` (``STATUS_OK`` when the
-    update was applied): for a caller that checks the covariance itself."""
-    n = x.shape[0]
-    l = z.shape[0]
-    m = u.shape[0]
-    for r in range(l):
-        if not math.isfinite(z[r]):
-            return np.nan, STATUS_Z_NONFINITE
-    for j in range(m):
-        if not math.isfinite(u[j]):
-            return np.nan, STATUS_U_NONFINITE
-    HP = work[0]  # (l, n) block: H P
-    L = work[1]  # (l, l) block: Cholesky factor of S
-    Kt = work[2]  # (l, n) block: K' = S^-1 H P
-    for r in range(l):
-        for j in range(n):
-            HP[r, j] = 0.0
-        for k in range(n):
-            h = H[r, k]
-            if h != 0.0:
-                for j in range(n):
-                    HP[r, j] += h * P[k, j]
-    # S = (H P) H' + R, symmetrised
-    for r in range(l):
-        for c in range(r, l):
-            s = 0.0
-            for k in range(n):
-                s += HP[r, k] * H[c, k]
-            S[r, c] = s
-            S[c, r] = s
-    for r in range(l):
-        for c in range(r, l):
-            v = S[r, c] + 0.5 * (R[r, c] + R[c, r])
-            S[r, c] = v
-            S[c, r] = v
-    # innovation y = z - H x - D u
-    for r in range(l):
-        s = z[r]
-        for k in range(n):
-            s -= H[r, k] * x[k]
-        for j in range(m):
-            s -= D[r, j] * u[j]
-        y[r] = s
-    for r in range(l):
-        for c in range(r + 1):
-            L[r, c] = S[r, c]
-    if not _cholesky_lower(L, l):
-        return np.nan, STATUS_S_NOT_PD
-    # NIS = |L^-1 y|^2
-    v = Kt[0]
-    nis = 0.0
-    for r in range(l):
-        s = y[r]
-        for p in range(r):
-            s -= L[r, p] * v[p]
-        s /= L[r, r]
-        v[r] = s
-        nis += s * s
-    if nis > gate:
-        return nis, STATUS_GATED
-    # K' = S^-1 (H P): forward then backward substitution on the rows of HP
-    for r in range(l):
-        for j in range(n):
-            Kt[r, j] = HP[r, j]
-    for r in range(l):
-        for p in range(r):
-            c = L[r, p]
-            for j in range(n):
-                Kt[r, j] -= c * Kt[p, j]
-        d = 1.0 / L[r, r]
-        for j in range(n):
-            Kt[r, j] *= d
-    for r in range(l - 1, -1, -1):
-        for p in range(r + 1, l):
-            c = L[p, r]
-            for j in range(n):
-                Kt[r, j] -= c * Kt[p, j]
-        d = 1.0 / L[r, r]
-        for j in range(n):
-            Kt[r, j] *= d
-    for i in range(n):
-        for r in range(l):
-            K[i, r] = Kt[r, i]
-    # x <- x + K y
-    for i in range(n):
-        s = 0.0
-        for r in range(l):
-            s += K[i, r] * y[r]
-        x[i] += s
-    # W = (I - K H) P = P - K (H P)   (stored in work[1]; L is no longer needed)
-    W = work[1]
-    for i in range(n):
-        for j in range(n):
-            W[i, j] = P[i, j]
-        for r in range(l):
-            kr = K[i, r]
-            if kr != 0.0:
-                for j in range(n):
-                    W[i, j] -= kr * HP[r, j]
-    if joseph:
-        # M = K R - W H'   (n, l), stored in work[2] (K' is no longer needed).
-        # W H' = P H' - K H P H' = (H P)' - K (S - R) holds for any K, so
-        # M = K S - (H P)': the residual of the gain equation K S = P H', which is what
-        # makes the Joseph form first-order insensitive to errors in K.
-        M = work[2]
-        for i in range(n):
-            for c in range(l):
-                s = -HP[c, i]
-                for r in range(l):
-                    s += K[i, r] * S[r, c]
-                M[i, c] = s
-        # P = W + M K' = (I-KH) P (I-KH)' + K R K'; the exact result is symmetric, so
-        # only the upper triangle is computed and then mirrored
-        for i in range(n):
-            for j in range(i, n):
-                s = W[i, j]
-                for c in range(l):
-                    s += M[i, c] * K[j, c]
-                P[i, j] = s
-                P[j, i] = s
-        return nis, STATUS_OK
-    else:
-        for i in range(n):
-            for j in range(n):
-                P[i, j] = W[i, j]
-    if symmetrize:
-        for i in range(n):
-            for j in range(i + 1, n):
-                a = 0.5 * (P[i, j] + P[j, i])
-                P[i, j] = a
-                P[j, i] = a
-    return nis, STATUS_OK

@@ -26,6 +26,7 @@ from kambara_env.envs.bound_step import BoundStep
 from kambara_env.envs.target_schedule import FIELDS, MAX_CHANGES
 from kambara_env.envs.target_schedule import WIDTH as SCHEDULE_WIDTH
 from kambara_env.fusion.compiled import (
+    ERR_BAD_STATE,
     ERR_U_NONFINITE,
     ERR_Z_NONFINITE,
     NIS_LAST,
@@ -35,6 +36,7 @@ from kambara_env.fusion.compiled import (
     O_STEPS,
     CompiledFusion,
     account,
+    bad_state_message,
     time_grid,
 )
 from kambara_env.fusion.estimation import StateEstimator
@@ -84,6 +86,9 @@ def raise_step_error(env, code: int) -> None:
             raise ValueError(f"u has non-finite entries: {env._filter_thrust[0]!r}")
         if err == ERR_Z_NONFINITE:
             raise ValueError("z has non-finite entries")
+        if err == ERR_BAD_STATE:
+            f = _fusion(env)
+            raise ValueError(bad_state_message(f.state, f.row))
         raise RuntimeError("a fusion interval fell off the sensor time grid")
     raise RuntimeError("sensor latency queue overflow (step longer than expected)")
 

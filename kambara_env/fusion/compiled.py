@@ -53,6 +53,7 @@ from kambara_env.fusion.records import (  # noqa: F401  (re-exported)
     C_DELTA,
     C_G,
     C_INV_MASS,
+    ERR_BAD_STATE,
     ERR_OFF_GRID,
     ERR_U_NONFINITE,
     ERR_Z_NONFINITE,
@@ -86,6 +87,14 @@ def new_state(N: int, n: int, cap: int, n_sensors: int = 16) -> np.ndarray:
     st["n"] = n
     st["rot_at"] = np.nan  # no rotation computed yet
     return st
+
+
+def bad_state_message(states, v: int) -> str:
+    """The error for a state record whose ``n`` is not its number of states
+    (``ERR_BAD_STATE``)."""
+    return (f"fusion state of vehicle {v}: field 'n' = {int(states['n'][v])}, expected "
+            f"{states['x'].shape[1]} (the number of states; build the records with "
+            "new_state, which sets it)")
 
 
 def _blocks(ftab) -> np.ndarray:
@@ -320,6 +329,8 @@ class CompiledFusion:
                            values, valid, _EMPTY if held is None else held)
         if code == ERR_OFF_GRID:
             return False
+        if code == ERR_BAD_STATE:
+            raise ValueError(bad_state_message(st, v))
         rec = st[v]
         if code == ERR_U_NONFINITE:
             raise ValueError(f"u has non-finite entries: {thrust!r}")

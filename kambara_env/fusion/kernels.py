@@ -27,6 +27,7 @@ from kambara_env.fusion.process_noise import thrusting
 from kambara_env.fusion.records import (
     C_DELTA,
     C_QTHR,
+    ERR_BAD_STATE,
     ERR_OFF_GRID,
     ERR_U_NONFINITE,
     ERR_Z_NONFINITE,
@@ -212,7 +213,8 @@ def fuse_kernel(tables, states, v, t, dt, thrust, n_samples, sensor_idx, times, 
     ``[:n_samples]`` (sorted by time) at its own time, then a predict to ``t + dt``.
     ``tables`` is a one-element :data:`~kambara_env.fusion.records` tables array, ``states``
     the vehicles' state array (or the ``ekf``/``ukf``'s extended records,
-    :mod:`kambara_env.fusion.nonlinear`). Returns 0 or an ``ERR_*`` code; the counters are in
+    :mod:`kambara_env.fusion.nonlinear`). Returns 0 or an ``ERR_*`` code (``ERR_BAD_STATE``
+    before anything else if the record's ``n`` is not its number of states); the counters are in
     ``states[v].out``, ``.nis`` and ``.events``. ``held`` (length 0: none) receives the
     valid samples at each sensor's offset.
 
@@ -224,6 +226,8 @@ def fuse_kernel(tables, states, v, t, dt, thrust, n_samples, sensor_idx, times, 
     the end of the step.
     """
     tab, st = tables[0], states[v]
+    if st.n != st.x.shape[0]:  # the row loops' trip count (records.state_dtype)
+        return ERR_BAD_STATE
     if not _on_grid(tab, t, dt, n_samples, times, valid):
         return ERR_OFF_GRID
     save_estimate(st)

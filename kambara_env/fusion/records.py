@@ -34,7 +34,11 @@ KERNEL_OPTIONS = {"cache": True, "fastmath": FASTMATH, "error_model": "numpy", "
 """The jit options of the fusion kernels. ``_nrt=False``: they allocate nothing, and
 without numba's reference counting an array argument costs nothing per call (with it,
 every non-inlined function increments and decrements each array argument's reference
-count through two out-of-line calls, even for the record fields, which have none)."""
+count through two out-of-line calls, even for the record fields, which have none).
+``_nrt`` is a private option of numba (0.68 maps it to its ``nrt`` flag and has no
+public way to turn reference counting off per function), so
+``tests/test_kernel_checks.py`` pins it: it fails if numba drops the option or it stops
+removing the reference-count calls."""
 OVERLOAD_OPTIONS = {k: v for k, v in KERNEL_OPTIONS.items() if k != "cache"}
 """The same for the ``@overload`` implementations (their callers' cache holds them)."""
 REFCOUNTED_OPTIONS = {**KERNEL_OPTIONS, "_nrt": True}
@@ -51,6 +55,10 @@ ERR_U_NONFINITE = 2
 """The thrust is not finite (the Python path raises)."""
 ERR_Z_NONFINITE = 3
 """A valid sample is not finite (the Python path raises)."""
+ERR_BAD_STATE = 4
+"""The state record's ``n`` is not its number of states (a record built without
+:func:`~kambara_env.fusion.compiled.new_state`, whose ``n`` is 0, would make every row
+loop do nothing); nothing was changed."""
 
 # FusionState.out columns: gated, resets, updates made (incl. gated), reset events,
 # accepted updates, degrees of freedom of the accepted updates, sample row of an error

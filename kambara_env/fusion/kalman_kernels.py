@@ -30,7 +30,13 @@ import numpy as np
 
 from estimators import kernels as _k
 from estimators.quantised import interval_innovation_rotated
-from kambara_env.fusion.records import KERNEL_OPTIONS, REFCOUNTED_OPTIONS
+from kambara_env.fusion.records import (
+    KERNEL_OPTIONS,
+    REFCOUNTED_OPTIONS,
+    bounded_index,
+    row_bound,
+    row_count,
+)
 from kambara_env.vehicle.dynamics import N_THRUST
 
 
@@ -51,7 +57,8 @@ def _innovation(st, l, thrust):
     D = st.D
     y = st.y
     n = x.shape[0]
-    nr = st.n  # = n, for the row loops (records.state_dtype)
+    nr = row_count(st)  # = n, for the row loops (records.row_count)
+    l = row_bound(l, HP)
     for p in range(l):
         cnt = 0
         for c in range(n):
@@ -62,7 +69,7 @@ def _innovation(st, l, thrust):
         for j in range(nr):
             HP[p, j] = 0.0
         for e in range(cnt):
-            c = hnz[p, e]
+            c = bounded_index(hnz[p, e], n)
             h = H[p, c]
             for j in range(nr):
                 HP[p, j] += h * P[c, j]
@@ -98,6 +105,8 @@ def _cholesky(st, l):
 def _solve_lower_rows(L, A, l, nr):
     """A <- L^-1 A for the first ``l`` rows of A (``nr`` columns), row by row: each row
     is combined from whole earlier rows, so every loop runs along a row."""
+    l = row_bound(l, A)
+    nr = min(nr, A.shape[1])
     for p in range(l):
         d = 1.0 / L[p, p]
         for q in range(p):
@@ -119,7 +128,7 @@ def _whiten(st, l):
     G = st.G
     cols = st.cols
     n = x.shape[0]
-    nr = st.n  # = n, for the row loops (records.state_dtype)
+    nr = row_count(st)  # = n, for the row loops (records.row_count)
     nis = 0.0
     for p in range(l):
         s = y[p]
@@ -128,7 +137,7 @@ def _whiten(st, l):
         s /= L[p, p]
         y[p] = s
         nis += s * s
-    for p in range(l):
+    for p in range(row_bound(l, G)):
         for j in range(nr):
             G[p, j] = HP[p, j]
     _solve_lower_rows(L, G, l, nr)
@@ -152,7 +161,8 @@ def _joseph_terms(st, l):
     L = st.L
     E = st.HP
     G = st.G
-    nr = st.n  # = n, for the row loops (records.state_dtype)
+    nr = row_count(st)  # = n, for the row loops (records.row_count)
+    l = row_bound(l, G)
     for p in range(l):  # E = L G - H P, in place of H P
         for j in range(nr):
             E[p, j] = -E[p, j]
@@ -181,9 +191,10 @@ def _downdate(st, l, joseph):
     P = st.P
     F = st.HP  # F = L^-1 E, after _joseph_terms
     n = x.shape[0]
-    nr = st.n  # = n, for the row loops (records.state_dtype)
+    nr = row_count(st)  # = n, for the row loops (records.row_count)
+    l = row_bound(l, G)
     for a in range(cols[n]):
-        i = cols[a]
+        i = bounded_index(cols[a], n)
         if l == 1:
             g0 = G[0, i]
             if joseph:
@@ -258,7 +269,7 @@ def kalman_update(st, l, thrust, gate, joseph, qd, qv, qa):
     x = st.x
     G = st.G
     y = st.y
-    nr = st.n  # = n, for the row loops (records.state_dtype)
+    nr = row_count(st)  # = n, for the row loops (records.row_count)
     nis, status = innovation_nis(st, l, thrust, qd, qv, qa)
     if status != _k.STATUS_OK:
         return nis, status
@@ -267,7 +278,7 @@ def kalman_update(st, l, thrust, gate, joseph, qd, qv, qa):
     dx = st.W  # dx = G' w into the free scratch row W[0], then x += dx
     for j in range(nr):
         dx[0, j] = 0.0
-    for p in range(l):
+    for p in range(row_bound(l, G)):
         w = y[p]
         for j in range(nr):
             dx[0, j] += G[p, j] * w

@@ -138,6 +138,32 @@ def state_dtype(n: int, cap: int, n_sensors: int) -> np.dtype:
     ], align=True)
 
 
+@numba.njit(inline="always", **KERNEL_OPTIONS)
+def row_count(st):
+    """The row loops' trip count ``st.n`` (:func:`state_dtype`), bounded by the number of
+    states. The bound changes nothing (``fuse_kernel`` refuses a record whose ``n`` is
+    not it), but it tells LLVM that a loop over it stays inside one row of the record's
+    arrays: with the row indices bounded too (:func:`row_bound`, :func:`bounded_index`)
+    it can prove two rows of the record disjoint at compile time, so the packed loops
+    need no run-time alias checks (numba has no ``restrict``, and the fields of one
+    record are otherwise assumed to overlap)."""
+    return min(st.n, st.x.shape[0])
+
+
+@numba.njit(inline="always", **KERNEL_OPTIONS)
+def row_bound(l, A):
+    """``l`` rows of ``A``, bounded by its number of rows (:func:`row_count`'s reason)."""
+    return min(l, A.shape[0])
+
+
+@numba.njit(inline="always", **KERNEL_OPTIONS)
+def bounded_index(i, n):
+    """A row index ``0 <= i < n`` read from memory (the nonzero columns of H, the touched
+    columns of G) as one LLVM knows is in [0, n): unsigned and reduced modulo n, which
+    is the identity on such an i (:func:`row_count`'s reason)."""
+    return np.uint64(i) % np.uint64(n)
+
+
 @numba.njit(**KERNEL_OPTIONS)
 def refresh_rotation(st):
     """R(x_hat) and its partials in ``st.rot``, recomputed only when the estimated

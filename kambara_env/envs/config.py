@@ -255,6 +255,14 @@ def _estimator_config(s, source) -> None:
     if "q_thrusting" in cfg:
         _number(cfg["q_thrusting"], "estimator_config.q_thrusting", source, 0.0,
                 MAX_PROCESS_NOISE, lo_open=False)
+    if "plant_step_s" in cfg:
+        _number(cfg["plant_step_s"], "estimator_config.plant_step_s", source, 0.0,
+                MAX_INTEGRATION_STEP_S, lo_open=False)
+        hp, h = float(cfg["plant_step_s"]), s["control_period"] / s["substeps"]
+        if hp > 0.0 and abs(hp - h) > 1e-12 * h:
+            raise ValueError(f"{source}: 'estimator_config.plant_step_s' = {hp!r}; expected "
+                             f"this env's RK4 step control_period / substeps = {h:g} s "
+                             "(or 0: no integrator error in the process noise)")
     gate = cfg.get("gate_probability")
     if gate is not None:
         _number(gate, "estimator_config.gate_probability", source, 0.0, 1.0)

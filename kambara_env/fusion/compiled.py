@@ -48,6 +48,7 @@ from kambara_env.fusion.kernels import (  # noqa: F401  (re-exported)
     MAX_TABLE,
     fuse_kernel,
 )
+from kambara_env.fusion.model_error import coherence_factors
 from kambara_env.fusion.process_noise import THRUST_DIRECTION, white_noise
 from kambara_env.fusion.records import (  # noqa: F401  (re-exported)
     C_DELTA,
@@ -140,13 +141,17 @@ def build_tables(est, delta: float, k: int) -> np.ndarray:
                 qrot[i] = est.KF_ROTATED.get(sensor.TYPE, -1)
         bch[i, :len(chans)], bcol[i, :len(chans)] = chans, cols
     rows = [r + 1 for r in (6, 8, 10)]
-    consts = np.array([model.inv_mass, model.gravity[2], delta, est.settings.q_thrusting])
+    st = est.settings
+    consts = np.array([model.inv_mass, model.gravity[2], delta, st.q_thrusting,
+                       st.plant_step_s, float(est.kind != "kf"),
+                       float(est.kind == "kf" and st.linear_error == "on")])
     blocks = _blocks(ftab)
     tab = np.zeros(1, tables_dtype(n, ns, k + 1))
     fields = dict(ftab=ftab, qtab=qtab, gb0=gb0, gd=gd, nblocks=len(blocks), hbase=hbase,
                   rbase=rbase, fbias=fbias, qd=qd, qv=qv, qrot=qrot, mount=mount,
                   aang=model.a[rows], bang=model.b[rows], typ=typ, dims=dims, nb=nb,
-                  bch=bch, bcol=bcol, hoff=hoff, consts=consts,
+                  bch=bch, bcol=bcol, hoff=hoff, consts=consts, c=est._c,
+                  mefac=coherence_factors(model.a, st.plant_step_s, st.model_error_time_s),
                   tdir=THRUST_DIRECTION.index(est.settings.thrust_direction),
                   acoup=ACCEL_COUPLING.index(est.settings.accel_coupling),
                   qadd=qadd, aqc=config_array(est.settings), qthr=qthr)

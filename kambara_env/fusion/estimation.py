@@ -34,8 +34,10 @@ Process noise: white acceleration noise of spectral density ``q`` on each degree
 freedom (discretised exactly for a double integrator, Q = q [[h^3/3, h^2/2], [h^2/2, h]]),
 by default 4e-4, the margin for what the model lacks (:mod:`kambara_env.fusion.settings`).
 The ``DERIVED`` tuning takes only what the models say the fault-free plant has
-(:mod:`kambara_env.fusion.process_noise`): a floor of white noise, and for the ``kf`` the
-linearised error of its thrust turned with the estimated attitude; ``q_adapt_max`` adds
+(:mod:`kambara_env.fusion.process_noise`): a floor of white noise, the plant
+integrator's truncation error and for the ``kf`` its linear model's error at the estimate
+(:mod:`kambara_env.fusion.model_error`), and for the ``kf`` the linearised error of its
+thrust turned with the estimated attitude; ``q_adapt_max`` adds
 white noise up to that ceiling when the filter's own innovations say its model is wrong
 (:mod:`kambara_env.fusion.adaptive_noise`). Every sample is fused at its own time stamp
 (predict to it, then update).
@@ -56,6 +58,7 @@ from estimators.unscented import circular_mean
 from kambara_env.fusion.adaptive_noise import adapt_note, adaptive_noise, aq_size, config_array
 from kambara_env.fusion.kf_update import kf_update
 from kambara_env.fusion.linear_kf import LinearKFModel, measurement_matrix
+from kambara_env.fusion.model_error import model_error_noise
 from kambara_env.fusion.process_noise import kf_process_noise, midpoint_angles, thrusting_noise
 from kambara_env.fusion.protocol import UpdateResult
 from kambara_env.fusion.settings import EstimatorSettings  # noqa: F401  (re-exported)
@@ -296,9 +299,11 @@ class StateEstimator:
         if h == 0.0:
             return
         f = self.filter
+        Qm = model_error_noise(self, h, thrust)  # at the prior estimate
         if self.kind == "kf":
             F, gamma, Q = self._augmented_interval(h)
             Q = thrusting_noise(self, adaptive_noise(self, Q, h), h, thrust)
+            Q = Q if Qm is None else Q + Qm
             x = f.x
             f.F = F
             f.GQGt = kf_process_noise(self, F, gamma, Q, thrust, h)
@@ -308,6 +313,7 @@ class StateEstimator:
         else:
             F, _, Q = self._augmented_interval(h)
             Q = thrusting_noise(self, adaptive_noise(self, Q, h), h, thrust)
+            Q = Q if Qm is None else Q + Qm
             self._h = h
             self._bias_decay = np.diag(F)[N_STATE:]
             f.Q = Q

@@ -21,11 +21,15 @@ from numba.extending import overload
 from estimators import kernels as _k
 from kambara_env.fusion.adaptive_noise import AQC_ON, adapt_note, adapt_predict, add_scaled
 from kambara_env.fusion.health import S_NONE
+from kambara_env.fusion.model_error import add_model_error, model_error_vector
 from kambara_env.fusion.nonlinear_kernels import ekf_predict, ekf_update
 from kambara_env.fusion.predict_kernels import predict
 from kambara_env.fusion.process_noise import thrusting
 from kambara_env.fusion.records import (
     C_DELTA,
+    C_HPLANT,
+    C_LINERR,
+    C_OWN_RK4,
     C_QTHR,
     ERR_OFF_GRID,
     ERR_U_NONFINITE,
@@ -84,12 +88,19 @@ def _filter_predict(tab, st, k, h, thrust, checked):
 def filter_step_predict(tab, st, k, h, thrust, checked):
     """Every predict of the sample loop: the adaptive process noise's factor
     (:func:`~kambara_env.fusion.adaptive_noise.adapt_predict`), the filter's predict
-    (:func:`filter_predict`), then that factor times the ceiling's Q of the interval and,
-    while thrusting, the ``q_thrusting`` floor's
-    (:func:`~kambara_env.fusion.process_noise.thrusting_noise`)."""
+    (:func:`filter_predict`), then that factor times the ceiling's Q of the interval,
+    while thrusting the ``q_thrusting`` floor's
+    (:func:`~kambara_env.fusion.process_noise.thrusting_noise`), and the model error's
+    (:mod:`~kambara_env.fusion.model_error`, taken at the prior estimate)."""
     beta = adapt_predict(st.aq, tab.aqc, h)
+    consts = tab.consts
+    steps = model_error_vector(st.x, thrust, tab.c, tab.aang, tab.bang, consts[C_HPLANT], h,
+                               consts[C_OWN_RK4] != 0.0, consts[C_LINERR] != 0.0, tab.mefac,
+                               st.mew, st.mej, st.mejb, st.merot)
     if not filter_predict(tab, st, k, h, thrust, checked):
         return False
+    if steps > 0.0:
+        add_model_error(st.P, st.mew[3], steps)
     if beta > 0.0:
         add_scaled(st.P, tab.qadd[k], beta)
     if tab.consts[C_QTHR] > 0.0 and thrusting(thrust):

@@ -54,7 +54,7 @@ def nonlinear_tables_dtype(base: np.dtype, n: int, n_sensors: int) -> np.dtype:
     """The ``kf`` tables record plus the nonlinear model's constants."""
     f8, i8 = np.float64, np.int64
     return _extended(base, [
-        ("c", f8, (17,)), ("sp", f8, (n_sensors, SK.N_SP)),  # vehicle, sensor constants
+        ("sp", f8, (n_sensors, SK.N_SP)),  # the sensors' constants
         ("angle", i8, (n_sensors, MAX_DIM)),  # 1: an angle output (residuals wrapped)
         ("kind", i8), ("ukf", f8, (1,)),  # KINDS; UKF n + lambda
         ("wm", f8, (2 * n + 1,)), ("wc", f8, (2 * n + 1,)),  # UKF weights
@@ -84,7 +84,6 @@ def build_nonlinear_tables(est, delta: float, k: int) -> np.ndarray:
     tab = np.zeros(1, nonlinear_tables_dtype(base.dtype, est.n, len(sensors)))
     for name in base.dtype.names:
         tab[name] = base[name]
-    tab["c"][0] = est._c
     tab["kind"][0] = KINDS[est.kind]
     for i, sensor in enumerate(sensors):
         tab["sp"][0, i] = sensor.sp

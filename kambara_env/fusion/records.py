@@ -61,7 +61,8 @@ NIS_SUM, NIS_LAST = range(2)
 # FusionState.flags columns
 FLAG_JOSEPH = 0
 # FusionTables.consts entries
-C_INV_MASS, C_G, C_DELTA, C_QTHR = range(4)
+C_INV_MASS, C_G, C_DELTA, C_QTHR, C_HPLANT, C_OWN_RK4, C_LINERR = range(7)
+N_CONSTS = 7
 N_AQC = 4
 """Size of the adaptive process noise's rule (:mod:`~kambara_env.fusion.adaptive_noise`)."""
 
@@ -81,7 +82,11 @@ def tables_dtype(n: int, n_sensors: int, k1: int) -> np.dtype:
         ("aang", f8, (3, N_STATE)), ("bang", f8, (3, N_THRUST)),  # model's angular accel.
         ("typ", i8, (s,)), ("dims", i8, (s,)), ("hoff", i8, (s,)),  # type, outputs, offset
         ("nb", i8, (s,)), ("bch", i8, (s, d)), ("bcol", i8, (s, d)),  # bias channel -> state
-        ("consts", f8, (4,)),  # C_INV_MASS, C_G, C_DELTA, C_QTHR (q_thrusting)
+        # C_INV_MASS, C_G, C_DELTA, C_QTHR (q_thrusting), and the model error's
+        # (model_error): C_HPLANT (plant_step_s), C_OWN_RK4 (1: ekf/ukf), C_LINERR (kf)
+        ("consts", f8, (N_CONSTS,)),
+        ("c", f8, (17,)),  # the believed vehicle's kernel constants
+        ("mefac", f8, (N_STATE,)),  # the model error's coherence factors (model_error)
         # settings: thrust_direction (process_noise.TD_*), accel_coupling (0 model, 1 measured)
         ("tdir", i8), ("acoup", i8),
         # adaptive process noise (adaptive_noise): the ceiling's Q per interval, the rule
@@ -127,6 +132,9 @@ def state_dtype(n: int, cap: int, n_sensors: int) -> np.dtype:
         # the adaptive process noise's factor and per-sensor windows (adaptive_noise), and
         # their copy for an undone pass
         ("aq", f8, (1 + 3 * n_sensors,)), ("aqsave", f8, (1 + 3 * n_sensors,)),
+        # the model error's scratch (model_error.model_error_vector; row 3 its vector)
+        ("mew", f8, (4, N_STATE)), ("mej", f8, (N_STATE, N_STATE)),
+        ("mejb", f8, (N_STATE, N_THRUST)), ("merot", f8, (4, 3, 3)),
     ], align=True)
 
 

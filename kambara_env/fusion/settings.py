@@ -45,29 +45,35 @@ filter's own P of roll is 8e-48 rad^2 at the end (its rate 1e-46, pitch 1e-45, h
 rate 4e-38), so q = 1e-15 set roll's P 4e30 times too high there (NEES/dof 0.56-0.58) and
 q <= 5e-48 keeps the floor below 3 %; 1e-50 leaves it below 0.05 %. Without any floor,
 roll's P would leave the normal doubles (2.2e-308) after about 700 s at rest; with it,
-it settles near 3e-52. Where the vehicle moves, the floor of :data:`Q_THRUSTING` is
+it settles near 3e-52. Where the vehicle moves, the model error of :data:`PLANT_STEP` is
 added."""
 
 Q_THRUSTING = 1.0e-22
-"""``q_thrusting`` of :data:`DERIVED`: white process noise [(m/s^2)^2 s], [(rad/s^2)^2 s]
-on every degree of freedom while any thruster pushes. A moving plant and the filter's
-model of it are two computations of the same trajectory that differ in their rounding
-and truncation (the plant's RK4 at 25 ms and Hermite-interpolated samples; the ``ekf``'s
-RK4 per sample interval; the ``kf``'s exact exponential): measured on Waypoint under PID
-(20 seeds, thesis suite), the estimate's pitch and heading-rate errors stall at
-1e-19-1e-16 where, with the 1e-50 floor alone, P reaches 1e-44 (e^2/P of pitch 2e9-4e9).
-At rest, with no thrust, the plant sits at its equilibrium exactly and there is no such
-error. The value is the smallest of those tried (1e-26, 1e-24, 1e-22, 1e-18) at which no
-state of those 20 PID episodes runs away (1e-26: heading-rate e^2/P 80; 1e-24: 3.0);
-a measured bound on numerical error, not a physical noise."""
+"""The ``q_thrusting`` floor :data:`DERIVED` had before :data:`PLANT_STEP` replaced it
+(white process noise on every degree of freedom while any thruster pushes, the smallest
+value of those tried with no runaway on Waypoint under PID): kept as a named value for
+comparisons (``--config q_thrusting=1e-22 plant_step_s=0``); a measured bound, not a
+derived noise."""
+
+PLANT_STEP = 0.025
+"""``plant_step_s`` of :data:`DERIVED`: the env's RK4 step at its defaults
+(``control_period`` 0.05 s / ``substeps`` 2), whose local truncation error, and for the
+``kf`` its linear model's error, the filters take as process noise while the vehicle
+moves (:mod:`kambara_env.fusion.model_error`; zero at rest). An env with another step
+refuses a different nonzero value (set ``plant_step_s`` to ``control_period /
+substeps``)."""
+
+LINEAR_ERROR = ("off", "on")
+"""Values of ``linear_error``."""
 
 
-DERIVED = {"q_linear": Q_FLOOR, "q_angular": Q_FLOOR, "q_thrusting": Q_THRUSTING,
-           "thrust_direction": "linearised", "accel_coupling": "model",
-           "quantisation": "interval"}
+DERIVED = {"q_linear": Q_FLOOR, "q_angular": Q_FLOOR, "plant_step_s": PLANT_STEP,
+           "linear_error": "on", "thrust_direction": "linearised",
+           "accel_coupling": "model", "quantisation": "interval"}
 """The consistent tuning for the fault-free plant (issue 11 section 3, README
 *Consistency*): process noise only from the models (a :data:`Q_FLOOR` of white noise,
-:data:`Q_THRUSTING` more while thrusting, the ``kf``'s thrust-direction error linearised
+the plant integrator's truncation error and the ``kf``'s linear-model error at the
+estimate while it moves (:data:`PLANT_STEP`), the ``kf``'s thrust-direction error linearised
 and its thrust turned at the interval's midpoint attitude), the accelerometer's coupling at the
 model's specific force, and quantised outputs read as intervals (the TCM2's 0.2 deg grid
 holds a level vehicle's roll and pitch on one grid point: NIS/dof 0.95 with ``white``,
@@ -101,7 +107,21 @@ class EstimatorSettings:
     """Spectral density of white acceleration, linear and angular alike (units of
     ``q_linear`` / ``q_angular``), added to them on every degree of freedom while any
     thrust is not zero (:func:`~kambara_env.fusion.process_noise.thrusting_noise`;
-    :data:`DERIVED` sets :data:`Q_THRUSTING`); 0, the default, adds nothing."""
+    :data:`Q_THRUSTING`, which :data:`DERIVED` set before :data:`PLANT_STEP`); 0, the
+    default, adds nothing."""
+    plant_step_s: float = 0.0
+    """The plant's RK4 step [s] (the env's ``control_period / substeps``): each predict
+    adds the process noise of its local truncation error at the estimate, h_p^5 / 120
+    J^4 f, over the plant steps of the interval
+    (:func:`~kambara_env.fusion.model_error.model_error_vector`; :data:`DERIVED` sets
+    :data:`PLANT_STEP`); 0, the default, adds nothing."""
+    model_error_time_s: float = 0.0
+    """Correlation time [s] of that model error (:func:`~kambara_env.fusion.model_error.
+    coherence_factors`); 0, the default: each plant step's error independent."""
+    linear_error: str = "off"
+    """``kf`` only, with ``plant_step_s`` > 0: ``on`` adds the linear model's error against
+    the nonlinear restoring moments at the estimate to that process noise
+    (:mod:`kambara_env.fusion.model_error`; :data:`DERIVED`); ``off``, the default, not."""
     thrust_direction: str = "off"
     """``kf`` only: the thrust turned with the estimated attitude
     (:mod:`kambara_env.fusion.process_noise`): ``linearised`` (its exact linearisation,
@@ -147,7 +167,9 @@ class EstimatorSettings:
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
                 raise ValueError(f"estimator setting '{name}' = {v!r}; expected a positive number")
         for name, off in (("q_adapt_max", "no adaptive process noise"),
-                          ("q_thrusting", "none added while thrusting")):
+                          ("q_thrusting", "none added while thrusting"),
+                          ("plant_step_s", "no integrator error"),
+                          ("model_error_time_s", "independent per plant step")):
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
                 raise ValueError(f"estimator setting '{name}' = {v!r}; expected a number "
@@ -163,7 +185,8 @@ class EstimatorSettings:
                              "probability in (0, 0.5)")
         for name, allowed in (("thrust_direction", THRUST_DIRECTION),
                               ("accel_coupling", ACCEL_COUPLING),
-                              ("quantisation", QUANTISATION)):
+                              ("quantisation", QUANTISATION),
+                              ("linear_error", LINEAR_ERROR)):
             if getattr(self, name) not in allowed:
                 raise ValueError(f"estimator setting '{name}' = {getattr(self, name)!r}; "
                                  f"expected one of {list(allowed)}")

@@ -9,7 +9,8 @@ E <- F E + e (the deterministic error the filter's state carries), and compares 
 per-state mean of E_i^2 with the white model's P <- F P F' + e e' (each plant step's
 error independent). The ratio r_i is what the white model misses; the correlation time
 tau of an exponentially correlated error with that ratio on a mode of decay rate a
-solves r = 2 tau / (h_p (1 + a tau)) (``coherence_factors``), tau = r h_p / (2 - r h_p a).
+solves r = (1 + rho phi) / (1 - rho phi), rho = exp(-h_p / tau), phi = exp(-a h_p)
+(``coherence_factors``): tau = -h_p / ln((r - 1) / ((r + 1) phi)).
 
     OPENBLAS_NUM_THREADS=1 python scripts/model_error_coherence.py --task Waypoint \
         --suite thesis --seeds 4
@@ -105,8 +106,9 @@ def main(argv=None) -> None:
         taus = []
         for i in RATES:
             decay = -a[i, i] / (2.0 if a[i, i - 1] != 0.0 else 1.0)
-            taus.append(r[i] * hp / (2.0 - r[i] * hp * decay) if r[i] * hp * decay < 2
-                        else float("inf"))
+            rho = (r[i] - 1.0) / ((r[i] + 1.0) * np.exp(-decay * hp))
+            taus.append(0.0 if rho <= 0.0 else float("inf") if rho >= 1.0
+                        else -hp / np.log(rho))
         print("  tau [s] per rate: " + " ".join(f"{names[i]}={t:.3g}"
                                                 for i, t in zip(RATES, taus)))
 

@@ -10,7 +10,11 @@ import pytest
 
 from kambara_env.envs.env import KambaraEnv
 from kambara_env.fusion.estimation import EstimatorSettings, StateEstimator
-from kambara_env.fusion.model_error import add_model_error, model_error_vector
+from kambara_env.fusion.model_error import (
+    add_model_error,
+    coherence_factors,
+    model_error_vector,
+)
 from kambara_env.fusion.settings import DERIVED
 from kambara_env.sensors import SensorSuite
 from kambara_env.vehicle.dynamics import rk4_step
@@ -23,12 +27,11 @@ A, B, _, _ = linear_model(PARAMS)
 ROWS = [7, 9, 11]
 
 
-def _w(x, u, h, own_rk4=False, linear=False):
+def _w(x, u, h, own_rk4=False, linear=False, fac=None):
     work = np.zeros((4, 12))
     steps = model_error_vector(x, u, PARAMS.kernel_constants(), A[ROWS], B[ROWS], HP, h,
-                               own_rk4, linear, np.ones(12), work, np.zeros((12, 12)),
-                               np.zeros((12, 5)),
-                               np.zeros((4, 3, 3)))
+                               own_rk4, linear, np.ones(12) if fac is None else fac, work,
+                               np.zeros((12, 12)), np.zeros((12, 5)), np.zeros((4, 3, 3)))
     return steps, work[3].copy()
 
 
@@ -102,8 +105,9 @@ def test_the_noise_is_zero_at_rest_and_added_as_steps_w_w():
 @pytest.mark.parametrize("kind", ["kf", "ekf"])
 def test_a_predict_adds_it_to_the_covariance_and_nothing_at_rest(kind):
     # One Python predict from the same prior, with the setting and without: the difference
-    # is the noise of the module's formula (h / h_p) w w' at the prior estimate; at the
-    # equilibrium with no thrust the two covariances are equal.
+    # is the noise of the module's formula (h / h_p) w w' at the prior estimate, each
+    # entry times its coherence factor; at the equilibrium with no thrust the two
+    # covariances are equal.
     suite = SensorSuite("thesis", params=PARAMS)
     x0, thrust = next(_manoeuvring_states(1, seed=4))
     h = 0.005
@@ -115,7 +119,8 @@ def test_a_predict_adds_it_to_the_covariance_and_nothing_at_rest(kind):
         est.predict(np.asarray(u, dtype=float), h)
         return est.filter.P.copy()
 
-    steps, w = _w(x0, thrust, h, own_rk4=kind != "kf", linear=kind == "kf")
+    steps, w = _w(x0, thrust, h, own_rk4=kind != "kf", linear=kind == "kf",
+                  fac=coherence_factors(A, HP, DERIVED["model_error_time_s"]))
     extra = np.zeros_like(after(x0, thrust, 0.0))
     extra[:12, :12] = steps * np.outer(w, w)
     np.testing.assert_allclose(after(x0, thrust, HP) - after(x0, thrust, 0.0), extra,
@@ -144,9 +149,32 @@ def test_the_compiled_and_python_paths_add_the_same_noise():
         np.testing.assert_allclose(Pc, Pp, rtol=1e-8, atol=1e-20)
 
 
+def test_coherence_factor_is_the_variance_of_a_mode_driven_by_correlated_error():
+    # A mode y' = phi y + e with e of correlation rho^|k| per step: its stationary variance,
+    # by the double sum sum_ij phi^i phi^j rho^|i - j| (truncated, numerically), over the
+    # independent-error one 1 / (1 - phi^2), is the squared factor of every pair.
+    taus = (0.4, 0.3, 0.0, 0.1, 0.1, 0.5)
+    fac = coherence_factors(A, HP, taus)
+    k = np.arange(3000)
+    lag = np.abs(k[:, None] - k[None, :])
+    for pair, tau in enumerate(taus):
+        r = 2 * pair + 1
+        decay = -A[r, r] / (2.0 if A[r, r - 1] != 0.0 else 1.0)
+        phi = np.exp(-decay * HP)
+        rho = np.exp(-HP / tau) if tau > 0 else 0.0
+        var = (phi ** k[:, None] * phi ** k[None, :] * rho ** lag).sum()
+        white = (phi ** (2 * k)).sum()
+        assert fac[r] ** 2 == pytest.approx(var / white, rel=2e-3), (pair, fac[r] ** 2)
+        assert fac[r - 1] == fac[r]
+    np.testing.assert_array_equal(coherence_factors(A, HP, 0.0), np.ones(12))
+
+
 def test_a_plant_step_that_is_not_the_envs_is_refused_with_the_field_and_value():
     with pytest.raises(ValueError, match=r"'plant_step_s' = -0.01; expected a number >= 0"):
         EstimatorSettings(plant_step_s=-0.01)
+    with pytest.raises(ValueError, match=r"'model_error_time_s' = \(0.1, 0.2\); expected a "
+                                         r"number >= 0 of seconds or six"):
+        EstimatorSettings(model_error_time_s=(0.1, 0.2))
     with pytest.raises(ValueError, match=r"'linear_error' = 'yes'; expected one of"):
         EstimatorSettings(linear_error="yes")
     with pytest.raises(ValueError, match=r"estimator_config.plant_step_s' = 0.025; expected "

@@ -120,8 +120,11 @@ def build_estimator(spec, suite, params, config: dict, noise_scale: float | None
 def estimator_settings(config: dict, noise_scale: float | None = None) -> EstimatorSettings:
     """:class:`EstimatorSettings` of the built-in Kalman filters from ``estimator_config``
     (the mismatch ``noise_scale``, if given, wins over a ``noise_scale`` key)."""
-    cfg = {k: v if v is None or k == "initial_std" or isinstance(v, str) else float(v)
+    tuples = ("initial_std", "model_error_time_s")
+    cfg = {k: v if v is None or isinstance(v, str) or (k in tuples and np.ndim(v)) else float(v)
            for k, v in config.items() if k != HEALTH_KEY}
+    if np.ndim(cfg.get("model_error_time_s", 0.0)):
+        cfg["model_error_time_s"] = tuple(float(v) for v in cfg["model_error_time_s"])
     if "initial_std" in cfg:  # numbers of any real type (numpy scalars, a 1-D array)
         cfg["initial_std"] = tuple(float(v) for v in np.ravel(cfg["initial_std"]))
     if noise_scale is not None:

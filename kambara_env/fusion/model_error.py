@@ -49,6 +49,19 @@ sections 6.2 and 11.6): over a predict of h, h / h_p of them,
     Q_model = (h / h_p) w w'          (on the 12 vehicle states; bias states get none),
 
 which depends on the interval only through h, like white noise, and is zero at rest.
+
+*Coherence.* The errors are not independent from step to step: they follow the
+manoeuvre, and a mode accumulates a coherent error over its memory. For an error
+sequence with correlation rho = exp(-h_p / tau) per step (correlation time tau) driving
+a first-order mode of decay rate a (phi = exp(-a h_p) per step), the mode's stationary
+variance is (1 + rho phi) / (1 - rho phi) times that of independent steps (the
+variance of an AR(1) response to AR(1) input; about 2 tau / (h_p (1 + a tau)) for
+tau >> h_p, 1 for tau = 0). So each entry of w is scaled by the square root of that
+factor for its degree of freedom (:func:`coherence_factors`; a from the linear model,
+the real part of the eigenvalues for roll and pitch). tau is a property of the
+manoeuvre, measured from the plant's own error series (``scripts/model_error_coherence.py``:
+the error accumulated through the linear model's transition against the white model's,
+per state, along PID episodes) and set by ``model_error_time_s``.
 """
 
 from __future__ import annotations
@@ -130,19 +143,25 @@ def add_model_error(P, w, steps):
                 P[j, i] += s
 
 
-def coherence_factors(a: np.ndarray, h_plant: float, tau: float) -> np.ndarray:
+def coherence_factors(a: np.ndarray, h_plant: float, tau) -> np.ndarray:
     """The factor on each entry of the per-step error for an error of correlation time
-    ``tau`` (module docstring, *coherence*): sqrt(2 tau / (h_p (1 + a tau))) with a the
-    decay rate of the entry's mode in the linear model ``a`` (12 x 12): -A[r, r] for a
+    ``tau`` (module docstring, *coherence*): sqrt((1 + rho phi) / (1 - rho phi)),
+    rho = exp(-h_p / tau), phi = exp(-a h_p), with a the decay rate of the entry's mode in
+    the linear model ``a`` (12 x 12): -A[r, r] for a
     first-order rate r (velocities, heading rate), -A[r, r] / 2, the real part of the
     eigenvalues, for a rate with a restoring term (roll, pitch); the angle or position
-    of a pair takes its rate's. ``tau`` = 0: ones (each plant step's error independent)."""
+    of a pair takes its rate's. ``tau``: one number or one per degree of freedom (x, y,
+    z, roll, pitch, heading); 0: a factor 1 (each plant step's error independent)."""
     fac = np.ones(N_STATE)
-    if tau <= 0.0 or h_plant <= 0.0:
+    taus = np.broadcast_to(np.asarray(tau, dtype=np.float64), (N_STATE // 2,))
+    if h_plant <= 0.0:
         return fac
     for r in range(1, N_STATE, 2):
-        decay = -a[r, r] / (2.0 if a[r, r - 1] != 0.0 else 1.0)
-        fac[r - 1] = fac[r] = np.sqrt(2.0 * tau / (h_plant * (1.0 + decay * tau)))
+        t = taus[r // 2]
+        if t > 0.0:
+            decay = -a[r, r] / (2.0 if a[r, r - 1] != 0.0 else 1.0)
+            rf = np.exp(-h_plant / t - decay * h_plant)
+            fac[r - 1] = fac[r] = np.sqrt((1.0 + rf) / (1.0 - rf))
     return fac
 
 

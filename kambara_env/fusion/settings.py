@@ -63,13 +63,25 @@ moves (:mod:`kambara_env.fusion.model_error`; zero at rest). An env with another
 refuses a different nonzero value (set ``plant_step_s`` to ``control_period /
 substeps``)."""
 
+MODEL_ERROR_TIME = (0.4, 0.3, 0.0, 0.1, 0.1, 0.5)
+"""``model_error_time_s`` of :data:`DERIVED` [s] (x, y, z, roll, pitch, heading): the
+correlation time of the plant's RK4 truncation error along fault-free PID manoeuvres,
+measured from the plant's own error series, not from the filters
+(``scripts/model_error_coherence.py``, Waypoint under PID, 4 seeds per suite: x 0.29
+(thesis) and 0.49 (positioning), y 0.32 and 0.29, z 0 (its errors alternate: the
+coherent sum is 0.13-0.15 of the white one), roll 0.09 and 0.08, pitch 0.10 and 0.10,
+heading 0.53 and 0.52; the ``kf``'s linear-model error in roll and pitch 0.16-0.18).
+The errors follow the manoeuvre: the heading's follows the smooth heading command, roll
+and pitch's the 4 rad/s oscillation of their restoring modes."""
+
 LINEAR_ERROR = ("off", "on")
 """Values of ``linear_error``."""
 
 
 DERIVED = {"q_linear": Q_FLOOR, "q_angular": Q_FLOOR, "plant_step_s": PLANT_STEP,
-           "linear_error": "on", "thrust_direction": "linearised",
-           "accel_coupling": "model", "quantisation": "interval"}
+           "model_error_time_s": MODEL_ERROR_TIME, "linear_error": "on",
+           "thrust_direction": "linearised", "accel_coupling": "model",
+           "quantisation": "interval"}
 """The consistent tuning for the fault-free plant (issue 11 section 3, README
 *Consistency*): process noise only from the models (a :data:`Q_FLOOR` of white noise,
 the plant integrator's truncation error and the ``kf``'s linear-model error at the
@@ -115,9 +127,11 @@ class EstimatorSettings:
     J^4 f, over the plant steps of the interval
     (:func:`~kambara_env.fusion.model_error.model_error_vector`; :data:`DERIVED` sets
     :data:`PLANT_STEP`); 0, the default, adds nothing."""
-    model_error_time_s: float = 0.0
-    """Correlation time [s] of that model error (:func:`~kambara_env.fusion.model_error.
-    coherence_factors`); 0, the default: each plant step's error independent."""
+    model_error_time_s: float | tuple[float, ...] = 0.0
+    """Correlation time [s] of that model error, one number or one per degree of freedom
+    (x, y, z, roll, pitch, heading; :func:`~kambara_env.fusion.model_error.
+    coherence_factors`; :data:`DERIVED` sets :data:`MODEL_ERROR_TIME`); 0, the default:
+    each plant step's error independent."""
     linear_error: str = "off"
     """``kf`` only, with ``plant_step_s`` > 0: ``on`` adds the linear model's error against
     the nonlinear restoring moments at the estimate to that process noise
@@ -168,12 +182,17 @@ class EstimatorSettings:
                 raise ValueError(f"estimator setting '{name}' = {v!r}; expected a positive number")
         for name, off in (("q_adapt_max", "no adaptive process noise"),
                           ("q_thrusting", "none added while thrusting"),
-                          ("plant_step_s", "no integrator error"),
-                          ("model_error_time_s", "independent per plant step")):
+                          ("plant_step_s", "no integrator error")):
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
                 raise ValueError(f"estimator setting '{name}' = {v!r}; expected a number "
                                  f">= 0 (0: {off})")
+        tau = self.model_error_time_s
+        taus = tau if isinstance(tau, (tuple, list)) else (tau,)
+        if len(taus) not in (1, 6) or not all(
+                isinstance(t, (int, float)) and math.isfinite(t) and t >= 0 for t in taus):
+            raise ValueError(f"estimator setting 'model_error_time_s' = {tau!r}; expected a "
+                             "number >= 0 of seconds or six (x, y, z, roll, pitch, heading)")
         for name in ("q_adapt_window_s", "q_adapt_time_s"):
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):

@@ -128,7 +128,8 @@ class KambaraEnv(gym.Env):
     ``control_period`` in [0.001, 1] s; ``substeps`` 1..1000 with ``control_period /
     substeps`` <= 0.1 s; ``attitude_limit_deg`` in (0, 85]; mass/inertia scales in
     [0.1, 10]; noise scales in (0, 100]; ``q_linear``/``q_angular`` in (0, 100],
-    ``q_thrusting`` in [0, 100];
+    ``q_thrusting`` in [0, 100]; ``plant_step_s`` 0 or this env's ``control_period /
+    substeps``;
     ``initial_state`` and ``initial_estimate`` |entry| <= 1000 m, 10 m/s, 2 pi rad,
     10 rad/s (position, velocity, angle, rate); ``initial_std`` in (0, 100 m, 10 m/s,
     1 rad, 10 rad/s]; a sensor's ``rate_hz`` <= 1000 Hz and ``latency_s`` <= 10 s

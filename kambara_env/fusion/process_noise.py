@@ -43,10 +43,10 @@ episode: RMS velocity residual 2.9e-6 -> 1.8e-9 m/s). Its dependence on the rate
 error, h/2 e_rate, is left out of J (h/2 sigma_rate is below 1e-7 rad there).
 
 *A floor while thrusting* (``q_thrusting``, :func:`thrusting_noise`, every kind): white
-noise on every degree of freedom added only while some thrust is not zero, for the
-numerical difference between the plant's and the filter's computation of a moving
-trajectory (:data:`~kambara_env.fusion.settings.Q_THRUSTING`); at rest the plant is at
-its equilibrium exactly and there is none.
+noise on every degree of freedom added only while some thrust is not zero, a measured
+stand-in for the numerical difference between the plant's and the filter's computation
+of a moving trajectory (:data:`~kambara_env.fusion.settings.Q_THRUSTING`); ``DERIVED``
+now takes that difference from the models instead (:mod:`kambara_env.fusion.model_error`).
 
 Both functions work on plain arrays, so the Python reference
 (:meth:`~kambara_env.fusion.estimation.StateEstimator.predict`) and the compiled predict

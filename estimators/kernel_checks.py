@@ -1,7 +1,7 @@
 """The status codes of the compiled Kalman filter kernels (:mod:`estimators.kernels`, which
-re-exports everything here) and the checks and factorisation that the predict, the
-update and their callers share: the Cholesky factor, the covariance health test, the
-cheap diagonal test and the divergence reset."""
+re-exports everything here) and the pieces that the predict, the update and their callers
+share: the sparse row product, the Cholesky factor, the covariance health test, the cheap
+diagonal test and the divergence reset."""
 
 from __future__ import annotations
 
@@ -37,6 +37,19 @@ def make_work(n: int, l: int = 0) -> np.ndarray:
     """Allocate the ``(3, w, w)`` scratch buffer, ``w = max(n, l)``."""
     w = max(n, l)
     return np.zeros((3, w, w))
+
+
+@numba.njit(cache=True, fastmath=_FM, error_model="numpy")
+def _add_sparse_product(A, B, out):
+    """out += A B (A (r, k), B (k, c), out (r, c)), row by row over the non-zeros of A
+    only: the products H P and F P of the update and the predict, whose H and F are
+    mostly zeros. Each out[i, j] sums its terms in increasing k."""
+    for i in range(A.shape[0]):
+        for k in range(A.shape[1]):
+            a = A[i, k]
+            if a != 0.0:
+                for j in range(B.shape[1]):
+                    out[i, j] += a * B[k, j]
 
 
 @numba.njit(cache=True, fastmath=_FM, error_model="numpy")

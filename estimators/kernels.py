@@ -77,6 +77,7 @@ from .kernel_checks import (  # noqa: F401  (re-exported: the library's public k
     STATUS_U_NONFINITE,
     STATUS_X_NONFINITE,
     STATUS_Z_NONFINITE,
+    _add_sparse_product,
     _cholesky_lower,
     covariance_health,
     kf_diag_ok,
@@ -130,14 +131,8 @@ def kf_predict(x, P, F, B, u, GQGt, work):
         return STATUS_U_NONFINITE
     # W = F P   (i-k-j loop order: inner loop contiguous)
     W = work[1]
-    for i in range(n):
-        for j in range(n):
-            W[i, j] = 0.0
-        for k in range(n):
-            f = F[i, k]
-            if f != 0.0:
-                for j in range(n):
-                    W[i, j] += f * P[k, j]
+    W[:n, :n] = 0.0
+    _add_sparse_product(F, P, W)
     nnz = 0
     for i in range(n):
         for k in range(n):
@@ -150,14 +145,8 @@ def kf_predict(x, P, F, B, u, GQGt, work):
         for i in range(n):
             for j in range(n):
                 Wt[j, i] = W[i, j]
-        for i in range(n):
-            for j in range(n):
-                P[i, j] = GQGt[i, j]
-            for k in range(n):
-                f = F[i, k]
-                if f != 0.0:
-                    for j in range(n):
-                        P[i, j] += f * Wt[k, j]
+        P[:, :] = GQGt
+        _add_sparse_product(F, Wt, P)
         for i in range(n):
             for j in range(i + 1, n):
                 a = 0.5 * (P[i, j] + P[j, i])

@@ -16,6 +16,7 @@ from .kernel_checks import (
     STATUS_S_NOT_PD,
     STATUS_U_NONFINITE,
     STATUS_Z_NONFINITE,
+    _add_sparse_product,
     _cholesky_lower,
     kf_health,
 )
@@ -73,14 +74,8 @@ def kf_update_unchecked(x, P, z, H, D, u, R, y, S, K, work, gate, joseph, symmet
 def _innovation(x, P, z, H, D, u, R, y, S, HP):
     """HP = H P (l, n), S = (H P) H' + R symmetrised (l, l) and y = z - H x - D u (l,)."""
     n, l, m = x.shape[0], z.shape[0], u.shape[0]
-    for r in range(l):
-        for j in range(n):
-            HP[r, j] = 0.0
-        for k in range(n):
-            h = H[r, k]
-            if h != 0.0:
-                for j in range(n):
-                    HP[r, j] += h * P[k, j]
+    HP[:l, :n] = 0.0
+    _add_sparse_product(H, P, HP)
     for r in range(l):
         for c in range(r, l):
             s = 0.0

@@ -19,6 +19,7 @@ import numba
 import numpy as np
 
 from estimators.angles import wrap_angle  # noqa: F401  (base.py calls K.wrap_angle)
+from kambara_env.sensors.delivery_kernels import emit, push_pending, release_pending, sort_by_time
 
 MAX_DIM = 6
 TIME_TOL = 1e-9
@@ -251,6 +252,10 @@ def _suite_body(t0, dt, nodes, derivs, thrust, typ, dims, lvl, comp, sp,
     """Sample every sensor in [t0, t0 + dt) and write the delivered samples, sorted by
     time, into the ``out_*`` arrays; returns their number (-1: latency buffer full).
 
+    Each sample: the true value at its tick (Hermite interpolation of the step's nodes),
+    then the corruption chain (:func:`_add_errors`, :func:`_add_spikes`,
+    :func:`_finish_sample`, :func:`_sample_valid`), then delivery now or, with a latency,
+    through the sensor's ring (:mod:`kambara_env.sensors.delivery_kernels`).
     ``flags[i, 0]``: low-pass state initialised, ``flags[i, 1]``: ``last`` holds a value.
     ``pend_meta[i] = (head, count)`` of the latency ring of sensor i; ``pos`` = (next
     normal, next uniform) in the random buffers, which the caller keeps large enough.
@@ -263,12 +268,10 @@ def _suite_body(t0, dt, nodes, derivs, thrust, typ, dims, lvl, comp, sp,
     tv = scratch[24:24 + MAX_DIM]
     y = scratch[24 + MAX_DIM:24 + 2 * MAX_DIM]
     n_out = 0
-    cap = pend_t.shape[1]
     for i in range(typ.shape[0]):
         rate = lvl[i, L_RATE]
         lat = lvl[i, L_LATENCY]
         m = dims[i]
-        ci = comp[i]
         first = math.ceil((t0 - TIME_TOL) * rate)
         if ticks[i] < first:
             ticks[i] = first
@@ -279,67 +282,11 @@ def _suite_body(t0, dt, nodes, derivs, thrust, typ, dims, lvl, comp, sp,
             hermite_kernel(t, t0, hsub, nodes, derivs, s, d)
             ok = true_value(typ[i], sp[i], s, d, thrust, tv)
             counters[i, K_SAMPLES] += 1
-            a = lvl[i, L_DRIFT_A]
-            stepped = lvl[i, L_BSTEP_T] <= t < lvl[i, L_BSTEP_END]
-            for j in range(m):
-                if ci[C_LP, j] < 1.0:
-                    if flags[i, 0] == 0:
-                        lpv[i, j] = tv[j]
-                    else:
-                        lpv[i, j] += ci[C_LP, j] * (tv[j] - lpv[i, j])
-                    tv[j] = lpv[i, j]
-                qd = ci[C_DRIFT_Q, j]
-                if qd > 0.0 or a < 1.0:
-                    b = a * drift[i, j]
-                    if qd > 0.0:
-                        b += qd * noise_scale * normals[pos[0]]
-                        pos[0] += 1
-                    lim = ci[C_LIMIT, j]
-                    if lim > 0.0:
-                        b = min(max(b, -lim), lim)
-                    drift[i, j] = b
-                v = tv[j] + ci[C_BIAS, j] + drift[i, j]
-                if stepped:
-                    v += ci[C_BSTEP, j]
-                if ci[C_NOISE, j] > 0.0:
-                    v += ci[C_NOISE, j] * noise_scale * normals[pos[0]]
-                    pos[0] += 1
-                y[j] = v
-            flags[i, 0] = 1
-            if lvl[i, L_SPIKE_P] > 0.0:
-                # one uniform per sample whether or not the window is open (base.py)
-                pos[1] += 1
-                if unif[pos[1] - 1] < lvl[i, L_SPIKE_P] and (
-                        lvl[i, L_SPIKE_T0] <= t < lvl[i, L_SPIKE_T1]):
-                    counters[i, K_SPIKES] += 1
-                    for j in range(m):
-                        sign = 1.0 if unif[pos[1]] < 0.5 else -1.0
-                        pos[1] += 1
-                        y[j] += sign * ci[C_SPIKE, j]
-            any_sat = False
-            for j in range(m):
-                y[j], sat = _finish_component(y[j], ci, j)
-                any_sat = any_sat or sat
-            if any_sat:
-                counters[i, K_SATURATED] += 1
-            if lvl[i, L_STUCK_T] <= t < lvl[i, L_STUCK_END]:
-                counters[i, K_STUCK] += 1
-                if lvl[i, L_STUCK_HAS] > 0.5:
-                    for j in range(m):
-                        y[j] = ci[C_STUCK, j]
-                elif flags[i, 1] == 1:
-                    for j in range(m):
-                        y[j] = last[i, j]
-            valid = True
-            if lvl[i, L_DROP_P] > 0.0:
-                pos[1] += 1
-                if unif[pos[1] - 1] < lvl[i, L_DROP_P] and (
-                        lvl[i, L_DROP_T0] <= t < lvl[i, L_DROP_T1]):
-                    counters[i, K_DROPOUTS] += 1
-                    valid = False
-            if valid and (not ok or lvl[i, L_INV_T0] <= t < lvl[i, L_INV_T1]):
-                counters[i, K_INVALID] += 1
-                valid = False
+            _add_errors(i, t, m, tv, y, lvl, comp[i], drift, lpv, flags, normals, pos,
+                        noise_scale)
+            _add_spikes(i, t, m, y, lvl, comp[i], unif, pos, counters)
+            _finish_sample(i, t, m, y, lvl, comp[i], last, flags, counters)
+            valid = _sample_valid(i, t, ok, lvl, unif, pos, counters)
             if valid:
                 flags[i, 1] = 1
                 for j in range(m):
@@ -348,46 +295,103 @@ def _suite_body(t0, dt, nodes, derivs, thrust, typ, dims, lvl, comp, sp,
                 for j in range(m):
                     y[j] = np.nan
             if lat > 0.0:
-                head, cnt = pend_meta[i, 0], pend_meta[i, 1]
-                if cnt >= cap:
+                if not push_pending(i, t + lat, y, m, valid, pend_t, pend_v, pend_ok,
+                                    pend_meta):
                     return -1
-                slot = (head + cnt) % cap
-                pend_t[i, slot] = t + lat
-                pend_ok[i, slot] = 1.0 if valid else 0.0
-                for j in range(m):
-                    pend_v[i, slot, j] = y[j]
-                pend_meta[i, 1] = cnt + 1
             else:
-                out_sensor[n_out] = i
-                out_t[n_out] = t
-                out_valid[n_out] = valid
-                for j in range(MAX_DIM):
-                    out_value[n_out, j] = y[j] if j < m else np.nan
-                n_out += 1
+                n_out = emit(n_out, i, t, y, m, valid, out_sensor, out_t, out_value,
+                             out_valid)
         if lat > 0.0:
-            while pend_meta[i, 1] > 0:
-                head = pend_meta[i, 0]
-                if pend_t[i, head] >= end - TIME_TOL:
-                    break
-                out_sensor[n_out] = i
-                out_t[n_out] = pend_t[i, head]
-                out_valid[n_out] = pend_ok[i, head] > 0.5
-                for j in range(MAX_DIM):
-                    out_value[n_out, j] = pend_v[i, head, j] if j < m else np.nan
-                n_out += 1
-                pend_meta[i, 0] = (head + 1) % cap
-                pend_meta[i, 1] -= 1
-    # insertion sort by (time, sensor index): few samples per step, nearly sorted runs
-    for a_ in range(1, n_out):
-        b_ = a_
-        while b_ > 0 and (out_t[b_ - 1] > out_t[b_] or (
-                out_t[b_ - 1] == out_t[b_] and out_sensor[b_ - 1] > out_sensor[b_])):
-            out_t[b_ - 1], out_t[b_] = out_t[b_], out_t[b_ - 1]
-            out_sensor[b_ - 1], out_sensor[b_] = out_sensor[b_], out_sensor[b_ - 1]
-            out_valid[b_ - 1], out_valid[b_] = out_valid[b_], out_valid[b_ - 1]
-            for j in range(MAX_DIM):
-                tmp = out_value[b_ - 1, j]
-                out_value[b_ - 1, j] = out_value[b_, j]
-                out_value[b_, j] = tmp
-            b_ -= 1
+            n_out = release_pending(n_out, i, m, end - TIME_TOL, pend_t, pend_v, pend_ok,
+                                    pend_meta, out_sensor, out_t, out_value, out_valid)
+    sort_by_time(n_out, out_sensor, out_t, out_value, out_valid)
     return n_out
+
+
+@numba.njit(cache=True)
+def _add_errors(i, t, m, tv, y, lvl, ci, drift, lpv, flags, normals, pos, noise_scale):
+    """y = the reading of sensor ``i`` before spikes, saturation and quantisation: the true
+    value ``tv`` low-passed (components with a filter), plus the bias, the drift's step
+    (Gauss-Markov or random walk, clamped to its limit), the bias step inside its window
+    and the white noise; draws one normal per drifting and per noisy component, in
+    component order."""
+    a = lvl[i, L_DRIFT_A]
+    stepped = lvl[i, L_BSTEP_T] <= t < lvl[i, L_BSTEP_END]
+    for j in range(m):
+        if ci[C_LP, j] < 1.0:
+            if flags[i, 0] == 0:
+                lpv[i, j] = tv[j]
+            else:
+                lpv[i, j] += ci[C_LP, j] * (tv[j] - lpv[i, j])
+            tv[j] = lpv[i, j]
+        qd = ci[C_DRIFT_Q, j]
+        if qd > 0.0 or a < 1.0:
+            b = a * drift[i, j]
+            if qd > 0.0:
+                b += qd * noise_scale * normals[pos[0]]
+                pos[0] += 1
+            lim = ci[C_LIMIT, j]
+            if lim > 0.0:
+                b = min(max(b, -lim), lim)
+            drift[i, j] = b
+        v = tv[j] + ci[C_BIAS, j] + drift[i, j]
+        if stepped:
+            v += ci[C_BSTEP, j]
+        if ci[C_NOISE, j] > 0.0:
+            v += ci[C_NOISE, j] * noise_scale * normals[pos[0]]
+            pos[0] += 1
+        y[j] = v
+    flags[i, 0] = 1
+
+
+@numba.njit(cache=True)
+def _add_spikes(i, t, m, y, lvl, ci, unif, pos, counters):
+    """With a spike probability: one uniform per sample, whether or not the spike window
+    is open (as ``base.py``); an outlier of +-``C_SPIKE`` on every component (one uniform
+    each for the sign) when it falls below the probability inside the window."""
+    if lvl[i, L_SPIKE_P] > 0.0:
+        pos[1] += 1
+        if unif[pos[1] - 1] < lvl[i, L_SPIKE_P] and (
+                lvl[i, L_SPIKE_T0] <= t < lvl[i, L_SPIKE_T1]):
+            counters[i, K_SPIKES] += 1
+            for j in range(m):
+                sign = 1.0 if unif[pos[1]] < 0.5 else -1.0
+                pos[1] += 1
+                y[j] += sign * ci[C_SPIKE, j]
+
+
+@numba.njit(cache=True)
+def _finish_sample(i, t, m, y, lvl, ci, last, flags, counters):
+    """Wrap, saturate and quantise every component (:func:`_finish_component`), then a
+    stuck output inside its window: the configured value, or the last valid one."""
+    any_sat = False
+    for j in range(m):
+        y[j], sat = _finish_component(y[j], ci, j)
+        any_sat = any_sat or sat
+    if any_sat:
+        counters[i, K_SATURATED] += 1
+    if lvl[i, L_STUCK_T] <= t < lvl[i, L_STUCK_END]:
+        counters[i, K_STUCK] += 1
+        if lvl[i, L_STUCK_HAS] > 0.5:
+            for j in range(m):
+                y[j] = ci[C_STUCK, j]
+        elif flags[i, 1] == 1:
+            for j in range(m):
+                y[j] = last[i, j]
+
+
+@numba.njit(cache=True)
+def _sample_valid(i, t, ok, lvl, unif, pos, counters) -> bool:
+    """False for a dropped sample (one uniform per sample with a dropout probability,
+    dropped below it inside the window) or an invalid one (the physics said so, e.g. the
+    TCM2's field out of range, or inside the invalid window)."""
+    if lvl[i, L_DROP_P] > 0.0:
+        pos[1] += 1
+        if unif[pos[1] - 1] < lvl[i, L_DROP_P] and (
+                lvl[i, L_DROP_T0] <= t < lvl[i, L_DROP_T1]):
+            counters[i, K_DROPOUTS] += 1
+            return False
+    if not ok or lvl[i, L_INV_T0] <= t < lvl[i, L_INV_T1]:
+        counters[i, K_INVALID] += 1
+        return False
+    return True

@@ -1,4 +1,5 @@
-"""Means with percentile-bootstrap 95 % CIs, grouping, and the paired price of estimation."""
+"""Means with percentile-bootstrap 95 % CIs (and the bootstrap-t where the values are
+skewed), grouping, and the paired price of estimation."""
 
 from __future__ import annotations
 
@@ -29,6 +30,59 @@ def bootstrap_ci(values, rng: np.random.Generator, n_boot: int = N_BOOT,
     a = (1.0 - level) / 2.0
     lo, hi = np.quantile(means, [a, 1.0 - a])
     return mean, float(lo), float(hi)
+
+
+def bootstrap_t_ci(values, rng: np.random.Generator, n_boot: int = N_BOOT,
+                   level: float = 0.95) -> tuple[float, float, float]:
+    """(mean, low, high): the mean of the finite values and its studentized (bootstrap-t)
+    CI, ``[m - q_hi se, m - q_lo se]`` with ``se = s / sqrt(n)`` and q the quantiles of
+    ``t* = (m* - m) / se*`` over ``n_boot`` resamples (Efron and Tibshirani, *An
+    Introduction to the Bootstrap*, 1993, section 12.5; second-order accurate, Hall 1988).
+
+    Why it exists: the per-episode NEES at rest is a right-skewed variable (a mean of a
+    few chi-square draws), and for n = 20 such values the percentile interval of
+    :func:`bootstrap_ci` is too short on the long tail's side: it covers a known mean
+    of 1 in about 91-92 % of samples where this one covers about 95 % (README
+    *Consistency*; ``scripts/bootstrap_coverage.py``). Meant for n of about 10 or more:
+    for a handful of values the resampled se can be near 0 and the interval wild. NaN if
+    none is finite; one value or values that are all equal give a zero-width interval.
+    A resample of one repeated value has t* = +-inf (se* = 0), so a sample whose spread
+    rests on one or two values can get an infinite end: the honest answer there. The
+    quantiles are order statistics (``inverted_cdf``), which the infinities need."""
+    x = np.asarray(values, dtype=np.float64)
+    x = x[np.isfinite(x)]
+    if x.size == 0:
+        return math.nan, math.nan, math.nan
+    mean = float(x.mean())
+    se = float(x.std(ddof=1)) / math.sqrt(x.size) if x.size > 1 else 0.0
+    if se == 0.0:
+        return mean, mean, mean
+    xb = x[rng.integers(0, x.size, size=(n_boot, x.size))]
+    se_b = xb.std(axis=1, ddof=1) / math.sqrt(x.size)
+    diff = xb.mean(axis=1) - mean
+    spread = se_b > 1e-9 * se  # else one repeated value: its std is rounding, t* is +-inf
+    t = np.where(spread, diff / np.where(spread, se_b, 1.0),
+                 np.where(diff == 0.0, 0.0, np.copysign(np.inf, diff)))
+    a = (1.0 - level) / 2.0
+    q_lo, q_hi = np.quantile(t, [a, 1.0 - a], method="inverted_cdf")
+    return mean, mean - float(q_hi) * se, mean - float(q_lo) * se
+
+
+def interval_coverage(draw, interval, truth: float, reps: int,
+                      rng: np.random.Generator) -> tuple[float, float, float]:
+    """How often ``interval(sample, rng)`` (a function like :func:`bootstrap_ci`) covers
+    the known ``truth`` over ``reps`` samples ``draw(rng)``: (covered, truth below the
+    low end, truth above the high end) as fractions of ``reps``. A 95 % interval should
+    give 0.95 (binomial standard error sqrt(0.95 * 0.05 / reps)). The samples and the
+    resampling draw from two Generators spawned from ``rng``, so intervals measured from
+    equal seeds see the same samples."""
+    draws, boots = rng.spawn(2)
+    inside = below = 0
+    for _ in range(reps):
+        _, lo, hi = interval(draw(draws), boots)
+        below += truth < lo
+        inside += lo <= truth <= hi
+    return inside / reps, below / reps, (reps - inside - below) / reps
 
 
 def group_keys(rows: list[dict], metrics=METRICS) -> list[str]:

@@ -8,9 +8,15 @@ and prints, per cell, the mean over episodes of
 * ``nees_all``: e' P^-1 e / 12 over all 12 states (``agents.evaluate``'s ``nees``),
 * ``nis``: the NIS per dof of the accepted samples (``info["nis"] / info["nis_dof"]``),
 
-each with the percentile bootstrap CI of ``agents.stats.bootstrap_ci`` over episodes;
+each with the percentile bootstrap CI of ``agents.stats.bootstrap_ci`` over episodes,
+and for ``nees_obs`` and ``nis`` (the issue's two goals) also the bootstrap-t CI of
+``agents.stats.bootstrap_t_ci`` (the per-episode NEES is right-skewed, and for 20
+episodes the percentile CI covers a known mean in about 92 % of samples, the bootstrap-t
+in about 95 %: ``scripts/bootstrap_coverage.py``, README *Consistency*);
 ``--per-state`` adds the mean of e_i^2 / P_ii per state (the diagnosis of which state
-is pessimistic or overconfident). A consistent filter has all three near 1.
+is pessimistic or overconfident). A consistent filter has all three near 1. ``--out DIR``
+also writes ``DIR/episodes.csv`` (one row per episode: the three values and e_i^2 / P_ii
+per state) and ``DIR/table.md``, built in a partial folder and renamed when complete.
 
 Run from the checkout root::
 
@@ -155,11 +161,49 @@ def diagnose(seeds: int, duration_s: float = 10.0) -> None:
                       + " ".join(f"{v:.2f}" for v in ratio) + f" | {nees:.2f}", flush=True)
 
 
-def _cell(values, rng):
+def _cell(values, rng, interval=None):
+    """``"mean [low, high]"`` with ``interval`` (default the percentile bootstrap)."""
     from agents.stats import bootstrap_ci
 
-    mean, lo, hi = bootstrap_ci(values, rng)
+    mean, lo, hi = (interval or bootstrap_ci)(values, rng)
     return f"{mean:.2f} [{lo:.2f}, {hi:.2f}]"
+
+
+HEADER = ("| task | suite | controller | estimator | NEES/dof observable | bootstrap-t "
+          "| NEES/dof all 12 | NIS/dof | bootstrap-t |\n|---|---|---|---|---|---|---|---|---|")
+"""The table's head: each mean with its percentile CI; the goal's two with the
+bootstrap-t CI too."""
+
+
+def _row(res, rng, rng_t) -> str:
+    """The table's columns of one cell from its episodes' (nees_obs, nees_all, nis, ...).
+    The bootstrap-t draws from its own Generator so the percentile columns read as they
+    did before it was added."""
+    from agents.stats import bootstrap_t_ci
+
+    cols = [_cell([r[k] for r in res], rng) for k in range(3)]
+    t_cols = [_cell([r[k] for r in res], rng_t, bootstrap_t_ci) for k in (0, 2)]
+    return " | ".join([cols[0], t_cols[0], cols[1], cols[2], t_cols[1]])
+
+
+def _write_out(out: str, table: list[str], episodes: list[list]) -> Path:
+    """``out/table.md`` and ``out/episodes.csv``, built in a partial folder and renamed
+    when complete (an existing run is never overwritten: ``out-2``, ...)."""
+    import csv
+    import io
+
+    from kambara_env._io import partial_dir, publish_dir
+    from kambara_env.vehicle.dynamics import STATE_NAMES
+
+    part = partial_dir(out)
+    (part / "table.md").write_text("\n".join(table) + "\n")
+    buf = io.StringIO()
+    w = csv.writer(buf, lineterminator="\n")
+    w.writerow(["task", "suite", "controller", "estimator", "seed", "nees_obs", "nees_all",
+                "nis", *(f"ratio_{n}" for n in STATE_NAMES)])
+    w.writerows(episodes)
+    (part / "episodes.csv").write_text(buf.getvalue())
+    return publish_dir(part, out)
 
 
 def main(argv=None) -> int:
@@ -184,6 +228,8 @@ def main(argv=None) -> int:
                     help="change one key of one sensor of the suite (repeatable)")
     ap.add_argument("--first", metavar="SENSOR",
                     help="list this sensor first in the suite (fused first at equal times)")
+    ap.add_argument("--out", metavar="DIR",
+                    help="also write DIR/table.md and DIR/episodes.csv (per-episode values)")
     ap.add_argument("--diagnose", action="store_true",
                     help="print the matched-model runs (step a) and exit")
     a = ap.parse_args(argv)
@@ -193,7 +239,7 @@ def main(argv=None) -> int:
         diagnose(a.seeds)
         return 0
     overrides = _sensor_sets(a.sensor_set)
-    rng = np.random.default_rng(0)
+    rng, rng_t = np.random.default_rng(0), np.random.default_rng(1)
     from kambara_env.fusion.settings import DERIVED
 
     config = dict(DERIVED) if a.derived else {}
@@ -203,9 +249,8 @@ def main(argv=None) -> int:
     config = config or None
     print(f"seeds 0..{a.seeds - 1}, steps per episode: {a.steps or 'full'}, "
           f"estimator_config {config or 'default'}")
-    print("| task | suite | controller | estimator | NEES/dof observable | NEES/dof all 12 "
-          "| NIS/dof |")
-    print("|---|---|---|---|---|---|---|")
+    table, episodes = [HEADER], []
+    print(HEADER)
     for task in a.tasks:
         for suite in a.suites:
             for ctrl in a.controllers:
@@ -213,12 +258,16 @@ def main(argv=None) -> int:
                     res = [episode(task, suite, ctrl, est, s, a.steps, config, overrides,
                                    a.first)
                            for s in range(a.seeds)]
-                    cols = [_cell([r[k] for r in res], rng) for k in range(3)]
-                    print(f"| {task} | {suite} | {ctrl} | {est} | " + " | ".join(cols) + " |",
-                          flush=True)
+                    table.append(f"| {task} | {suite} | {ctrl} | {est} | "
+                                 + _row(res, rng, rng_t) + " |")
+                    print(table[-1], flush=True)
+                    episodes += [[task, suite, ctrl, est, s, *r[:3], *r[3]]
+                                 for s, r in enumerate(res)]
                     if a.per_state:
                         ps = np.mean([r[3] for r in res], axis=0)
                         print("  per state e^2/P:", " ".join(f"{v:.2f}" for v in ps))
+    if a.out:
+        print("wrote", _write_out(a.out, table, episodes))
     return 0
 
 

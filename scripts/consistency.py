@@ -14,9 +14,11 @@ and for ``nees_obs`` and ``nis`` (the issue's two goals) also the bootstrap-t CI
 episodes the percentile CI covers a known mean in about 92 % of samples, the bootstrap-t
 in about 95 %: ``scripts/bootstrap_coverage.py``, README *Consistency*);
 ``--per-state`` adds the mean of e_i^2 / P_ii per state (the diagnosis of which state
-is pessimistic or overconfident). A consistent filter has all three near 1. ``--out DIR``
-also writes ``DIR/episodes.csv`` (one row per episode: the three values and e_i^2 / P_ii
-per state) and ``DIR/table.md``, built in a partial folder and renamed when complete.
+is pessimistic or overconfident), ``--trace`` the per-seed values, the NEES/dof at a few
+steps of the episode and how far the true state moved. A consistent filter has all three
+near 1. ``--out DIR`` also writes ``DIR/episodes.csv`` (one row per episode: the three
+values and e_i^2 / P_ii per state) and ``DIR/table.md``, built in a partial folder and
+renamed when complete.
 
 Run from the checkout root::
 
@@ -59,8 +61,10 @@ UNOBSERVABLE = {"thesis": (0, 2)}  # x, y: no thesis sensor reads them
 
 
 def episode(task, suite, controller, estimator, seed, steps, config=None,
-            overrides=None, first=None):
-    """(nees_obs, nees_all, nis, per-state e_i^2/P_ii) means over one episode."""
+            overrides=None, first=None, trace=None):
+    """(nees_obs, nees_all, nis, per-state e_i^2/P_ii) means over one episode. A list
+    ``trace`` gets ``(nees_obs per step, max_t |x(t) - x(0)|)`` appended: when in the
+    episode the NEES is what it is, and whether the true state moved at all."""
     import gymnasium as gym
 
     import kambara_env  # noqa: F401
@@ -78,11 +82,14 @@ def episode(task, suite, controller, estimator, seed, steps, config=None,
     obs_idx = [i for i in range(12) if i not in UNOBSERVABLE.get(suite, ())]
     sums, n, nis, n_nis = np.zeros(3), 0, 0.0, 0
     per_state = np.zeros(12)
+    x_start, per_step, drift = u.state.copy(), [], 0.0
     while True:
         obs, _, terminated, truncated, info = env.step(ctrl.act(obs, info))
         e, P = info["estimation_error"], u.estimator.P
         eo = e[obs_idx]
-        sums[0] += eo @ np.linalg.solve(P[np.ix_(obs_idx, obs_idx)], eo) / len(obs_idx)
+        per_step.append(eo @ np.linalg.solve(P[np.ix_(obs_idx, obs_idx)], eo) / len(obs_idx))
+        drift = max(drift, float(np.max(np.abs(u.state - x_start))))
+        sums[0] += per_step[-1]
         sums[1] += e @ np.linalg.solve(P, e) / 12
         per_state += e**2 / np.diag(P)
         n += 1
@@ -92,7 +99,24 @@ def episode(task, suite, controller, estimator, seed, steps, config=None,
         if terminated or truncated or (steps and n >= steps):
             break
     env.close()
+    if trace is not None:
+        trace.append((np.asarray(per_step), drift))
     return sums[0] / n, sums[1] / n, nis / max(n_nis, 1), per_state / n
+
+
+TRACE_STEPS = (1, 5, 20, 50, 100, 200, 400, 600, 1200, 1800)
+"""The steps at which ``--trace`` prints the NEES/dof (mean over the cell's seeds)."""
+
+
+def _print_trace(res, traces) -> None:
+    """``--trace``: per seed the episode's NEES/dof, the mean over seeds at
+    :data:`TRACE_STEPS`, and the largest move of the true state."""
+    print("  per seed NEES/dof:", " ".join(f"{r[0]:.2f}" for r in res))
+    n = min(len(t[0]) for t in traces)
+    steps = [k for k in TRACE_STEPS if k <= n]
+    means = np.mean([t[0][:n] for t in traces], axis=0)
+    print("  NEES/dof at step " + ", ".join(f"{k}: {means[k - 1]:.2f}" for k in steps)
+          + f"; max |x(t) - x(0)| over the episodes {max(t[1] for t in traces):.3g}")
 
 
 def _sensor_sets(items):
@@ -228,6 +252,8 @@ def main(argv=None) -> int:
                     help="change one key of one sensor of the suite (repeatable)")
     ap.add_argument("--first", metavar="SENSOR",
                     help="list this sensor first in the suite (fused first at equal times)")
+    ap.add_argument("--trace", action="store_true",
+                    help="print per-seed values, NEES/dof over the episode and the truth's move")
     ap.add_argument("--out", metavar="DIR",
                     help="also write DIR/table.md and DIR/episodes.csv (per-episode values)")
     ap.add_argument("--diagnose", action="store_true",
@@ -255,8 +281,9 @@ def main(argv=None) -> int:
         for suite in a.suites:
             for ctrl in a.controllers:
                 for est in a.estimators:
+                    traces: list = []
                     res = [episode(task, suite, ctrl, est, s, a.steps, config, overrides,
-                                   a.first)
+                                   a.first, traces)
                            for s in range(a.seeds)]
                     table.append(f"| {task} | {suite} | {ctrl} | {est} | "
                                  + _row(res, rng, rng_t) + " |")
@@ -266,6 +293,8 @@ def main(argv=None) -> int:
                     if a.per_state:
                         ps = np.mean([r[3] for r in res], axis=0)
                         print("  per state e^2/P:", " ".join(f"{v:.2f}" for v in ps))
+                    if a.trace:
+                        _print_trace(res, traces)
     if a.out:
         print("wrote", _write_out(a.out, table, episodes))
     return 0

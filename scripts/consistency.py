@@ -63,8 +63,9 @@ UNOBSERVABLE = {"thesis": (0, 2)}  # x, y: no thesis sensor reads them
 def episode(task, suite, controller, estimator, seed, steps, config=None,
             overrides=None, first=None, trace=None):
     """(nees_obs, nees_all, nis, per-state e_i^2/P_ii) means over one episode. A list
-    ``trace`` gets ``(nees_obs per step, max_t |x(t) - x(0)|)`` appended: when in the
-    episode the NEES is what it is, and whether the true state moved at all."""
+    ``trace`` gets ``(nees_obs per step, max_t |x(t) - x(0)|, the start depth, the
+    initial estimate's error / its std)`` appended: when in the episode the NEES is what
+    it is, whether the true state moved at all, and how the episode started."""
     import gymnasium as gym
 
     import kambara_env  # noqa: F401
@@ -83,6 +84,9 @@ def episode(task, suite, controller, estimator, seed, steps, config=None,
     sums, n, nis, n_nis = np.zeros(3), 0, 0.0, 0
     per_state = np.zeros(12)
     x_start, per_step, drift = u.state.copy(), [], 0.0
+    e_start = u.initial_estimate - x_start
+    e_start[10] = math.remainder(e_start[10], 2 * math.pi)  # the heading's error, wrapped
+    e_start /= u.initial_std
     while True:
         obs, _, terminated, truncated, info = env.step(ctrl.act(obs, info))
         e, P = info["estimation_error"], u.estimator.P
@@ -100,7 +104,7 @@ def episode(task, suite, controller, estimator, seed, steps, config=None,
             break
     env.close()
     if trace is not None:
-        trace.append((np.asarray(per_step), drift))
+        trace.append((np.asarray(per_step), drift, float(x_start[4]), e_start))
     return sums[0] / n, sums[1] / n, nis / max(n_nis, 1), per_state / n
 
 
@@ -110,13 +114,31 @@ TRACE_STEPS = (1, 5, 20, 50, 100, 200, 400, 600, 1200, 1800)
 
 def _print_trace(res, traces) -> None:
     """``--trace``: per seed the episode's NEES/dof, the mean over seeds at
-    :data:`TRACE_STEPS`, and the largest move of the true state."""
+    :data:`TRACE_STEPS`, the largest move of the true state, the mean square of the
+    initial error in units of its std (1 in expectation), and the episode's NEES/dof's
+    rank correlation with the start depth and its correlation with its first and last
+    steps' values."""
+    from scipy.stats import spearmanr
+
     print("  per seed NEES/dof:", " ".join(f"{r[0]:.2f}" for r in res))
     n = min(len(t[0]) for t in traces)
     steps = [k for k in TRACE_STEPS if k <= n]
     means = np.mean([t[0][:n] for t in traces], axis=0)
     print("  NEES/dof at step " + ", ".join(f"{k}: {means[k - 1]:.2f}" for k in steps)
           + f"; max |x(t) - x(0)| over the episodes {max(t[1] for t in traces):.3g}")
+    ep = np.array([r[0] for r in res])
+    e0 = np.array([t[3] for t in traces])
+    first, last = np.array([t[0][0] for t in traces]), np.array([t[0][-1] for t in traces])
+    rho = spearmanr(ep, [t[2] for t in traces])[0] if len(ep) > 2 else math.nan
+    print(f"  start: (error / std)^2 {np.mean(e0**2):.3f} (per state "
+          + " ".join(f"{v:.2f}" for v in np.mean(e0**2, axis=0))
+          + f"); Spearman(NEES/dof, start depth) {rho:+.3f}; correlation with the first "
+          f"step's {_corr(ep, first):+.2f}, the last step's {_corr(ep, last):+.2f}")
+
+
+def _corr(a, b) -> float:
+    """Pearson's correlation, NaN for fewer than 3 values."""
+    return float(np.corrcoef(a, b)[0, 1]) if len(a) > 2 else math.nan
 
 
 def _sensor_sets(items):

@@ -16,8 +16,10 @@ in about 95 %: ``scripts/bootstrap_coverage.py``, README *Consistency*);
 ``--per-state`` adds the mean of e_i^2 / P_ii per state (the diagnosis of which state
 is pessimistic or overconfident), ``--trace`` the per-seed values, the NEES/dof at a few
 steps of the episode and how far the true state moved. A consistent filter has all three
-near 1. ``--out DIR`` also writes ``DIR/episodes.csv`` (one row per episode: the three
-values and e_i^2 / P_ii per state) and ``DIR/table.md``, built in a partial folder and
+near 1. After the table it prints how many cells meet the goal (mean in [0.8, 1.25],
+CI holding 1) with each interval, judged on the unrounded values. ``--out DIR`` also
+writes ``DIR/episodes.csv`` (one row per episode: the three values and e_i^2 / P_ii per
+state) and ``DIR/table.md`` (the table and that verdict), built in a partial folder and
 renamed when complete.
 
 Run from the checkout root::
@@ -221,15 +223,46 @@ HEADER = ("| task | suite | controller | estimator | NEES/dof observable | boots
 bootstrap-t CI too."""
 
 
-def _row(res, rng, rng_t) -> str:
-    """The table's columns of one cell from its episodes' (nees_obs, nees_all, nis, ...).
+def _intervals(res, rng, rng_t) -> dict[str, tuple[float, float, float]]:
+    """One cell's (mean, low, high) from its episodes' (nees_obs, nees_all, nis, ...):
+    the percentile CI of all three and the bootstrap-t CI (``*_t``) of the goal's two.
     The bootstrap-t draws from its own Generator so the percentile columns read as they
     did before it was added."""
-    from agents.stats import bootstrap_t_ci
+    from agents.stats import bootstrap_ci, bootstrap_t_ci
 
-    cols = [_cell([r[k] for r in res], rng) for k in range(3)]
-    t_cols = [_cell([r[k] for r in res], rng_t, bootstrap_t_ci) for k in (0, 2)]
-    return " | ".join([cols[0], t_cols[0], cols[1], cols[2], t_cols[1]])
+    out = {k: bootstrap_ci([r[i] for r in res], rng)
+           for i, k in enumerate(("nees_obs", "nees_all", "nis"))}
+    out.update({f"{k}_t": bootstrap_t_ci([r[i] for r in res], rng_t)
+                for i, k in ((0, "nees_obs"), (2, "nis"))})
+    return out
+
+
+def _row(iv) -> str:
+    """The table's columns of one cell, in :data:`HEADER`'s order."""
+    return " | ".join(f"{m:.2f} [{lo:.2f}, {hi:.2f}]" for m, lo, hi in
+                      (iv[k] for k in ("nees_obs", "nees_obs_t", "nees_all", "nis", "nis_t")))
+
+
+GOAL = (0.8, 1.25)
+"""Issue 11 section 3's goal: the mean in this range and its 95 % CI holding 1."""
+
+
+def _verdict(cells: list[tuple[str, dict]]) -> list[str]:
+    """How many cells meet :data:`GOAL` per quantity and interval, judged on the unrounded
+    values (a printed 1.00 can be 0.9987), and the misses with their unrounded CIs."""
+    lines, n = [], len(cells)
+    for key, name in (("nees_obs", "NEES/dof observable"), ("nis", "NIS/dof")):
+        counts, misses = [], []
+        for suffix, label in (("", "percentile"), ("_t", "bootstrap-t")):
+            miss = [(cell, iv[key + suffix]) for cell, iv in cells
+                    if not (GOAL[0] <= iv[key + suffix][0] <= GOAL[1]
+                            and iv[key + suffix][1] <= 1.0 <= iv[key + suffix][2])]
+            counts.append(f"{n - len(miss)} of {n} with the {label} CI")
+            misses += [f"  missed ({label}): {cell} {m:.4f} [{lo:.4f}, {hi:.4f}]"
+                       for cell, (m, lo, hi) in miss]
+        lines += [f"goal (mean in [{GOAL[0]}, {GOAL[1]}], CI holding 1, unrounded), "
+                  f"{name}: " + ", ".join(counts), *misses]
+    return lines
 
 
 def _write_out(out: str, table: list[str], episodes: list[list]) -> Path:
@@ -297,7 +330,7 @@ def main(argv=None) -> int:
     config = config or None
     print(f"seeds 0..{a.seeds - 1}, steps per episode: {a.steps or 'full'}, "
           f"estimator_config {config or 'default'}")
-    table, episodes = [HEADER], []
+    table, episodes, cells = [HEADER], [], []
     print(HEADER)
     for task in a.tasks:
         for suite in a.suites:
@@ -307,8 +340,9 @@ def main(argv=None) -> int:
                     res = [episode(task, suite, ctrl, est, s, a.steps, config, overrides,
                                    a.first, traces)
                            for s in range(a.seeds)]
-                    table.append(f"| {task} | {suite} | {ctrl} | {est} | "
-                                 + _row(res, rng, rng_t) + " |")
+                    iv = _intervals(res, rng, rng_t)
+                    cells.append((f"{task} / {suite} / {ctrl} / {est}", iv))
+                    table.append(f"| {task} | {suite} | {ctrl} | {est} | " + _row(iv) + " |")
                     print(table[-1], flush=True)
                     episodes += [[task, suite, ctrl, est, s, *r[:3], *r[3]]
                                  for s, r in enumerate(res)]
@@ -317,6 +351,9 @@ def main(argv=None) -> int:
                         print("  per state e^2/P:", " ".join(f"{v:.2f}" for v in ps))
                     if a.trace:
                         _print_trace(res, traces)
+    verdict = _verdict(cells)
+    print("\n".join(verdict))
+    table += [""] + verdict
     if a.out:
         print("wrote", _write_out(a.out, table, episodes))
     return 0

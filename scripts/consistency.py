@@ -209,6 +209,21 @@ def diagnose(seeds: int, duration_s: float = 10.0) -> None:
                       + " ".join(f"{v:.2f}" for v in ratio) + f" | {nees:.2f}", flush=True)
 
 
+def _config_for(estimator, a, config):
+    """The estimator_config of one estimator: with ``--derived``, the ``complementary``
+    gets :data:`~kambara_env.fusion.settings.COMPLEMENTARY_DERIVED` (its counterpart of
+    ``DERIVED``) with the ``--q`` / ``--config`` entries over it."""
+    if not (a.derived and estimator == "complementary"):
+        return config
+    from kambara_env.fusion.settings import COMPLEMENTARY_DERIVED
+
+    out = dict(COMPLEMENTARY_DERIVED)
+    if a.q is not None:
+        out.update(q_linear=a.q[0], q_angular=a.q[1])
+    out.update(_entries(a.config))
+    return out
+
+
 def _cell(values, rng, interval=None):
     """``"mean [low, high]"`` with ``interval`` (default the percentile bootstrap)."""
     from agents.stats import bootstrap_ci
@@ -292,6 +307,8 @@ def main(argv=None) -> int:
     ap.add_argument("--controllers", nargs="+", default=list(CONTROLLERS), choices=CONTROLLERS)
     ap.add_argument("--estimators", nargs="+", default=list(ESTIMATORS))
     ap.add_argument("--seeds", type=int, default=5)
+    ap.add_argument("--first-seed", type=int, default=0,
+                    help="the seeds are first-seed .. first-seed + seeds - 1")
     ap.add_argument("--steps", type=int, default=0, help="steps per episode (0: full)")
     ap.add_argument("--per-state", action="store_true")
     ap.add_argument("--q", type=float, nargs=2, metavar=("Q_LINEAR", "Q_ANGULAR"),
@@ -301,7 +318,8 @@ def main(argv=None) -> int:
                          "q_linear=1e-6 (repeatable; the default is LEGACY's, q = 4e-4)")
     ap.add_argument("--derived", action="store_true",
                     help="the consistent tuning kambara_env.fusion.settings.DERIVED (q floor, "
-                         "thrust direction linearised, accelerometer coupling at the model); "
+                         "thrust direction linearised, accelerometer coupling at the model; "
+                         "COMPLEMENTARY_DERIVED for the complementary); "
                          "--q and --config entries override it")
     ap.add_argument("--sensor-set", action="append", default=[], metavar="SENSOR.KEY=VALUE",
                     help="change one key of one sensor of the suite (repeatable)")
@@ -314,8 +332,9 @@ def main(argv=None) -> int:
     ap.add_argument("--diagnose", action="store_true",
                     help="print the matched-model runs (step a) and exit")
     a = ap.parse_args(argv)
-    if a.seeds < 1 or a.steps < 0:
-        ap.error(f"--seeds {a.seeds} must be >= 1 and --steps {a.steps} >= 0")
+    if a.seeds < 1 or a.steps < 0 or a.first_seed < 0:
+        ap.error(f"--seeds {a.seeds} must be >= 1, --steps {a.steps} >= 0 and "
+                 f"--first-seed {a.first_seed} >= 0")
     if a.diagnose:
         diagnose(a.seeds)
         return 0
@@ -328,8 +347,11 @@ def main(argv=None) -> int:
         config.update(q_linear=a.q[0], q_angular=a.q[1])
     config.update(_entries(a.config))
     config = config or None
-    print(f"seeds 0..{a.seeds - 1}, steps per episode: {a.steps or 'full'}, "
-          f"estimator_config {config or 'default'}")
+    print(f"seeds {a.first_seed}..{a.first_seed + a.seeds - 1}, "
+          f"steps per episode: {a.steps or 'full'}, "
+          f"estimator_config {config or 'default'}"
+          + (f" (complementary: {_config_for('complementary', a, config)})"
+             if "complementary" in a.estimators and a.derived else ""))
     table, episodes, cells = [HEADER], [], []
     print(HEADER)
     for task in a.tasks:
@@ -337,15 +359,16 @@ def main(argv=None) -> int:
             for ctrl in a.controllers:
                 for est in a.estimators:
                     traces: list = []
-                    res = [episode(task, suite, ctrl, est, s, a.steps, config, overrides,
-                                   a.first, traces)
-                           for s in range(a.seeds)]
+                    seeds = range(a.first_seed, a.first_seed + a.seeds)
+                    res = [episode(task, suite, ctrl, est, s, a.steps,
+                                   _config_for(est, a, config), overrides, a.first, traces)
+                           for s in seeds]
                     iv = _intervals(res, rng, rng_t)
                     cells.append((f"{task} / {suite} / {ctrl} / {est}", iv))
                     table.append(f"| {task} | {suite} | {ctrl} | {est} | " + _row(iv) + " |")
                     print(table[-1], flush=True)
                     episodes += [[task, suite, ctrl, est, s, *r[:3], *r[3]]
-                                 for s, r in enumerate(res)]
+                                 for s, r in zip(seeds, res, strict=True)]
                     if a.per_state:
                         ps = np.mean([r[3] for r in res], axis=0)
                         print("  per state e^2/P:", " ".join(f"{v:.2f}" for v in ps))

@@ -66,60 +66,20 @@ Gating: a sample whose NIS (y' S^-1 y, S = H P H' + R) passes the chi-square
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, fields
 
 import numpy as np
 
 from estimators.angles import wrap_angle
+from estimators.quantised import apply_quantum
+from kambara_env.fusion.complementary_settings import ComplementarySettings
+from kambara_env.fusion.linear_kf import LinearKFModel
+from kambara_env.fusion.model_error import coherence_factors, model_error_covariance
 from kambara_env.fusion.protocol import UpdateResult
 from kambara_env.vehicle.dynamics import N_STATE, N_THRUST, jacobian_kernel, rk4_kernel
 
 _PAIRS = ((0, 1), (2, 3), (4, 5), (6, 7), (8, 9), (10, 11))
 _X, _Y, _Z, _PHI, _THETA, _PSI = 0, 2, 4, 6, 8, 10
 _ANGULAR = (_PHI, _THETA, _PSI)
-
-
-@dataclass(frozen=True)
-class ComplementarySettings:
-    """Time constants [s] and process noise; every field can be set in
-    ``estimator_config`` (``initial_std`` is the env's and is accepted and ignored)."""
-
-    depth_tau_s: float = 0.5
-    attitude_tau_s: float = 0.5
-    tilt_tau_s: float = 5.0
-    velocity_tau_s: float = 1.0
-    position_tau_s: float = 3.0
-    q_linear: float = 1.0e-5
-    """White acceleration noise density of x, y, z [(m/s^2)^2 s]: what the believed
-    model's mean misses (the predict follows the model, so this is smaller than the
-    Kalman filters' 4e-4)."""
-    q_angular: float = 1.0e-5
-    """White angular acceleration noise density [(rad/s^2)^2 s]."""
-    accel_bias_tau_s: float = 10.0
-    """Time constant of the accelerometers' fixed-gain bias estimate."""
-    gate_probability: float | None = 0.9999
-
-    @classmethod
-    def from_config(cls, config: dict) -> ComplementarySettings:
-        names = {f.name for f in fields(cls)}
-        cfg = {k: v for k, v in config.items() if k != "initial_std"}
-        bad = sorted(set(cfg) - names)
-        if bad:
-            raise ValueError(f"estimator 'complementary': estimator_config key(s) {bad} "
-                             f"unknown; valid: {sorted(names)} (and initial_std)")
-        out = cls(**cfg)
-        for f in fields(cls):
-            v = getattr(out, f.name)
-            if f.name == "gate_probability":
-                ok = v is None or (isinstance(v, float) and 0.0 < v < 1.0)
-                expected = "a probability in (0, 1) or null"
-            else:
-                ok = isinstance(v, (int, float)) and math.isfinite(v) and v > 0
-                expected = "a positive number"
-            if not ok:
-                raise ValueError(f"estimator 'complementary': estimator_config '{f.name}' = "
-                                 f"{v!r}; expected {expected}")
-        return out
 
 
 def alpha_beta(period: float, tau: float) -> tuple[float, float]:
@@ -166,6 +126,10 @@ class ComplementaryFilter:
 
             self._chi2 = {m: float(chi2.ppf(s.gate_probability, m)) for m in range(1, 7)}
         self._bias_layout(sensors)
+        self._model = model = LinearKFModel(params, s.q_linear, s.q_angular)
+        self._fac = coherence_factors(model.a, s.plant_step_s, s.model_error_time_s)
+        self._delay = {d.name: (model.backward(d.latency_s) if s.latency == "backward"
+                                else None) for d in sensors}
         self._q_cache: dict[float, tuple[np.ndarray, np.ndarray]] = {}
         self.x = np.zeros(self.n)
         self.P = np.eye(self.n)
@@ -226,7 +190,10 @@ class ComplementaryFilter:
         self._u = np.asarray(thrust, dtype=np.float64)
         if dt <= 0.0:
             return
-        v, n = self.x[:N_STATE], self.n
+        v, n, s = self.x[:N_STATE], self.n, self.settings
+        Qm = (model_error_covariance(v, self._u, self._c, self._model.a, self._model.b,
+                                     s.plant_step_s, dt, True, False, self._fac, n)
+              if s.plant_step_s > 0.0 else 0.0)  # at the prior estimate, as the ekf's
         jacobian_kernel(v, self._u, self._c, self._rot, self._A, self._B)
         F = np.eye(n)
         ah = self._A * dt
@@ -245,23 +212,28 @@ class ComplementaryFilter:
         b = np.arange(N_STATE, n)
         F[b, b] = decay
         self.x[N_STATE:] *= decay
-        P = F @ self.P @ F.T + Q
+        P = F @ self.P @ F.T + Q + Qm
         self.P = 0.5 * (P + P.T)
 
     def update(self, sensor: str, z, t: float) -> UpdateResult:
         d = self.sensors[sensor]
         x, v = self.x, self.x[:N_STATE]
         ch, states, bias_gain = self._bias[sensor]
-        zhat = d.h(v, self._u)
+        delay = self._delay[sensor]
+        seen = v if delay is None else delay @ v  # the state the sample was measured at
+        zhat = d.h(seen, self._u)
         zhat[ch] += x[states]
         y = np.asarray(z, dtype=np.float64) - zhat
         for j in d.angle_components:
             y[j] = wrap_angle(y[j])
         H = np.zeros((d.dim, self.n))
-        H[:, :N_STATE] = d.jacobian(v, self._u)
+        H[:, :N_STATE] = d.jacobian(seen, self._u)
+        if delay is not None:
+            H[:, :N_STATE] = H[:, :N_STATE] @ delay
         H[ch, states] = 1.0
         S = H @ self.P @ H.T + d.R
-        nis = float(y @ np.linalg.solve(S, y))
+        y, S, R, keep, corr = self._interval(d, y, S)
+        nis = float(y @ np.linalg.solve(S, y)) + corr
         if d.type == "motionpak":
             lo, hi = d.output_range[:3, 0], d.output_range[:3, 1]
             if np.any(np.asarray(z[:3]) <= lo) or np.any(np.asarray(z[:3]) >= hi):
@@ -272,14 +244,37 @@ class ComplementaryFilter:
         self._count[sensor] += 1
         K = self._gain(d, v, self._count[sensor])
         K[states, ch] = bias_gain
+        K *= keep  # the gain on the conditional mean innovation keep * y (_interval)
         x += K @ y
         x[_PSI] = wrap_angle(x[_PSI])
         A = np.eye(self.n) - K @ H
-        P = A @ self.P @ A.T + K @ d.R @ K.T  # exact for any K (module docstring)
+        P = A @ self.P @ A.T + K @ R @ K.T  # exact for any K (module docstring)
         self.P = 0.5 * (P + P.T)
         if d.type == "motionpak":
             self._gyro_rates = x[7:12:2].copy()
         return UpdateResult(True, y, S, nis)
+
+    def _interval(self, d, y, S):
+        """(y', S', R', keep, NIS correction): with ``quantisation: interval`` each
+        quantised output read as the interval [z - Delta/2, z + Delta/2]
+        (:func:`estimators.quantised.apply_quantum`: y' = m s / (s - v), S' = s^2 / (s - v),
+        R' = R + S' - S, Curry's moment match), else y, S, d.R, 1, 0 unchanged.
+
+        A fixed gain K acts on the interval's conditional mean innovation m = keep y'
+        (keep = (s - v) / s per output, 1 where the interval model is not applied), so
+        x+ = x + (K keep) y', and the Joseph form with the gain K keep and R' is this
+        estimator's exact covariance under the model's Gaussian prior: with
+        K_o = P H' / s, P+ = P - K_o (s - v) K_o' + (K - K_o)(s - v)(K - K_o)', which is
+        (I - G H) P (I - G H)' + G R' G' for G = K keep (G = K_o keep: Curry's update)."""
+        ones = np.ones(d.dim)
+        if (self.settings.quantisation != "interval" or d.resolution is None
+                or not np.any(d.resolution > 0)):
+            return y, S, d.R, ones, 0.0
+        y2, S2, R2, corr = apply_quantum((d.resolution, d.noise_var), y, S, d.R, d.dim)
+        s = np.diag(S) - np.diag(d.R) + d.noise_var
+        changed = np.diag(S2) != np.diag(S)
+        keep = np.where(changed, s / np.diag(S2), 1.0)
+        return y2, S2, R2, keep, corr
 
     # ---- the fixed gains -----------------------------------------------------------
     def _corrections(self, d, x):

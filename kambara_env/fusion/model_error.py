@@ -165,6 +165,24 @@ def coherence_factors(a: np.ndarray, h_plant: float, tau) -> np.ndarray:
     return fac
 
 
+def model_error_covariance(x, thrust, c, a, b, h_plant: float, h: float, own_rk4: bool,
+                           linear: bool, fac: np.ndarray, n: int) -> np.ndarray:
+    """Q_model (n x n, zero beyond the 12 vehicle states) of a predict over ``h`` from
+    the estimate ``x`` (>= 12 entries) with the believed model's kernel constants ``c``
+    and linear model ``a``, ``b`` (12 x 12, 12 x 5): :func:`model_error_vector` and
+    :func:`add_model_error`, for the filters that run in Python (the ``kf``/``ekf``/``ukf``
+    reference, :func:`model_error_noise`, and the ``complementary``)."""
+    work = np.zeros((4, N_STATE))
+    steps = model_error_vector(
+        np.ascontiguousarray(x[:N_STATE], dtype=np.float64),
+        np.asarray(thrust, dtype=np.float64), c, np.ascontiguousarray(a[list(_RATE_ROWS)]),
+        np.ascontiguousarray(b[list(_RATE_ROWS)]), h_plant, h, own_rk4, linear, fac, work,
+        np.zeros((N_STATE, N_STATE)), np.zeros((N_STATE, N_THRUST)), np.zeros((4, 3, 3)))
+    Q = np.zeros((n, n))
+    add_model_error(Q, work[3], steps)
+    return Q
+
+
 def model_error_noise(est, h: float, thrust) -> np.ndarray | None:
     """The Python reference's Q_model of a predict over ``h`` (an n x n array), or None
     when the setting ``plant_step_s`` is 0 (``est`` a
@@ -173,13 +191,7 @@ def model_error_noise(est, h: float, thrust) -> np.ndarray | None:
     if hp == 0.0:
         return None
     m = est._model
-    work = np.zeros((4, N_STATE))
-    steps = model_error_vector(
-        np.ascontiguousarray(est.filter.x[:N_STATE]), np.asarray(thrust, dtype=np.float64),
-        est._c, m.a[list(_RATE_ROWS)], m.b[list(_RATE_ROWS)], hp, h, est.kind != "kf",
+    return model_error_covariance(
+        est.filter.x, thrust, est._c, m.a, m.b, hp, h, est.kind != "kf",
         est.kind == "kf" and est.settings.linear_error == "on",
-        coherence_factors(m.a, hp, est.settings.model_error_time_s), work,
-        np.zeros((N_STATE, N_STATE)), np.zeros((N_STATE, N_THRUST)), np.zeros((4, 3, 3)))
-    Q = np.zeros((est.n, est.n))
-    add_model_error(Q, work[3], steps)
-    return Q
+        coherence_factors(m.a, hp, est.settings.model_error_time_s), est.n)

@@ -102,7 +102,20 @@ margin than :data:`LEGACY` (a dead T3 leaves NEES/dof 1e5 and false alarms after
 stuck T1 an unobservable y 10 sigma off without a flag; README *Adaptive process
 noise*)."""
 
-PRESETS = {"LEGACY": LEGACY, "DERIVED": DERIVED, "ADAPTIVE": ADAPTIVE}
+COMPLEMENTARY_DERIVED = {"q_linear": Q_FLOOR, "q_angular": Q_FLOOR,
+                         "plant_step_s": PLANT_STEP, "model_error_time_s": MODEL_ERROR_TIME,
+                         "quantisation": "interval", "latency": "backward"}
+"""The consistent tuning of the ``complementary`` built-in
+(:class:`~kambara_env.fusion.complementary_settings.ComplementarySettings`), the
+counterpart of :data:`DERIVED`: the :data:`Q_FLOOR` in place of its white 1e-5, the
+model error of its RK4 predict (the ``ekf``'s, :data:`PLANT_STEP`,
+:data:`MODEL_ERROR_TIME`), quantised outputs read as intervals with the fixed gain on the
+conditional mean innovation, and the USBL's latency read as the Kalman filters read it
+(h(e^{-A L} x)). Its time constants are the defaults'. Not the default, for the reason
+given at :data:`Q_WHITE` (the fault table of README *Robustness* rests on the default)."""
+
+PRESETS = {"LEGACY": LEGACY, "DERIVED": DERIVED, "ADAPTIVE": ADAPTIVE,
+           "COMPLEMENTARY_DERIVED": COMPLEMENTARY_DERIVED}
 """The named tunings (``kambara faults --estimator-config NAME``)."""
 
 

@@ -228,6 +228,18 @@ def real_array(value) -> np.ndarray | None:
     return arr.astype(np.float64)
 
 
+def _plant_step(s, cfg, source) -> None:
+    """``estimator_config.plant_step_s``: 0 or this env's RK4 step."""
+    if "plant_step_s" in cfg:
+        _number(cfg["plant_step_s"], "estimator_config.plant_step_s", source, 0.0,
+                MAX_INTEGRATION_STEP_S, lo_open=False)
+        hp, h = float(cfg["plant_step_s"]), s["control_period"] / s["substeps"]
+        if hp > 0.0 and abs(hp - h) > 1e-12 * h:
+            raise ValueError(f"{source}: 'estimator_config.plant_step_s' = {hp!r}; expected "
+                             f"this env's RK4 step control_period / substeps = {h:g} s "
+                             "(or 0: no integrator error in the process noise)")
+
+
 def _estimator_config(s, source) -> None:
     cfg = s["estimator_config"]
     if not isinstance(cfg, dict):
@@ -239,9 +251,11 @@ def _estimator_config(s, source) -> None:
         raise ValueError(f"{source}: {exc}") from None
     if s["estimator"] not in ESTIMATORS:
         # any other estimator gets its config unchanged (the health block apart); only
-        # the initial std is the env's
+        # the initial std is the env's, and the complementary's plant step is this env's
         if "initial_std" in cfg:
             check_std(cfg["initial_std"], f"{source}: 'estimator_config.initial_std'")
+        if s["estimator"] == "complementary":
+            _plant_step(s, cfg, source)
         return
     fields = [f.name for f in dataclasses.fields(EstimatorSettings)] + [HEALTH_KEY]
     bad = sorted(set(cfg) - set(fields), key=str)
@@ -255,14 +269,7 @@ def _estimator_config(s, source) -> None:
     if "q_thrusting" in cfg:
         _number(cfg["q_thrusting"], "estimator_config.q_thrusting", source, 0.0,
                 MAX_PROCESS_NOISE, lo_open=False)
-    if "plant_step_s" in cfg:
-        _number(cfg["plant_step_s"], "estimator_config.plant_step_s", source, 0.0,
-                MAX_INTEGRATION_STEP_S, lo_open=False)
-        hp, h = float(cfg["plant_step_s"]), s["control_period"] / s["substeps"]
-        if hp > 0.0 and abs(hp - h) > 1e-12 * h:
-            raise ValueError(f"{source}: 'estimator_config.plant_step_s' = {hp!r}; expected "
-                             f"this env's RK4 step control_period / substeps = {h:g} s "
-                             "(or 0: no integrator error in the process noise)")
+    _plant_step(s, cfg, source)
     gate = cfg.get("gate_probability")
     if gate is not None:
         _number(gate, "estimator_config.gate_probability", source, 0.0, 1.0)

@@ -243,7 +243,7 @@ def _faults_parser(sub) -> None:
     f.add_argument("--estimator-config", default=None, metavar="YAML|PRESET",
                    help="estimator_config for every estimator, over the scenario's: a YAML "
                    "mapping (inline or a file) or a preset of kambara_env.fusion.settings "
-                   "(LEGACY, DERIVED, ADAPTIVE)")
+                   "(LEGACY, DERIVED, ADAPTIVE; COMPLEMENTARY_DERIVED for the complementary)")
 
 
 def _estimator_config(text: str | None) -> dict | None:

@@ -61,6 +61,17 @@ least-squares start the same episode's depth error is 0.1-0.2 mm (sigma 1.1 mm) 
 
 Gating: a sample whose NIS (y' S^-1 y, S = H P H' + R) passes the chi-square
 ``gate_probability`` quantile is rejected.
+
+The consistent tuning (:data:`~kambara_env.fusion.settings.COMPLEMENTARY_DERIVED`,
+issue 11 section 3) changes three pieces of the defaults, each from the noise models:
+the white q becomes a 1e-50 floor plus the model error of its RK4 predict
+(``plant_step_s``: the ``ekf``'s term of :mod:`kambara_env.fusion.model_error`, zero at
+rest); quantised outputs are read as intervals (``quantisation: interval``,
+:meth:`ComplementaryFilter._interval`: a level vehicle stays on one grid point of the
+TCM2's 0.2 deg, the reading's error is then a fixed function of the attitude, not white
+noise, and the white Delta^2/12 in R makes P too large or too small depending on the
+position on the grid); and a sample with latency L reads h(e^{-A L} x)
+(``latency: backward``), the state it was measured at, as the Kalman filters read it.
 """
 
 from __future__ import annotations

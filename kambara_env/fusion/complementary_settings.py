@@ -7,8 +7,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, fields
 
-QUANTISATION = ("white", "interval")
-"""Values of ``quantisation`` (those of :data:`kambara_env.fusion.settings.QUANTISATION`)."""
+from kambara_env.fusion.settings import QUANTISATION
 
 LATENCY = ("ignore", "backward")
 """Values of ``latency``."""
@@ -60,7 +59,9 @@ class ComplementarySettings:
         bad = sorted(set(cfg) - names)
         if bad:
             raise ValueError(f"estimator 'complementary': estimator_config key(s) {bad} "
-                             f"unknown; valid: {sorted(names)} (and initial_std)")
+                             f"unknown; valid: {sorted(names)} (and initial_std); its "
+                             "consistent tuning, the counterpart of the Kalman filters' "
+                             "DERIVED, is kambara_env.fusion.settings.COMPLEMENTARY_DERIVED")
         if isinstance(cfg.get("model_error_time_s"), list):
             cfg["model_error_time_s"] = tuple(cfg["model_error_time_s"])
         out = cls(**cfg)

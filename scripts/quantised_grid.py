@@ -33,8 +33,10 @@ DELTA, SIGMA, P0 = 1.0, 0.25, 0.3**2
 
 
 @numba.njit(cache=False)
-def _runs(x, x_hat, noise, gain):
-    """Each run's e^2 / P after ``noise.shape[1]`` samples (the module docstring)."""
+def _runs(x, x_hat, noise, gain, white):
+    """Each run's e^2 / P after ``noise.shape[1]`` samples (the module docstring); with
+    ``white`` the complementary's default reading instead, the step as white noise:
+    x_hat += K y, P+ = (1 - K)^2 P + K^2 (sigma^2 + Delta^2 / 12)."""
     n_runs, steps = noise.shape
     out = np.empty(n_runs)
     for r in range(n_runs):
@@ -44,6 +46,10 @@ def _runs(x, x_hat, noise, gain):
             s = p + SIGMA * SIGMA
             sd = np.sqrt(s)
             y = z - xh
+            if white:
+                xh += gain * y
+                p = (1.0 - gain) ** 2 * p + gain * gain * (SIGMA * SIGMA + DELTA**2 / 12)
+                continue
             m, v, ok = truncated_moments((y - 0.5 * DELTA) / sd, (y + 0.5 * DELTA) / sd)
             if not ok:  # the interval model not applied: the white reading
                 m, v = y / sd, 0.0
@@ -59,12 +65,15 @@ def main(argv=None) -> int:
     ap.add_argument("--gains", type=float, nargs="+", default=[0.02, 0.095, 0.3])
     ap.add_argument("--runs", type=int, default=20000)
     ap.add_argument("--steps", type=int, default=400)
+    ap.add_argument("--white", action="store_true",
+                    help="the white reading (quantisation: white) instead of the interval")
     a = ap.parse_args(argv)
     if a.runs < 2 or a.steps < 1 or not all(0.0 < g < 1.0 for g in a.gains):
         ap.error(f"--runs {a.runs} >= 2, --steps {a.steps} >= 1 and --gains {a.gains} "
                  "in (0, 1) expected")
     rng = np.random.default_rng(0)
-    print(f"{a.runs} runs x {a.steps} samples, sigma = Delta/4; mean e^2/P (95 % CI)")
+    print(f"{a.runs} runs x {a.steps} samples, sigma = Delta/4, "
+          f"{'white' if a.white else 'interval'} reading; mean e^2/P (95 % CI)")
     print("| gain | truth at 0 | 1/4 | 1/2 | uniform |")
     print("|---|---|---|---|---|")
     for gain in a.gains:
@@ -72,7 +81,7 @@ def main(argv=None) -> int:
         for off in (0.0, 0.25, 0.5, None):
             x = DELTA * (rng.uniform(size=a.runs) if off is None else np.full(a.runs, off))
             x_hat = x + np.sqrt(P0) * rng.standard_normal(a.runs)
-            r = _runs(x, x_hat, rng.standard_normal((a.runs, a.steps)), gain)
+            r = _runs(x, x_hat, rng.standard_normal((a.runs, a.steps)), gain, a.white)
             half = 1.96 * r.std() / np.sqrt(a.runs)
             cells.append(f"{r.mean():.3f} +- {half:.3f}")
         print(f"| {gain:g} | " + " | ".join(cells) + " |", flush=True)

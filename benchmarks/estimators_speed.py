@@ -3,13 +3,14 @@
 For each sensor suite (``thesis``: 16 samples per 0.05 s step, ``positioning``: 22),
 ``gym.make("Kambara-DepthHeading-v0", estimator=kind, sensors=suite)`` steps with
 pre-sampled actions (reset on done). The three estimators' envs alternate in each of
-five rounds; each round times ``N_STEPS`` steps of each; the median round gives the
-microseconds per step and the ratio to the ``kf``'s. Issue 11 section 4's goals:
+five rounds; each round times ``N_STEPS`` steps of each in this process's CPU time
+(``time.process_time``: other load on the shared cores does not count); the median round
+gives the microseconds per step and the ratio to the ``kf``'s. Issue 11 section 4's goals:
 ``ekf`` <= 3x and ``ukf`` <= 6x the ``kf``'s step. All three run inside the env's one
 compiled step (``path``: ``step``; ``python`` where ``_compiled_why`` is set). Also
 printed: the load average, the Python reference path of the nonlinear filters
-(``use_compiled = False``, a few steps), and the compiled fusion kernel's share of the
-step (:meth:`StateEstimator.fuse_compiled` timed alone).
+(``use_compiled = False``, 10 steps after 5 of warm-up), and the compiled fusion kernel's
+share of the step (:meth:`StateEstimator.fuse_compiled` timed alone).
 
     OPENBLAS_NUM_THREADS=1 .venv/bin/python benchmarks/estimators_speed.py [--quick]
 """
@@ -44,17 +45,17 @@ def make(kind: str, sensors: str, compiled: bool = True):
 
 
 def time_steps(env, actions) -> float:
-    """Seconds per step over the actions (reset on done)."""
-    start = time.perf_counter()
+    """CPU seconds per step over the actions (reset on done)."""
+    start = time.process_time()
     for a in actions:
         _, _, terminated, truncated, _ = env.step(a)
         if terminated or truncated:
             env.reset()
-    return (time.perf_counter() - start) / len(actions)
+    return (time.process_time() - start) / len(actions)
 
 
 def fusion_seconds(env, n: int) -> float:
-    """Seconds per call of the estimator's compiled fusion on the env's last step's
+    """CPU seconds per call of the estimator's compiled fusion on the env's last step's
     samples (on a copy, so the env is untouched)."""
     u = env.unwrapped
     est, suite = copy.deepcopy(u.estimator), u.suite
@@ -63,10 +64,10 @@ def fusion_seconds(env, n: int) -> float:
             suite.out_value, suite.out_valid)
     if not est.fuse_compiled(*args):
         return float("nan")
-    start = time.perf_counter()
+    start = time.process_time()
     for _ in range(n):
         est.fuse_compiled(*args)
-    return (time.perf_counter() - start) / n
+    return (time.process_time() - start) / n
 
 
 def run(sensors: str, n_steps: int) -> None:
@@ -94,7 +95,8 @@ def run(sensors: str, n_steps: int) -> None:
               f"{path:>7}")
     for k in ("ekf", "ukf"):
         py = make(k, sensors, compiled=False)
-        t = time_steps(py, actions[:10])
+        time_steps(py, actions[:5])  # warm-up: the reference's first calls compile too
+        t = time_steps(py, actions[5:15])
         print(f"{k:>10} Python reference path: {t * 1e3:.2f} ms/step "
               f"({t / med[k]:.0f}x the compiled step)")
 

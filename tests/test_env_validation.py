@@ -7,7 +7,7 @@ import gymnasium as gym
 import numpy as np
 import pytest
 
-from kambara_env.envs import config as env_config
+from kambara_env.envs import state_checks
 from kambara_env.envs.env import KambaraEnv
 from kambara_env.envs.vector_env import KambaraVectorEnv
 from kambara_env.fusion.estimation import ESTIMATORS
@@ -169,7 +169,7 @@ def test_huge_initial_std_is_refused_at_make():
 
 
 def test_bounds_table_follows_the_state_order():
-    limits = env_config.state_group_limits(env_config.STATE_LIMITS)
+    limits = state_checks.state_group_limits(state_checks.STATE_LIMITS)
     assert limits[[0, 2, 4]].tolist() == [1e3] * 3          # x, y, z [m]
     assert limits[[1, 3, 5]].tolist() == [10.0] * 3         # velocities [m/s]
     assert limits[[6, 8, 10]].tolist() == [2 * np.pi] * 3   # phi, theta, psi [rad]
@@ -180,7 +180,7 @@ def test_bounds_table_follows_the_state_order():
 def test_estimates_at_the_bounds_run_without_a_reset_loop(estimator):
     """At the largest accepted std and an estimate at the bounds every estimator runs 50
     steps with finite output and at most one divergence reset (never a loop)."""
-    std = env_config.state_group_limits(env_config.STD_LIMITS)
+    std = state_checks.state_group_limits(state_checks.STD_LIMITS)
     env = KambaraEnv(estimator=estimator, estimator_config={"initial_std": std.tolist()})
     for seed, sign in ((0, 1.0), (1, -1.0)):
         env.reset(seed=seed)

@@ -11,7 +11,7 @@ from gymnasium import spaces
 
 from estimators.angles import wrap_angle
 from kambara_env.envs import config as env_config
-from kambara_env.envs import python_step, step_buffers, step_info
+from kambara_env.envs import python_step, state_checks, step_buffers, step_info
 from kambara_env.envs import target_schedule as schedules
 from kambara_env.envs.observation import task_bounds
 from kambara_env.envs.tasks import make_task, out_of_bounds
@@ -246,13 +246,13 @@ class KambaraEnv(gym.Env):
         if self.hydro_plant is not None:  # its own stream: the sensors' draws stay paired
             self._plant_rng = rng.spawn(1)[0]
             self.hydro_plant.reset(self.plant_params, self._plant_rng)
-        self.task.reset(rng, env_config.check_target_option(options["target"])
+        self.task.reset(rng, state_checks.check_target_option(options["target"])
                         if "target" in options else None)
         self.task.start_schedule(self._schedule if "target_schedule" not in options else
                                  schedules.check_schedule(options["target_schedule"],
                                                                 self.task.name, "reset option"))
         if "initial_state" in options:
-            self.state = env_config.check_state(options["initial_state"],
+            self.state = state_checks.check_state(options["initial_state"],
                                                 "reset option 'initial_state'")
         else:
             self.state = self.task.initial_state(rng)
@@ -263,9 +263,9 @@ class KambaraEnv(gym.Env):
         std = (np.asarray(self.settings["estimator_config"].get(
             "initial_std", env_config.DEFAULT_INITIAL_STD), dtype=np.float64)
             if "initial_std" not in options
-            else env_config.check_std(options["initial_std"], "reset option 'initial_std'"))
+            else state_checks.check_std(options["initial_std"], "reset option 'initial_std'"))
         if "initial_estimate" in options:
-            x0 = env_config.check_state(options["initial_estimate"],
+            x0 = state_checks.check_state(options["initial_estimate"],
                                         "reset option 'initial_estimate'")
         else:
             x0 = self.state + std * rng.standard_normal(N_STATE)

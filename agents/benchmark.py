@@ -286,9 +286,9 @@ def execute(calls, workers: int = 2, backend: str = "local", address: str | None
     """Run ``[(fn, arg), ...]``; results in order. Local: a process pool whose workers
     die with this process (:func:`agents.workers.process_pool`); ray: the Ray path of
     the sweep (:func:`agents.workers.ray_map`)."""
-    from agents.workers import one_thread, process_pool, ray_map
+    from agents.workers import one_thread, process_pool, progress_bar, ray_map
 
-    bar = _bar(len(calls), progress)
+    bar = progress_bar(len(calls), progress, "benchmark runs", "run")
     if backend == "ray":
         return ray_map(_call, calls, address, on_done=bar.update)
     if backend != "local":
@@ -313,21 +313,6 @@ def execute(calls, workers: int = 2, backend: str = "local", address: str | None
 def _call(fn_arg):
     fn, arg = fn_arg
     return fn(arg)
-
-
-class _NoBar:
-    def update(self, n: int = 1) -> None:
-        pass
-
-
-def _bar(total: int, enabled: bool):
-    if not enabled:
-        return _NoBar()
-    try:
-        from tqdm import tqdm
-    except ImportError:
-        return _NoBar()
-    return tqdm(total=total, desc="benchmark runs", unit="run")
 
 
 def benchmark(out: str | Path | None = None, quick: bool = False,

@@ -29,7 +29,7 @@ from typing import Any
 import numpy as np
 
 from agents.config import check_env_id, check_observation
-from agents.workers import one_thread, process_pool
+from agents.workers import one_thread, process_pool, progress_bar
 from estimators import wrap_to_pi
 from kambara_env.fusion.hosted import check_spec as check_estimator
 
@@ -208,23 +208,20 @@ def run_jobs(jobs: list[Job], workers: int = 1, backend: str = "local",
         return _run_ray(jobs, address)
     if backend != "local":
         raise ValueError(f"--backend {backend!r}; expected one of ['local', 'ray']")
+    bar = progress_bar(len(jobs), progress, "episodes jobs", "job", leave=False)
     if workers <= 1 or len(jobs) == 1:
         one_thread()
-        return [run_job(j) for j in _progress(jobs, progress)]
+        results = [_counted(run_job(j), bar) for j in jobs]
+    else:
+        with process_pool(workers) as pool:
+            results = [_counted(r, bar) for r in pool.map(run_job, jobs)]
+    bar.close()
+    return results
 
-    with process_pool(workers) as pool:
-        return list(_progress(pool.map(run_job, jobs), progress, len(jobs)))
 
-
-def _progress(it, enabled: bool, total: int | None = None):
-    if not enabled:
-        return it
-    try:
-        from tqdm import tqdm
-    except ImportError:
-        return it
-    return tqdm(it, total=total if total is not None else len(it), desc="episodes jobs",
-                unit="job", leave=False)
+def _counted(result, bar):
+    bar.update()
+    return result
 
 
 def _run_ray(jobs: list[Job], address: str | None) -> list[dict]:

@@ -109,3 +109,25 @@ def ray_map(fn, items, address: str | None = None, on_done=None) -> list:
         if on_done is not None:
             on_done()
     return ray.get(refs)
+
+
+class _NoBar:
+    """The progress bar's stand-in when it is off or tqdm is missing."""
+
+    def update(self, n: int = 1) -> None:
+        pass
+
+    def close(self) -> None:
+        pass
+
+
+def progress_bar(total: int, enabled: bool, desc: str, unit: str, leave: bool = True):
+    """A tqdm bar of ``total`` items (``update()`` per item, ``close()`` at the end), or a
+    stand-in with the same two methods when ``enabled`` is false or tqdm is missing."""
+    if not enabled:
+        return _NoBar()
+    try:
+        from tqdm import tqdm
+    except ImportError:
+        return _NoBar()
+    return tqdm(total=total, desc=desc, unit=unit, leave=leave)

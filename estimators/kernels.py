@@ -85,7 +85,7 @@ from .kernel_checks import (  # noqa: F401  (re-exported: the library's public k
     kf_reset,
     make_work,
 )
-from .update_kernels import kf_update, kf_update_unchecked  # noqa: F401  (re-exported)
+from .update_kernels import kf_update, kf_update_unchecked, whitened_nis  # noqa: F401  (re-exported)
 
 __all__ = [
     "kf_predict",
@@ -95,6 +95,7 @@ __all__ = [
     "kf_reset",
     "kf_predict_block2",
     "kf_update_unchecked",
+    "whitened_nis",
     "kf_diag_ok",
     "block2_layout",
     "make_work",

@@ -37,7 +37,7 @@ def kf_update_unchecked(x, P, z, H, D, u, R, y, S, K, work, gate, joseph, symmet
     """:func:`kf_update` without the final :func:`kf_health` (``STATUS_OK`` when the
     update was applied): for a caller that checks the covariance itself. The steps:
     the innovation and its covariance (:func:`_innovation`), the NIS through the
-    Cholesky factor L of S (:func:`_whitened_nis`) and the gate, the gain
+    Cholesky factor L of S (:func:`whitened_nis`) and the gate, the gain
     (:func:`_gain`), then x <- x + K y and P from W = (I - K H) P
     (:func:`_covariance_update`)."""
     for r in range(z.shape[0]):
@@ -56,7 +56,7 @@ def kf_update_unchecked(x, P, z, H, D, u, R, y, S, K, work, gate, joseph, symmet
             L[r, c] = S[r, c]
     if not _cholesky_lower(L, l):
         return np.nan, STATUS_S_NOT_PD
-    nis = _whitened_nis(L, y, Kt[0], l)
+    nis = whitened_nis(L, y, Kt[0], l)
     if nis > gate:
         return nis, STATUS_GATED
     n = x.shape[0]
@@ -98,9 +98,10 @@ def _innovation(x, P, z, H, D, u, R, y, S, HP):
 
 
 @numba.njit(cache=True, fastmath=_FM, error_model="numpy")
-def _whitened_nis(L, y, v, l):
+def whitened_nis(L, y, v, l):
     """NIS = |L^-1 y|^2 with L L' = S (the first ``l`` entries), the whitened innovation
-    into ``v``."""
+    into ``v`` (``v`` may be ``y`` itself: forward substitution reads only the entries
+    already whitened)."""
     nis = 0.0
     for r in range(l):
         s = y[r]

@@ -129,14 +129,7 @@ def _whiten(st, l):
     cols = st.cols
     n = x.shape[0]
     nr = row_count(st)  # = n, for the row loops (records.row_count)
-    nis = 0.0
-    for p in range(l):
-        s = y[p]
-        for q in range(p):
-            s -= L[p, q] * y[q]
-        s /= L[p, p]
-        y[p] = s
-        nis += s * s
+    nis = _k.whitened_nis(L, y, y, l)
     for p in range(row_bound(l, G)):
         for j in range(nr):
             G[p, j] = HP[p, j]

@@ -41,7 +41,7 @@ def _faults(parser, args) -> None:
 
 
 def _record(parser, args, check_env_id) -> None:
-    from agents.record import load_benchmark, record
+    from agents.record import blas_core, data_digest, load_benchmark, record
 
     if args.benchmark is not None:
         bench = load_benchmark(args.benchmark)
@@ -59,7 +59,8 @@ def _record(parser, args, check_env_id) -> None:
                           max_steps=args.max_steps, env_kwargs=kwargs)]
         out = args.out
     folder, digest = record(out, scenarios)
-    print(f"wrote {folder}; sha256 of its SHA256SUMS: {digest}")
+    print(f"wrote {folder}; sha256 of its SHA256SUMS: {digest} (OpenBLAS kernel "
+          f"{blas_core()}); data digest (every column but est_*): {data_digest(folder)}")
 
 
 def _env_kwargs(text: str | None) -> dict:

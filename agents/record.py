@@ -207,6 +207,53 @@ def write_checksums(folder: Path) -> str:
     return hashlib.sha256(text.encode()).hexdigest()
 
 
+ESTIMATE_PREFIX = "est_"
+"""Columns of the online estimate: the only ones whose bits depend on the machine (the
+``kf``'s matrix products run in OpenBLAS, whose kernel depends on the CPU)."""
+
+
+def data_digest(folder: Path) -> str:
+    """sha256 of the recording's values, every column but the online estimate's
+    (:data:`ESTIMATE_PREFIX`): file, column name and the column's bytes in order. It
+    depends neither on the Parquet encoding (the pyarrow version) nor on the CPU, so it
+    checks a benchmark regenerated on any machine; ``SHA256SUMS`` checks the files."""
+    import pyarrow.parquet as pq
+
+    h = hashlib.sha256()
+    for path in sorted(folder.rglob("*.parquet")):
+        h.update(path.relative_to(folder).as_posix().encode() + b"\0")
+        table = pq.read_table(path)
+        for name in table.column_names:
+            if name.startswith(ESTIMATE_PREFIX):
+                continue
+            column = table.column(name)
+            if column.type == "string":
+                data = "\0".join(column.to_pylist()).encode()
+            else:
+                data = np.ascontiguousarray(column.to_numpy()).tobytes()
+            h.update(name.encode() + b"\0" + data)
+    return h.hexdigest()
+
+
+def blas_core() -> str:
+    """The OpenBLAS kernel numpy runs on (``Haswell``, ``SkylakeX``, ...; ``unknown`` if
+    it cannot be asked): the files' checksum, unlike :func:`data_digest`, holds per kernel."""
+    import ctypes
+    import glob
+    import os
+
+    libs = os.path.join(os.path.dirname(np.__file__), os.pardir, "numpy.libs", "*openblas*")
+    for path in sorted(glob.glob(libs)):
+        lib = ctypes.CDLL(path)
+        for symbol in ("scipy_openblas_get_corename64_", "openblas_get_corename64_",
+                       "openblas_get_corename"):
+            fn = getattr(lib, symbol, None)
+            if fn is not None:
+                fn.restype = ctypes.c_char_p
+                return fn().decode().strip()
+    return "unknown"
+
+
 def load_benchmark(name: str) -> dict:
     """The shipped benchmark ``configs/benchmark/<name>.yaml`` (or a YAML path), checked."""
     from kambara_env._config import load_yaml_mapping, resolve_config

@@ -15,7 +15,14 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 import pytest
 
-from agents.record import COLUMNS, SCHEMA_VERSION, load_benchmark, record
+from agents.record import (
+    COLUMNS,
+    SCHEMA_VERSION,
+    blas_core,
+    data_digest,
+    load_benchmark,
+    record,
+)
 from agents.replay import LogError, build_estimator, load_log, replay, replay_episode
 from kambara_env.vehicle.dynamics import STATE_NAMES
 
@@ -196,11 +203,40 @@ def test_benchmark_records_the_same_bytes_twice(tmp_path):
     for rel in files:
         assert (a / rel).read_bytes() == (b / rel).read_bytes(), rel
     assert digest_a == digest_b == hashlib.sha256((a / "SHA256SUMS").read_bytes()).hexdigest()
-    # the README's checksum holds for the pyarrow version it names
-    m = re.search(r"sha256 `([0-9a-f]{64})`\s+\(pyarrow ([0-9.]+)", README.read_text())
+    # the values hold on any machine; the files' checksum for the pyarrow version and the
+    # OpenBLAS kernel the README names (the online estimate's last bits follow the kernel)
+    text = README.read_text()
+    m = re.search(r"data digest `([0-9a-f]{64})`", text)
+    assert m, "README: the estimators_v1 data digest is missing"
+    assert data_digest(a) == m.group(1)
+    m = re.search(r"sha256 `([0-9a-f]{64})`\s+\(pyarrow ([0-9.]+), OpenBLAS kernel (\w+)",
+                  text)
     assert m, "README: the estimators_v1 checksum line is missing"
-    if m.group(2) == pa.__version__:
+    if (m.group(2), m.group(3)) == (pa.__version__, blas_core()):
         assert digest_a == m.group(1)
+
+
+def test_data_digest_leaves_out_the_online_estimate_only(tmp_path):
+    """Changing an est_ column's last bit keeps the data digest; changing a true state's,
+    a sample's sensor name or a seed changes it (a digest of every other column)."""
+    base = {"steps.parquet": {"x": [0.5, 1.0], "est_x": [0.5, 1.0]},
+            "samples.parquet": {"sensor": ["depth", "tcm2"], "z0": [1.0, 2.0]},
+            "episodes.parquet": {"seed": np.array([3, 4], dtype=np.int64)}}
+
+    def digest(change=None):
+        folder = tmp_path / f"run{len(list(tmp_path.iterdir()))}"
+        folder.mkdir()
+        for name, cols in base.items():
+            cols = {k: (change[1] if change and change[0] == (name, k) else v)
+                    for k, v in cols.items()}
+            pq.write_table(pa.table(cols), folder / name)
+        return data_digest(folder)
+
+    ref = digest()
+    assert digest((("steps.parquet", "est_x"), [0.5, np.nextafter(1.0, 2.0)])) == ref
+    assert digest((("steps.parquet", "x"), [0.5, np.nextafter(1.0, 2.0)])) != ref
+    assert digest((("samples.parquet", "sensor"), ["depth", "dgs3"])) != ref
+    assert digest((("episodes.parquet", "seed"), np.array([3, 5], dtype=np.int64))) != ref
 
 
 def test_schema_table_in_readme_lists_every_column():

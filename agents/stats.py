@@ -1,5 +1,6 @@
 """Means with percentile-bootstrap 95 % CIs (and the bootstrap-t where the values are
-skewed), grouping, and the paired price of estimation."""
+skewed), grouping, the paired price of estimation, and the mean NIS a chi-square gate
+leaves (:func:`gated_nis_mean`)."""
 
 from __future__ import annotations
 
@@ -140,3 +141,16 @@ def price_of_estimation(rows: list[dict], seed: int = 0, metrics=METRICS,
             row[m], row[f"{m}_lo"], row[f"{m}_hi"] = mean, lo, hi
         out.append(row)
     return out
+
+
+def gated_nis_mean(dof: int, probability: float) -> float:
+    """E[chi2_k | chi2_k < c] / k for c the chi-square(k) ``probability`` quantile: the
+    mean NIS per dof of the samples a consistent filter's gate accepts. From
+    x f_k(x) = k f_{k+2}(x) (the chi-square densities), E[chi2_k ; chi2_k < c] =
+    k F_{k+2}(c), so the mean is F_{k+2}(c) / F_k(c) = F_{k+2}(c) / probability."""
+    from scipy.stats import chi2
+
+    if dof < 1 or not 0.0 < probability < 1.0:
+        raise ValueError(f"gated_nis_mean: dof {dof!r} must be >= 1 and probability "
+                         f"{probability!r} in (0, 1)")
+    return float(chi2.cdf(chi2.ppf(probability, dof), dof + 2) / probability)

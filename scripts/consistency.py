@@ -7,9 +7,17 @@ and prints, per cell, the mean over episodes of
   ``thesis`` suite, whose x, y no sensor reads; all 12 with ``positioning``),
 * ``nees_all``: e' P^-1 e / 12 over all 12 states (``agents.evaluate``'s ``nees``),
 * ``nis``: the NIS per dof of the accepted samples (``info["nis"] / info["nis_dof"]``),
+* ``nis_all``: the NIS per dof of every sample, the gated ones included
+  (``info["nis_all"] / info["nis_all_dof"]``): the textbook statistic (Bar-Shalom, Li,
+  Kirubarajan 2001, *Estimation with Applications to Tracking and Navigation*, 5.4.2:
+  the innovations of a consistent filter, all of them, are N(0, S)). The accepted
+  samples' mean is below 1 by construction: a gate at the chi-square(k) quantile c
+  keeps E[chi2_k | chi2_k < c] / k = P(chi2_{k+2} < c) / P(chi2_k < c)
+  (:func:`agents.stats.gated_nis_mean`; 0.9984 for k = 1, 0.9993 for k = 3 at the default
+  ``gate_probability`` 0.9999),
 
 each with the percentile bootstrap CI of ``agents.stats.bootstrap_ci`` over episodes,
-and for ``nees_obs`` and ``nis`` (the issue's two goals) also the bootstrap-t CI of
+and for ``nees_obs``, ``nis`` and ``nis_all`` (the issue's goals) also the bootstrap-t CI of
 ``agents.stats.bootstrap_t_ci`` (the per-episode NEES is right-skewed, and for 20
 episodes the percentile CI covers a known mean in about 92 % of samples, the bootstrap-t
 in about 95 %: ``scripts/bootstrap_coverage.py``, README *Consistency*);
@@ -17,8 +25,9 @@ in about 95 %: ``scripts/bootstrap_coverage.py``, README *Consistency*);
 is pessimistic or overconfident), ``--trace`` the per-seed values, the NEES/dof at a few
 steps of the episode and how far the true state moved. A consistent filter has all three
 near 1. After the table it prints how many cells meet the goal (mean in [0.8, 1.25],
-CI holding 1) with each interval, judged on the unrounded values. ``--out DIR`` also
-writes ``DIR/episodes.csv`` (one row per episode: the three values and e_i^2 / P_ii per
+CI holding 1) with each interval, judged on the unrounded values (the NIS goal on both
+NIS columns). ``--out DIR`` also
+writes ``DIR/episodes.csv`` (one row per episode: the four values and e_i^2 / P_ii per
 state) and ``DIR/table.md`` (the table and that verdict), built in a partial folder and
 renamed when complete.
 
@@ -64,7 +73,8 @@ UNOBSERVABLE = {"thesis": (0, 2)}  # x, y: no thesis sensor reads them
 
 def episode(task, suite, controller, estimator, seed, steps, config=None,
             overrides=None, first=None, trace=None):
-    """(nees_obs, nees_all, nis, per-state e_i^2/P_ii) means over one episode. A list
+    """(nees_obs, nees_all, nis, nis_all, per-state e_i^2/P_ii) means over one episode
+    (``nis`` over the accepted samples, ``nis_all`` over all of them). A list
     ``trace`` gets ``(nees_obs per step, max_t |x(t) - x(0)|, the start depth, the
     initial estimate's error / its std)`` appended: when in the episode the NEES is what
     it is, whether the true state moved at all, and how the episode started."""
@@ -83,7 +93,7 @@ def episode(task, suite, controller, estimator, seed, steps, config=None,
     obs, info = env.reset(seed=seed)
     ctrl.reset(seed)
     obs_idx = [i for i in range(12) if i not in UNOBSERVABLE.get(suite, ())]
-    sums, n, nis, n_nis = np.zeros(3), 0, 0.0, 0
+    sums, n, nis, n_nis, nis_all, n_all = np.zeros(3), 0, 0.0, 0, 0.0, 0
     per_state = np.zeros(12)
     x_start, per_step, drift = u.state.copy(), [], 0.0
     e_start = u.initial_estimate - x_start
@@ -102,12 +112,16 @@ def episode(task, suite, controller, estimator, seed, steps, config=None,
         if info["nis_dof"] and math.isfinite(info["nis"]):
             nis += info["nis"] / info["nis_dof"]
             n_nis += 1
+        if info["nis_all_dof"] and math.isfinite(info["nis_all"]):
+            nis_all += info["nis_all"] / info["nis_all_dof"]
+            n_all += 1
         if terminated or truncated or (steps and n >= steps):
             break
     env.close()
     if trace is not None:
         trace.append((np.asarray(per_step), drift, float(x_start[4]), e_start))
-    return sums[0] / n, sums[1] / n, nis / max(n_nis, 1), per_state / n
+    return (sums[0] / n, sums[1] / n, nis / max(n_nis, 1), nis_all / max(n_all, 1),
+            per_state / n)
 
 
 TRACE_STEPS = (1, 5, 20, 50, 100, 200, 400, 600, 1200, 1800)
@@ -233,29 +247,33 @@ def _cell(values, rng, interval=None):
 
 
 HEADER = ("| task | suite | controller | estimator | NEES/dof observable | bootstrap-t "
-          "| NEES/dof all 12 | NIS/dof | bootstrap-t |\n|---|---|---|---|---|---|---|---|---|")
-"""The table's head: each mean with its percentile CI; the goal's two with the
-bootstrap-t CI too."""
+          "| NEES/dof all 12 | NIS/dof accepted | bootstrap-t | NIS/dof all samples "
+          "| bootstrap-t |\n|---|---|---|---|---|---|---|---|---|---|---|")
+"""The table's head: each mean with its percentile CI; the goal's with the bootstrap-t
+CI too."""
 
 
 def _intervals(res, rng, rng_t) -> dict[str, tuple[float, float, float]]:
-    """One cell's (mean, low, high) from its episodes' (nees_obs, nees_all, nis, ...):
-    the percentile CI of all three and the bootstrap-t CI (``*_t``) of the goal's two.
-    The bootstrap-t draws from its own Generator so the percentile columns read as they
-    did before it was added."""
+    """One cell's (mean, low, high) from its episodes' (nees_obs, nees_all, nis,
+    nis_all, ...): the percentile CI of all four and the bootstrap-t CI (``*_t``) of the
+    goal's three. The bootstrap-t draws from its own Generator, and ``nis_all``'s come
+    last from both, so the other columns read as they did before these were added."""
     from agents.stats import bootstrap_ci, bootstrap_t_ci
 
     out = {k: bootstrap_ci([r[i] for r in res], rng)
            for i, k in enumerate(("nees_obs", "nees_all", "nis"))}
     out.update({f"{k}_t": bootstrap_t_ci([r[i] for r in res], rng_t)
                 for i, k in ((0, "nees_obs"), (2, "nis"))})
+    out["nis_all"] = bootstrap_ci([r[3] for r in res], rng)
+    out["nis_all_t"] = bootstrap_t_ci([r[3] for r in res], rng_t)
     return out
 
 
 def _row(iv) -> str:
     """The table's columns of one cell, in :data:`HEADER`'s order."""
     return " | ".join(f"{m:.2f} [{lo:.2f}, {hi:.2f}]" for m, lo, hi in
-                      (iv[k] for k in ("nees_obs", "nees_obs_t", "nees_all", "nis", "nis_t")))
+                      (iv[k] for k in ("nees_obs", "nees_obs_t", "nees_all", "nis", "nis_t",
+                                       "nis_all", "nis_all_t")))
 
 
 GOAL = (0.8, 1.25)
@@ -266,7 +284,8 @@ def _verdict(cells: list[tuple[str, dict]]) -> list[str]:
     """How many cells meet :data:`GOAL` per quantity and interval, judged on the unrounded
     values (a printed 1.00 can be 0.9987), and the misses with their unrounded CIs."""
     lines, n = [], len(cells)
-    for key, name in (("nees_obs", "NEES/dof observable"), ("nis", "NIS/dof")):
+    for key, name in (("nees_obs", "NEES/dof observable"), ("nis", "NIS/dof accepted"),
+                      ("nis_all", "NIS/dof all samples")):
         counts, misses = [], []
         for suffix, label in (("", "percentile"), ("_t", "bootstrap-t")):
             miss = [(cell, iv[key + suffix]) for cell, iv in cells
@@ -294,7 +313,7 @@ def _write_out(out: str, table: list[str], episodes: list[list]) -> Path:
     buf = io.StringIO()
     w = csv.writer(buf, lineterminator="\n")
     w.writerow(["task", "suite", "controller", "estimator", "seed", "nees_obs", "nees_all",
-                "nis", *(f"ratio_{n}" for n in STATE_NAMES)])
+                "nis", "nis_all", *(f"ratio_{n}" for n in STATE_NAMES)])
     w.writerows(episodes)
     (part / "episodes.csv").write_text(buf.getvalue())
     return publish_dir(part, out)
@@ -367,10 +386,10 @@ def main(argv=None) -> int:
                     cells.append((f"{task} / {suite} / {ctrl} / {est}", iv))
                     table.append(f"| {task} | {suite} | {ctrl} | {est} | " + _row(iv) + " |")
                     print(table[-1], flush=True)
-                    episodes += [[task, suite, ctrl, est, s, *r[:3], *r[3]]
+                    episodes += [[task, suite, ctrl, est, s, *r[:4], *r[4]]
                                  for s, r in zip(seeds, res, strict=True)]
                     if a.per_state:
-                        ps = np.mean([r[3] for r in res], axis=0)
+                        ps = np.mean([r[4] for r in res], axis=0)
                         print("  per state e^2/P:", " ".join(f"{v:.2f}" for v in ps))
                     if a.trace:
                         _print_trace(res, traces)

@@ -86,6 +86,7 @@ from kambara_env.fusion.complementary_settings import ComplementarySettings
 from kambara_env.fusion.linear_kf import LinearKFModel
 from kambara_env.fusion.model_error import coherence_factors, model_error_covariance
 from kambara_env.fusion.protocol import UpdateResult
+from kambara_env.fusion.steady_gains import steady_alpha, steady_alpha_beta
 from kambara_env.vehicle.dynamics import N_STATE, N_THRUST, jacobian_kernel, rk4_kernel
 
 _PAIRS = ((0, 1), (2, 3), (4, 5), (6, 7), (8, 9), (10, 11))
@@ -137,6 +138,7 @@ class ComplementaryFilter:
 
             self._chi2 = {m: float(chi2.ppf(s.gate_probability, m)) for m in range(1, 7)}
         self._bias_layout(sensors)
+        self._steady = self._steady_gains(sensors) if s.gains == "steady_state" else {}
         self._model = model = LinearKFModel(params, s.q_linear, s.q_angular)
         self._fac = coherence_factors(model.a, s.plant_step_s, s.model_error_time_s)
         self._delay = {d.name: (model.backward(d.latency_s) if s.latency == "backward"
@@ -157,9 +159,12 @@ class ComplementaryFilter:
             ch = np.flatnonzero(np.asarray(d.bias_walk) > 0)
             accel = [c for c in ch if d.type == "accelerometer"
                      or (d.type == "motionpak" and c >= 3)]
-            gain = 1.0 - math.exp(-1.0 / (d.rate_hz * self.settings.accel_bias_tau_s))
+            gain = [1.0 - math.exp(-1.0 / (d.rate_hz * self.settings.accel_bias_tau_s))] * d.dim
+            if self.settings.gains == "steady_state":  # the walk read through R (module doc)
+                gain = [steady_alpha(1.0 / d.rate_hz, float(d.R[c, c]),
+                                     float(np.asarray(d.bias_walk)[c]) ** 2) for c in range(d.dim)]
             self._bias[d.name] = (ch, np.arange(n, n + len(ch)),
-                                  np.array([gain if c in accel else 0.0 for c in ch]))
+                                  np.array([gain[c] if c in accel else 0.0 for c in ch]))
             walk.extend(np.asarray(d.bias_walk)[ch])
             tau.extend([d.bias_tau_s or math.inf] * len(ch))
             n += len(ch)
@@ -315,6 +320,36 @@ class ComplementaryFilter:
         st, ct = math.sin(x[_THETA]), math.cos(x[_THETA])
         return g * np.array([[0.0, ct], [-cp * ct, sp * st], [sp * ct, cp * st]])
 
+    def _steady_gains(self, sensors) -> dict:
+        """``{(sensor, column): (alpha, beta)}`` (a rate correction's gain as beta) of
+        ``gains: steady_state``: each correction's steady-state Kalman gains
+        (:mod:`kambara_env.fusion.steady_gains`) at the level vehicle at rest, its
+        channel's r the diagonal of M R M' (M of :meth:`_gain`), its process noise
+        ``q_linear`` / ``q_angular`` + ``design_q`` of the degree of freedom (for a rate
+        corrected alone, the DVL's, that density is the rate's random walk); with a gyro
+        an angle is a random walk of the gyro's rate noise integrated, sigma^2 / f_gyro
+        [rad^2 / s] per axis."""
+        s, x0, out = self.settings, np.zeros(N_STATE), {}
+        dq = s.design_q if isinstance(s.design_q, tuple) else (s.design_q,) * 6
+        gyro = [d for d in sensors if d.type == "motionpak"]
+        for d in sensors:
+            period = 1.0 / d.rate_hz
+            for rows, cols, kind, _tau, Jb in self._corrections(d, x0):
+                M = np.linalg.pinv(Jb)
+                r = np.diag(M @ d.R[np.ix_(rows, rows)] @ M.T)
+                for k, col in enumerate(cols):
+                    dof = col // 2
+                    q = (s.q_linear if dof < 3 else s.q_angular) + dq[dof]
+                    if kind == "rate":
+                        out[d.name, col] = (0.0, steady_alpha(period, r[k], q))
+                    elif kind == "value" and gyro and col in _ANGULAR:
+                        g = gyro[0]
+                        arw = float(g.R[_ANGULAR.index(col), _ANGULAR.index(col)]) / g.rate_hz
+                        out[d.name, col] = (steady_alpha(period, r[k], arw), 0.0)
+                    elif kind == "value":
+                        out[d.name, col] = steady_alpha_beta(period, r[k], q)
+        return out
+
     def _gain(self, d, x, count: int) -> np.ndarray:
         """The gain K (n, dim) of the ``count``-th accepted sample of ``d``: each correction
         maps its innovation rows into its channels by least squares (M = (J'J)^-1 J'),
@@ -330,15 +365,16 @@ class ComplementaryFilter:
                 M = np.linalg.solve(Jb.T @ Jb, Jb.T)
             for k, col in enumerate(cols):
                 c = col // 2
+                steady = self._steady.get((d.name, col))
                 if kind == "value":
-                    alpha, beta = alpha_beta(period, tau)
+                    alpha, beta = alpha_beta(period, tau) if steady is None else steady
                     second = not (self._gyro and col in _ANGULAR)  # with a rate to fit
                     a_k, b_k = startup_gains(count, second)
                     k0, k1 = max(alpha, a_k), (max(beta, b_k) if second else 0.0) / period
                 else:
                     k0 = 0.0
-                    k1 = 1.0 if kind == "set" else max(1.0 - math.exp(-period / tau),
-                                                       startup_gains(count, False)[0])
+                    fixed = (1.0 - math.exp(-period / tau)) if steady is None else steady[1]
+                    k1 = 1.0 if kind == "set" else max(fixed, startup_gains(count, False)[0])
                 K[2 * c, rows] += k0 * M[k]
                 K[2 * c + 1, rows] += k1 * M[k]
         return K

@@ -8,6 +8,7 @@ import math
 from dataclasses import dataclass, fields
 
 from kambara_env.fusion.settings import QUANTISATION
+from kambara_env.fusion.steady_gains import GAINS
 
 LATENCY = ("ignore", "backward")
 """Values of ``latency``."""
@@ -51,6 +52,18 @@ class ComplementarySettings:
     (read as h(e^{-A L} x), the state L = ``latency_s`` before, as the Kalman filters
     read it: :meth:`~kambara_env.fusion.linear_kf.LinearKFModel.backward`)."""
     gate_probability: float | None = 0.9999
+    gains: str = "fixed"
+    """``fixed`` (the time constants above, the default) or ``steady_state``: each
+    correction's gain that of the steady-state Kalman filter of its channel
+    (:mod:`kambara_env.fusion.steady_gains`) from the sensor's R and period and the
+    channel's process noise, ``q_linear`` / ``q_angular`` plus ``design_q``; the
+    accelerometers' bias gain from their ``bias_walk`` (the ``*_tau_s`` fields are then
+    unused)."""
+    design_q: float | tuple[float, ...] = 0.0
+    """With ``gains: steady_state``: the white acceleration density [m^2/s^3, rad^2/s^3]
+    of the model error at the design operating point, one or six (x, y, z, roll, pitch,
+    heading), added to ``q_linear`` / ``q_angular`` (:data:`~kambara_env.fusion.settings.
+    DESIGN_Q`, measured by ``scripts/gain_design.py``)."""
 
     @classmethod
     def from_config(cls, config: dict) -> ComplementarySettings:
@@ -62,8 +75,9 @@ class ComplementarySettings:
                              f"unknown; valid: {sorted(names)} (and initial_std); its "
                              "consistent tuning, the counterpart of the Kalman filters' "
                              "DERIVED, is kambara_env.fusion.settings.COMPLEMENTARY_DERIVED")
-        if isinstance(cfg.get("model_error_time_s"), list):
-            cfg["model_error_time_s"] = tuple(cfg["model_error_time_s"])
+        for key in ("model_error_time_s", "design_q"):
+            if isinstance(cfg.get(key), list):
+                cfg[key] = tuple(cfg[key])
         out = cls(**cfg)
         for f in fields(cls):
             v = getattr(out, f.name)
@@ -83,13 +97,14 @@ def _field_ok(name: str, v) -> tuple[bool, str]:
     if name == "gate_probability":
         return (v is None or (isinstance(v, float) and 0.0 < v < 1.0),
                 "a probability in (0, 1) or null")
-    if name in ("quantisation", "latency"):
-        allowed = QUANTISATION if name == "quantisation" else LATENCY
+    if name in ("quantisation", "latency", "gains"):
+        allowed = {"quantisation": QUANTISATION, "latency": LATENCY, "gains": GAINS}[name]
         return v in allowed, f"one of {list(allowed)}"
     if name == "plant_step_s":
         return number(v, False), "a number >= 0 of seconds (0: no model error)"
-    if name == "model_error_time_s":
+    if name in ("model_error_time_s", "design_q"):
         taus = v if isinstance(v, tuple) else (v,)
+        unit = "of seconds" if name == "model_error_time_s" else "[unit^2/s^3]"
         return (len(taus) in (1, 6) and all(number(t, False) for t in taus),
-                "a number >= 0 of seconds or six (x, y, z, roll, pitch, heading)")
+                f"a number >= 0 {unit} or six (x, y, z, roll, pitch, heading)")
     return number(v, True), "a positive number"

@@ -25,6 +25,12 @@ Gains: a position-type correction of a sensor with period T uses
 ``alpha = 1 - exp(-T / tau)`` (a first-order complementary filter of time constant tau:
 a step in the measurement decays as exp(-t / tau)) and, with a rate to estimate, the
 Benedict-Bordner ``beta = alpha^2 / (2 - alpha)`` on the rate (``rate += beta / T * y``).
+With ``gains: steady_state`` (:data:`~kambara_env.fusion.settings.COMPLEMENTARY_DERIVED`)
+each correction's gains are instead those of the steady-state Kalman filter of its
+channel (Higgins 1975: a complementary filter is that filter), from the sensor's R and
+period and the channel's process noise (:mod:`kambara_env.fusion.steady_gains`,
+:meth:`ComplementaryFilter._steady_gains`), and the accelerometers' bias gain from their
+``bias_walk``.
 
 Covariance: the exact covariance of this fixed-gain estimator's error, to first order.
 Whatever the gains, the error e = x_hat - x of a linear(ised) estimator that predicts
@@ -63,7 +69,7 @@ Gating: a sample whose NIS (y' S^-1 y, S = H P H' + R) passes the chi-square
 ``gate_probability`` quantile is rejected.
 
 The consistent tuning (:data:`~kambara_env.fusion.settings.COMPLEMENTARY_DERIVED`,
-issue 11 section 3) changes three pieces of the defaults, each from the noise models:
+issue 11 section 3) changes four pieces of the defaults, each from the noise models:
 the white q becomes a 1e-50 floor plus the model error of its RK4 predict
 (``plant_step_s``: the ``ekf``'s term of :mod:`kambara_env.fusion.model_error`, zero at
 rest); quantised outputs are read as intervals (``quantisation: interval``,
@@ -71,7 +77,10 @@ rest); quantised outputs are read as intervals (``quantisation: interval``,
 TCM2's 0.2 deg, the reading's error is then a fixed function of the attitude, not white
 noise, and the white Delta^2/12 in R makes P too large or too small depending on the
 position on the grid); and a sample with latency L reads h(e^{-A L} x)
-(``latency: backward``), the state it was measured at, as the Kalman filters read it.
+(``latency: backward``), the state it was measured at, as the Kalman filters read it;
+and the gains are the channels' steady-state Kalman gains (``gains: steady_state``), so
+small at its model error that the least-squares start carries every vehicle channel
+through an episode.
 """
 
 from __future__ import annotations

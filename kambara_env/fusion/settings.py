@@ -102,16 +102,36 @@ margin than :data:`LEGACY` (a dead T3 leaves NEES/dof 1e5 and false alarms after
 stuck T1 an unobservable y 10 sigma off without a flag; README *Adaptive process
 noise*)."""
 
+DESIGN_Q = (3.1e-21, 1.2e-21, 8.3e-24, 1.3e-17, 9.6e-18, 1.4e-22)
+"""``design_q`` of :data:`COMPLEMENTARY_DERIVED` [m^2/s^3, rad^2/s^3] (x, y, z, roll, pitch,
+heading): the white acceleration density of the model error its own predict adds
+(:data:`PLANT_STEP`, :data:`MODEL_ERROR_TIME`) along the fault-free PID manoeuvres, the
+design operating point of its steady-state gains: sum Q[rate, rate] / sum dt over full
+episodes, the mean over the three tasks, both suites, seeds 0-3 (24 episodes;
+``scripts/gain_design.py --seeds 4``, two significant figures; the largest episode's is
+1.5-6 times it, the task means within a factor 2-9 of it). At rest it is 0 (the
+:data:`Q_FLOOR` remains)."""
+
 COMPLEMENTARY_DERIVED = {"q_linear": Q_FLOOR, "q_angular": Q_FLOOR,
                          "plant_step_s": PLANT_STEP, "model_error_time_s": MODEL_ERROR_TIME,
-                         "quantisation": "interval", "latency": "backward"}
+                         "quantisation": "interval", "latency": "backward",
+                         "gains": "steady_state", "design_q": DESIGN_Q}
 """The consistent tuning of the ``complementary`` built-in
 (:class:`~kambara_env.fusion.complementary_settings.ComplementarySettings`), the
 counterpart of :data:`DERIVED`: the :data:`Q_FLOOR` in place of its white 1e-5, the
 model error of its RK4 predict (the ``ekf``'s, :data:`PLANT_STEP`,
 :data:`MODEL_ERROR_TIME`), quantised outputs read as intervals with the fixed gain on the
 conditional mean innovation, and the USBL's latency read as the Kalman filters read it
-(h(e^{-A L} x)). Its time constants are the defaults'. Not the default, for the reason
+(h(e^{-A L} x)), and its fixed gains those of each channel's steady-state Kalman filter
+(``gains: steady_state``, :mod:`~kambara_env.fusion.steady_gains`: Kalata's alpha-beta
+from the sensor's R and period and the model error :data:`DESIGN_Q` measured along the
+PID manoeuvres, the accelerometers' bias gain from their ``bias_walk``) in place of the
+hand-set time constants. The process noise is so small that every vehicle channel's
+derived gain is below 2.5e-4 (compass roll 2.5e-4, i.e. a time constant of 200 s at
+20 Hz; USBL 3e-5, DVL 5e-9, depth 1e-6): within any episode the least-squares start-up
+gains (:func:`~kambara_env.fusion.complementary.startup_gains`, larger until 480-8e8 s)
+carry each channel, as the Kalman filters with :data:`DERIVED` follow their model; the
+bias gain is 0.0097 (1.0 s at 100 Hz; it was 10 s). Not the default, for the reason
 given at :data:`Q_WHITE` (the fault table of README *Robustness* rests on the default)."""
 
 PRESETS = {"LEGACY": LEGACY, "DERIVED": DERIVED, "ADAPTIVE": ADAPTIVE,

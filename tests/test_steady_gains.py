@@ -99,11 +99,11 @@ def test_fixed_gain_channel_reaches_the_kalman_variance():
     assert np.var(err[1000:]) == pytest.approx(posterior, rel=0.05)
 
 
-def _filter(config):
+def _filter(config, suite_name="thesis"):
     from kambara_env.fusion.protocol import describe_sensors
     from kambara_env.sensors import SensorSuite
 
-    suite = SensorSuite("thesis", params=VehicleParams.thesis())
+    suite = SensorSuite(suite_name, params=VehicleParams.thesis())
     return ComplementaryFilter(describe_sensors(suite), VehicleParams.thesis(), config)
 
 
@@ -134,6 +134,19 @@ def test_gain_table_of_the_thesis_suite():
     K = f._gain(d, np.zeros(12), 10**9)  # the start-up gain 4/k far below
     assert K[6, 0] == pytest.approx(f._steady["compass", 6][0], rel=1e-12)
     assert K[7, 0] == pytest.approx(f._steady["compass", 6][1] / 0.05, rel=1e-12)
+
+
+def test_with_a_gyro_the_angles_are_random_walks_of_its_noise():
+    """With the MotionPak the compass corrects the angles first order (no rate): its gain
+    is the random walk's, density the gyro's rate variance over its rate (sigma^2 / f)."""
+    f = _filter({"gains": "steady_state", "gate_probability": None}, "motionpak")
+    g, c = f.sensors["motionpak"], f.sensors["compass"]
+    for k, col in enumerate((6, 8, 10)):
+        arw = g.R[k, k] / g.rate_hz
+        assert f._steady["compass", col] == pytest.approx(
+            (steady_alpha(0.05, c.R[k, k], arw), 0.0), rel=1e-12)
+    K = f._gain(c, np.zeros(12), 10**9)
+    assert K[6, 0] == pytest.approx(f._steady["compass", 6][0]) and K[7, 0] == 0.0
 
 
 def test_fixed_gains_are_the_default():

@@ -382,8 +382,9 @@ class ComplementaryFilter:
                     k0, k1 = max(alpha, a_k), (max(beta, b_k) if second else 0.0) / period
                 else:
                     k0 = 0.0
-                    fixed = (1.0 - math.exp(-period / tau)) if steady is None else steady[1]
-                    k1 = 1.0 if kind == "set" else max(fixed, startup_gains(count, False)[0])
+                    k1 = 1.0 if kind == "set" else max(
+                        (1.0 - math.exp(-period / tau)) if steady is None else steady[1],
+                        startup_gains(count, False)[0])
                 K[2 * c, rows] += k0 * M[k]
                 K[2 * c + 1, rows] += k1 * M[k]
         return K

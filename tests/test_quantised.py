@@ -241,3 +241,57 @@ def test_bad_quantisation_setting_names_the_field():
 
     with pytest.raises(ValueError, match="'quantisation' = 'dither'"):
         EstimatorSettings(quantisation="dither")
+
+
+def _still_suite_interval_nis(shift_steps: float, steps: int = 3000):
+    """Per quantised output of the thesis suite (drift off) on a still vehicle, 1 m deep,
+    pitched 1.234 deg, roll and heading on a grid point of the TCM2's 0.2 deg: each
+    reading's interval NIS (m^2 + v) / s with the true prior (mu = the noise-free reading,
+    s = the noise variance; :func:`interval_innovation`), by (sensor, output).
+    ``shift_steps`` moves mu by that many quantisation steps (a wrong grid)."""
+    from kambara_env._config import load_yaml_mapping
+    from kambara_env.sensors.suite import SensorSuite, resolve_config
+
+    cfg = load_yaml_mapping(resolve_config("thesis"))
+    for s in cfg["sensors"].values():
+        s["bias_walk_deg" if s["type"] == "tcm2" else "bias_walk"] = 0.0
+    suite = SensorSuite(cfg)
+    x = np.zeros(12)
+    x[4], x[8] = 1.0, math.radians(1.234)
+    nodes, derivs, u = np.tile(x, (2, 1)), np.zeros((2, 12)), np.zeros(5)
+    rng = np.random.default_rng(7)
+    suite.reset(0.0)
+    out: dict[tuple[str, int], list[float]] = {}
+    for k in range(steps):
+        for smp in suite.step(0.1 * k, 0.1, nodes, derivs, u, rng):
+            d = suite[smp.sensor]
+            mu = d.true_reading(x, np.zeros(12), u)[0] + d.filter_bias[:d.dim]
+            y0 = smp.value - mu - shift_steps * d.resolution
+            for p in np.flatnonzero(d.resolution > 0):
+                y, S = y0.copy(), d.R.copy()
+                corr = interval_innovation(y, S, d.R, np.where(np.arange(d.dim) == p,
+                                                               d.resolution, 0.0),
+                                           d.noise_var, d.dim)
+                out.setdefault((smp.sensor, int(p)), []).append(y[p] ** 2 / S[p, p] + corr)
+    return {key: np.asarray(v) for key, v in out.items()}
+
+
+def test_suite_readings_have_interval_nis_mean_one_with_the_true_prior():
+    """The tower property on the suite's own readings: with the true prior each quantised
+    output's interval NIS has mean 1 (module docstring of :mod:`estimators.quantised`),
+    wherever the truth sits on the grid (the compass's roll and heading on a grid
+    point, its pitch and the A/D outputs off it). Checks that the quantiser that makes the
+    data (the depth sensor's and accelerometer's A/D with its offset grid, the TCM2's
+    0.2 deg) and the interval the filters read agree, and that R's noise part is the
+    plant's. Each mean within 4.5 standard errors of 1 (its samples' own spread); the same
+    readings against a grid shifted by half a step (floor for round) miss it by more than
+    that, every one (5.5-16 standard errors with these seeded draws)."""
+    right = _still_suite_interval_nis(0.0)
+    assert {s for s, _ in right} == {"depth", "accelerometer", "compass"}
+    for key, v in right.items():
+        se = v.std(ddof=1) / math.sqrt(len(v))
+        assert abs(v.mean() - 1.0) < 4.5 * se, (key, v.mean(), se, len(v))
+    wrong = _still_suite_interval_nis(0.5, steps=600)
+    held = [key for key, v in wrong.items()
+            if abs(v.mean() - 1.0) <= 4.5 * v.std(ddof=1) / math.sqrt(len(v))]
+    assert len(wrong) == len(right) and not held, held

@@ -178,3 +178,21 @@ def apply_quantum(quantum, y, S, R, l):
     corr = interval_innovation_rotated(y_new, S_new, R, delta, noise_var, l, int(a),
                                        np.ascontiguousarray(T, dtype=np.float64))
     return y_new, S_new, R + (S_new - S), corr
+
+
+def interval_nis_per_output(y, S, R, delta, noise_var) -> np.ndarray:
+    """(l,) each output's NIS on its own, a diagnostic (the filters gate on the joint
+    NIS): y_p^2 / S_pp, and for an output with ``delta[p] > 0`` its interval NIS
+    (m^2 + v) / s (module docstring) where the interval model applies. ``y`` (l,) the white
+    innovation, ``S`` (l, l) its H P H' + R, ``R`` the white R; only S's diagonal
+    enters, so a sample's joint NIS is not the sum of these when S has cross terms."""
+    y = as_vector("y", y)
+    delta, noise_var = (as_vector(name, q, len(y), "the length of y")
+                        for name, q in (("delta", delta), ("noise_var", noise_var)))
+    out = y**2 / np.diag(S)
+    for p in np.flatnonzero(delta > 0):
+        y_p, S_p = y.copy(), np.array(S, dtype=np.float64)
+        corr = _channel(y_p, S_p, np.asarray(R, dtype=np.float64), int(p), float(delta[p]),
+                        float(noise_var[p]))
+        out[p] = y_p[p] ** 2 / S_p[p, p] + corr
+    return out

@@ -6,8 +6,9 @@ For seeded fault-free episodes of one (task, suite, controller) with
 
 * per sensor and output, the mean over the accepted samples of that output's NIS at the
   prior: y_p^2 / S_pp for an output read as white, the interval NIS (m^2 + v) / s of
-  :mod:`estimators.quantised` for a quantised one (its channel alone, so the diagonal of
-  S: a 3-dof sample's NIS is not the sum of these), with the standard error over episodes.
+  :mod:`estimators.quantised` for a quantised one
+  (:func:`~estimators.quantised.interval_nis_per_output`), with the standard error over
+  episodes.
   A consistent filter's mean is the gate's E[chi2_k | chi2_k < c] / k
   (:func:`agents.stats.gated_nis_mean`), k the sample's dof;
 * e^2 / P of the accelerometer's bias states, e the estimate minus the plant's drift, at
@@ -34,27 +35,13 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 
-def output_nis(d, y, S) -> np.ndarray:
-    """Each output's NIS at the prior (module docstring) of one sample of sensor ``d``:
-    innovation ``y`` (dim,) and its white S (dim, dim)."""
-    from estimators.quantised import interval_innovation
-
-    out = y**2 / np.diag(S)
-    res = np.zeros(d.dim) if d.resolution is None else d.resolution
-    for p in np.flatnonzero(res > 0):
-        yp, Sp = y.copy(), S.copy()
-        corr = interval_innovation(yp, Sp, d.R, np.where(np.arange(d.dim) == p, res, 0.0),
-                                   d.noise_var, d.dim)
-        out[p] = yp[p] ** 2 / Sp[p, p] + corr
-    return out
-
-
 def episode(task: str, suite: str, controller: str, seed: int, settle_s: float):
     """({sensor: (sum of per-output NIS (dim,), accepted samples)}, mean bias e^2/P (3,))."""
     import gymnasium as gym
 
     import kambara_env  # noqa: F401
     from agents.registry import make_controller
+    from estimators.quantised import interval_nis_per_output
     from kambara_env.fusion.settings import COMPLEMENTARY_DERIVED
 
     env = gym.make(f"Kambara-{task}-v0", sensors=suite, estimator="complementary",
@@ -68,7 +55,7 @@ def episode(task: str, suite: str, controller: str, seed: int, settle_s: float):
     interval, update = f._interval, f.update
 
     def read(d, y, S):  # y, S: the white innovation and H P H' + R, before the interval
-        last[d.name] = output_nis(d, y, S)
+        last[d.name] = interval_nis_per_output(y, S, d.R, d.resolution, d.noise_var)
         return interval(d, y, S)
 
     def recorded(sensor, z, t):

@@ -12,7 +12,7 @@ import pytest
 from scipy import integrate, stats
 
 from estimators import ExtendedKalmanFilter, KalmanFilter, UnscentedKalmanFilter
-from estimators.quantised import interval_innovation, truncated_moments
+from estimators.quantised import interval_innovation, interval_nis_per_output, truncated_moments
 
 
 def _quad_moments(a, b):
@@ -247,7 +247,7 @@ def _still_suite_interval_nis(shift_steps: float, steps: int = 3000):
     """Per quantised output of the thesis suite (drift off) on a still vehicle, 1 m deep,
     pitched 1.234 deg, roll and heading on a grid point of the TCM2's 0.2 deg: each
     reading's interval NIS (m^2 + v) / s with the true prior (mu = the noise-free reading,
-    s = the noise variance; :func:`interval_innovation`), by (sensor, output).
+    s = the noise variance; :func:`interval_nis_per_output`), by (sensor, output).
     ``shift_steps`` moves mu by that many quantisation steps (a wrong grid)."""
     from kambara_env._config import load_yaml_mapping
     from kambara_env.sensors.suite import SensorSuite, resolve_config
@@ -266,13 +266,10 @@ def _still_suite_interval_nis(shift_steps: float, steps: int = 3000):
         for smp in suite.step(0.1 * k, 0.1, nodes, derivs, u, rng):
             d = suite[smp.sensor]
             mu = d.true_reading(x, np.zeros(12), u)[0] + d.filter_bias[:d.dim]
-            y0 = smp.value - mu - shift_steps * d.resolution
+            y = smp.value - mu - shift_steps * d.resolution
+            nis = interval_nis_per_output(y, d.R, d.R, d.resolution, d.noise_var)
             for p in np.flatnonzero(d.resolution > 0):
-                y, S = y0.copy(), d.R.copy()
-                corr = interval_innovation(y, S, d.R, np.where(np.arange(d.dim) == p,
-                                                               d.resolution, 0.0),
-                                           d.noise_var, d.dim)
-                out.setdefault((smp.sensor, int(p)), []).append(y[p] ** 2 / S[p, p] + corr)
+                out.setdefault((smp.sensor, int(p)), []).append(nis[p])
     return {key: np.asarray(v) for key, v in out.items()}
 
 
@@ -295,3 +292,20 @@ def test_suite_readings_have_interval_nis_mean_one_with_the_true_prior():
     held = [key for key, v in wrong.items()
             if abs(v.mean() - 1.0) <= 4.5 * v.std(ddof=1) / math.sqrt(len(v))]
     assert len(wrong) == len(right) and not held, held
+
+
+def test_interval_nis_per_output_against_scipy_truncnorm():
+    """Output 0 white (delta 0): y^2 / S_00. Output 1 quantised: (m^2 + v) / s with m, v
+    the moments of N(0, s) truncated to [y - delta/2, y + delta/2] (scipy), s = S_11 -
+    R_11 + noise_var; S's cross term ignored (the diagonal only)."""
+    y = np.array([0.3, 0.05])
+    R = np.diag([0.04, 0.01**2 + 0.1**2 / 12])
+    S = R + np.array([[0.02, 0.001], [0.001, 0.0004]])
+    delta, noise_var = np.array([0.0, 0.1]), np.array([0.04, 0.01**2])
+    nis = interval_nis_per_output(y, S, R, delta, noise_var)
+    s = S[1, 1] - R[1, 1] + noise_var[1]
+    sd = math.sqrt(s)
+    lo, hi = (y[1] - 0.05) / sd, (y[1] + 0.05) / sd
+    m, v = stats.truncnorm.stats(lo, hi, loc=0.0, scale=sd, moments="mv")
+    assert nis[0] == pytest.approx(y[0] ** 2 / S[0, 0], rel=1e-12)
+    assert nis[1] == pytest.approx((m**2 + v) / s, rel=1e-9)

@@ -10,9 +10,8 @@ each task under PID and records every predict's model-error covariance
 Printed per (task, suite) and over all of them: q_i = sum Q[rate_i, rate_i] / sum dt, the
 time-mean density [unit^2 / s^3] (the rate variance the filter adds per second, the
 quantity a channel's white-acceleration model is specified by), per degree of freedom
-x, y, z, roll, pitch, heading; the maximum over the episodes of the per-episode means;
-and the steady-state gains (alpha, beta) each sensor's channels get at that q.
-Nothing here reads the filter's NEES.
+x, y, z, roll, pitch, heading; and the maximum over the episodes of the per-episode
+means. Nothing here reads the filter's NEES.
 
     OPENBLAS_NUM_THREADS=1 python scripts/gain_design.py --seeds 4
 """
@@ -59,11 +58,13 @@ def record(task: str, suite: str, seed: int, gains: str) -> np.ndarray:
 def main(argv=None) -> int:
     from consistency import SUITES, TASKS
 
+    from kambara_env.fusion.steady_gains import GAINS
+
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--seeds", type=int, default=4)
     ap.add_argument("--tasks", nargs="+", default=list(TASKS))
     ap.add_argument("--suites", nargs="+", default=list(SUITES))
-    ap.add_argument("--gains", default="fixed", choices=("fixed", "steady_state"))
+    ap.add_argument("--gains", default="fixed", choices=GAINS)
     a = ap.parse_args(argv)
     if a.seeds < 1:
         ap.error(f"--seeds {a.seeds}: expected >= 1")

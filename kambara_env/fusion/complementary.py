@@ -164,16 +164,20 @@ class ComplementaryFilter:
         the gain ``1 - exp(-T / accel_bias_tau_s)`` for accelerometer outputs, else 0."""
         n, walk, tau = N_STATE, [], []
         self._bias = {}
+        steady = self.settings.gains == "steady_state"
         for d in sensors:
             ch = np.flatnonzero(np.asarray(d.bias_walk) > 0)
             accel = [c for c in ch if d.type == "accelerometer"
                      or (d.type == "motionpak" and c >= 3)]
-            gain = [1.0 - math.exp(-1.0 / (d.rate_hz * self.settings.accel_bias_tau_s))] * d.dim
-            if self.settings.gains == "steady_state":  # the walk read through R (module doc)
-                gain = [steady_alpha(1.0 / d.rate_hz, float(d.R[c, c]),
-                                     float(np.asarray(d.bias_walk)[c]) ** 2) for c in range(d.dim)]
+
+            def gain(c, d=d):  # steady: the walk read through R (module docstring)
+                if steady:
+                    return steady_alpha(1.0 / d.rate_hz, float(d.R[c, c]),
+                                        float(np.asarray(d.bias_walk)[c]) ** 2)
+                return 1.0 - math.exp(-1.0 / (d.rate_hz * self.settings.accel_bias_tau_s))
+
             self._bias[d.name] = (ch, np.arange(n, n + len(ch)),
-                                  np.array([gain[c] if c in accel else 0.0 for c in ch]))
+                                  np.array([gain(c) if c in accel else 0.0 for c in ch]))
             walk.extend(np.asarray(d.bias_walk)[ch])
             tau.extend([d.bias_tau_s or math.inf] * len(ch))
             n += len(ch)

@@ -95,6 +95,10 @@ def main(argv: list[str] | None = None) -> int:
     parser = _parser()
     args = parser.parse_args(argv)
     from agents.config import ConfigError, check_env_id
+    from kambara_env.fusion.hosted import EstimatorError
+
+    if "" not in sys.path and os.getcwd() not in sys.path:
+        sys.path.append(os.getcwd())  # estimator import paths from here, as python -m finds
 
     sub = parser._subparsers._group_actions[0].choices[args.command]
     try:
@@ -121,7 +125,8 @@ def main(argv: list[str] | None = None) -> int:
                   args.levels, args.out, args.workers, args.backend, args.address,
                   args.metric, controller_config=load_controller_config(
                       args.controller_config), plant=args.plant, current=args.current,
-                  current_direction_deg=args.current_direction_deg)
+                  current_direction_deg=args.current_direction_deg,
+                  estimator_config=_estimator_config(args.estimator_config))
         elif args.command == "record":
             _record(sub, args, check_env_id)
         elif args.command == "replay":
@@ -145,6 +150,9 @@ def main(argv: list[str] | None = None) -> int:
                     workers=args.workers, config=args.config or DEFAULT_CONFIG,
                     plants=args.plants, current=args.current,
                     current_direction_deg=args.current_direction_deg)
+    except EstimatorError as exc:  # the estimator's failure, not a command-line mistake
+        print(f"kambara {args.command}: error: {exc}", file=sys.stderr)
+        return 2
     except (ConfigError, ValueError, FileExistsError, RuntimeError) as exc:
         sub.error(str(exc))
     except KeyboardInterrupt:
@@ -154,7 +162,7 @@ def main(argv: list[str] | None = None) -> int:
 
 
 def _evaluate(parser, args, check_env_id) -> None:
-    from agents.evaluate import make_jobs, run_jobs, split
+    from agents.evaluate import make_jobs, run_jobs, split, with_estimator_config
     from agents.plants import plant_kwargs, plant_labels
     from agents.registry import check_spec, load_controller_config
     from agents.report import write_report
@@ -167,8 +175,9 @@ def _evaluate(parser, args, check_env_id) -> None:
     cfg = load_controller_config(args.controller_config)
     seeds = list(range(args.seed_base, args.seed_base + args.seeds))
     task = args.env.split("-")[1]
-    env_kwargs = {"sensors": args.sensors, **plant_kwargs(
-        args.plant or "thesis", args.current, args.current_direction_deg)}
+    env_kwargs = with_estimator_config({"sensors": args.sensors, **plant_kwargs(
+        args.plant or "thesis", args.current, args.current_direction_deg)},
+        _estimator_config(args.estimator_config))
     jobs = make_jobs(args.controller, args.observation, args.estimator, seeds, args.env,
                      env_kwargs, {"task": task, "sensors": Path(args.sensors).stem,
                                   **plant_labels(env_kwargs)}, cfg)

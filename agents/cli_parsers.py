@@ -9,7 +9,7 @@ OBSERVATIONS = ("truth", "sensors", "filtered", "filtered_uncertainty")
 ESTIMATORS = ("kf", "ekf", "ukf", "complementary")
 ESTIMATOR_HELP = (f"estimators inside the env (default: kf): {' '.join(ESTIMATORS)}, or an "
                   "import path package.module:Class of an estimator implementing "
-                  "kambara_env.fusion.protocol (its folder on sys.path)")
+                  "kambara_env.fusion.protocol (in the current folder or on PYTHONPATH)")
 _OUT_HELP = ("results folder (default: %(default)s); built as <out>.partial-<pid> and renamed "
              "when complete; if <out> exists, <out>-2, <out>-3, ... (never overwritten)")
 _WORKERS_HELP = "worker processes (default: %(default)s; 1 runs in this process)"
@@ -122,6 +122,7 @@ def _train_and_evaluate_parsers(sub, envs: list[str]) -> None:
     e.add_argument("--observation", nargs="+", default=["truth", "filtered"],
                    choices=OBSERVATIONS, help="observation sources (default: truth filtered)")
     e.add_argument("--estimator", nargs="+", default=["kf"], help=ESTIMATOR_HELP)
+    _estimator_config_option(e)
     e.add_argument("--seeds", type=int, default=20,
                    help="number of paired seeds (default: %(default)s)")
     e.add_argument("--seed-base", type=int, default=0, help="first episode seed")
@@ -133,6 +134,17 @@ def _train_and_evaluate_parsers(sub, envs: list[str]) -> None:
     e.add_argument("--no-plots", action="store_true", help="CSV and Markdown only")
     _plant_options(e)
 
+
+
+def _estimator_config_option(p, over: str | None = None) -> None:
+    """``--estimator-config`` of evaluate, sweep and faults (``agents.cli._estimator_config``
+    reads it)."""
+    p.add_argument("--estimator-config", default=None, metavar="YAML|PRESET",
+                   help="estimator_config for every estimator" + (f", {over}" if over else "")
+                   + ": a YAML mapping (inline or a file) or a preset of "
+                   "kambara_env.fusion.settings (LEGACY, DERIVED, ADAPTIVE; "
+                   "COMPLEMENTARY_DERIVED for the complementary); a user estimator gets the "
+                   "mapping as its factory's config")
 
 
 def _sweep_and_compare_parsers(sub, envs: list[str], metrics) -> None:
@@ -149,6 +161,7 @@ def _sweep_and_compare_parsers(sub, envs: list[str], metrics) -> None:
     s.add_argument("--controller", nargs="+", default=["pid", "lqg"],
                    help="controllers, as for evaluate (default: pid lqg)")
     s.add_argument("--estimator", nargs="+", default=["kf"], help=ESTIMATOR_HELP)
+    _estimator_config_option(s)
     s.add_argument("--seeds", type=int, default=5,
                    help="paired seeds per level (default: %(default)s)")
     s.add_argument("--env", default="Kambara-DepthHeading-v0", help=f"one of {envs}")
@@ -192,7 +205,7 @@ def _record_and_replay_parsers(sub, envs: list[str]) -> None:
     r.add_argument("--controller", default="pid", help="pid lqr lqg random zero, or ALGO:RUN_DIR")
     r.add_argument("--observation", default="truth", choices=OBSERVATIONS,
                    help="what the controller observes (default: %(default)s)")
-    r.add_argument("--estimator", default="kf", help="the online estimator (default: kf); "
+    r.add_argument("--estimator", default="kf", help="the online estimator; "
                    + ESTIMATOR_HELP)
     r.add_argument("--seeds", type=int, default=2, help="episodes (default: %(default)s)")
     r.add_argument("--seed-base", type=int, default=0, help="first episode seed")
@@ -235,7 +248,4 @@ def _faults_parser(sub) -> None:
     f.add_argument("--quick", action="store_true", help="2 seeds per scenario")
     f.add_argument("--out", default="results/faults", help=_OUT_HELP)
     f.add_argument("--workers", type=int, default=2, help=_WORKERS_HELP)
-    f.add_argument("--estimator-config", default=None, metavar="YAML|PRESET",
-                   help="estimator_config for every estimator, over the scenario's: a YAML "
-                   "mapping (inline or a file) or a preset of kambara_env.fusion.settings "
-                   "(LEGACY, DERIVED, ADAPTIVE; COMPLEMENTARY_DERIVED for the complementary)")
+    _estimator_config_option(f, "over the scenario's")

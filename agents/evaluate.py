@@ -31,6 +31,7 @@ import numpy as np
 from agents.config import check_env_id, check_observation
 from agents.workers import one_thread, process_pool, progress_bar
 from estimators import wrap_to_pi
+from kambara_env.fusion.hosted import EstimatorError
 from kambara_env.fusion.hosted import check_spec as check_estimator
 
 METRICS = ("return", "pos_rmse_m", "heading_rmse_deg", "time_in_tol", "thrust_energy",
@@ -156,6 +157,14 @@ def run_episode(env, ctrl, seed: int, trace: bool = False, samples: bool = False
     return m, tr, rec
 
 
+def episode_label(job: Job, controller: str, seed: int) -> str:
+    """Which episode of a job: env id, seed, controller, observation and the job's labels
+    (a sweep's factor and level, a fault scenario, ...)."""
+    labels = "".join(f", {k} {v}" for k, v in job.labels.items() if k != "task")
+    return (f"{job.env_id} seed {seed} (controller {controller}, observation "
+            f"{job.observation}{labels})")
+
+
 def run_job(job: Job) -> dict[str, Any]:
     """Run a job in this process; returns {rows, traces, samples}."""
     import gymnasium as gym
@@ -170,8 +179,11 @@ def run_job(job: Job) -> dict[str, Any]:
     label = job.label or controller_label(job.controller)
     rows, traces, samples, series = [], {}, {}, {}
     for k, seed in enumerate(job.seeds):
-        m, tr, rec = run_episode(env, ctrl, seed, trace=k < job.record_traces,
-                                 samples=job.record_samples, observer=job.observer)
+        try:
+            m, tr, rec = run_episode(env, ctrl, seed, trace=k < job.record_traces,
+                                     samples=job.record_samples, observer=job.observer)
+        except EstimatorError as exc:  # name the episode, so that it can be re-run
+            raise EstimatorError(f"{episode_label(job, label, seed)}: {exc}") from exc
         if "_series" in m:
             series[seed] = m.pop("_series")
         rows.append({**job.labels, "controller": label, "observation": job.observation,
@@ -228,6 +240,15 @@ def _run_ray(jobs: list[Job], address: str | None) -> list[dict]:
     from agents.workers import ray_map
 
     return ray_map(run_job, jobs, address)
+
+
+def with_estimator_config(env_kwargs: dict, estimator_config: dict | None) -> dict:
+    """``env_kwargs`` with ``estimator_config`` (``--estimator-config``; None: unchanged)
+    merged over its own ``estimator_config``."""
+    if not estimator_config:
+        return dict(env_kwargs)
+    return {**env_kwargs, "estimator_config": {**env_kwargs.get("estimator_config", {}),
+                                               **estimator_config}}
 
 
 def make_jobs(controllers, observations, estimators, seeds, env_id, env_kwargs=None,

@@ -38,7 +38,7 @@ from pathlib import Path
 
 import numpy as np
 
-from agents.evaluate import Job, run_jobs
+from agents.evaluate import Job, run_jobs, with_estimator_config
 from agents.fault_scenarios import load_scenario, scenario_names
 from kambara_env._io import partial_dir, publish_dir
 from kambara_env.envs.config import DEFAULTS
@@ -143,10 +143,7 @@ def fault_jobs(scenarios: list[dict], estimators, n_seeds: int | None = None,
         n = sc["seeds"] if n_seeds is None else n_seeds
         seeds = list(range(sc["seed_base"], sc["seed_base"] + n))
         steps = max(1, math.ceil(sc["episode_s"] / CONTROL_PERIOD - 1e-9))
-        kwargs = dict(sc["env_kwargs"])
-        if estimator_config:
-            kwargs["estimator_config"] = {**kwargs.get("estimator_config", {}),
-                                          **estimator_config}
+        kwargs = with_estimator_config(sc["env_kwargs"], estimator_config)
         for est in estimators:
             jobs.append(Job(sc["controller"], sc["observation"], est, sc["env"], seeds,
                             dict(kwargs),

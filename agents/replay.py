@@ -28,6 +28,7 @@ from pathlib import Path
 import numpy as np
 
 from agents.record import COLUMNS, FILES, MAX_DIM, SCHEMA_VERSION
+from kambara_env.fusion.hosted import EstimatorError
 from kambara_env.vehicle.dynamics import STATE_NAMES, THRUSTER_NAMES
 
 SCORES = ("est_pos_rmse_m", "est_depth_rmse_m", "est_heading_rmse_deg", "nees", "nis")
@@ -218,7 +219,11 @@ def replay(path: str | Path, estimators: list[str]) -> list[dict]:
             if same and log.meta.get("fusion_path") == "python":
                 est.use_compiled = False  # the path the online estimator took
             for ep, seed in zip(log.episodes["episode"], log.episodes["seed"]):
-                scores, x = replay_episode(log, int(ep), est, names, dims, health)
+                try:
+                    scores, x = replay_episode(log, int(ep), est, names, dims, health)
+                except EstimatorError as exc:  # which recording and episode
+                    raise EstimatorError(f"{folder}, episode {int(ep)} (seed {int(seed)}): "
+                                         f"{exc}") from exc
                 dev = (float(np.max(np.abs(x - online_estimate(log, int(ep)))))
                        if same else float("nan"))
                 rows.append({"scenario": folder.name, "estimator": spec, "episode": int(ep),

@@ -11,7 +11,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from agents.evaluate import METRICS, make_jobs, run_jobs, split
+from agents.evaluate import METRICS, make_jobs, run_jobs, split, with_estimator_config
 from agents.plants import PLANTS, current_spec, plant_kwargs, plant_labels
 from agents.report import TITLES, _plt, write_csv, write_report
 from agents.stats import price_of_estimation, summarize
@@ -127,18 +127,21 @@ def _base_kwargs(factor: str, plant, current, direction_deg) -> dict:
 
 
 def sweep_jobs(factors, controllers, estimators, seeds, env_id, levels=None,
-               controller_config=None, plant=None, current=None, current_direction_deg=0.0):
+               controller_config=None, plant=None, current=None, current_direction_deg=0.0,
+               estimator_config=None):
     """Every job of the grid; the labels carry factor, level, plant and current.
     ``plant``/``current`` (m/s, towards ``current_direction_deg``) hold for every
-    factor that does not vary them."""
+    factor that does not vary them; ``estimator_config`` (optional) goes to every
+    estimator."""
     jobs = []
     task = env_id.split("-")[1]
     for f in factors:
         fn, default, _ = FACTORS[check_factor(f)]
         base = _base_kwargs(f, plant, current, current_direction_deg)
         for level in check_levels(f, levels or default):
-            kwargs = {**base, **(fn(level, current_direction_deg) if f == "current"
-                                 else fn(level))}
+            kwargs = with_estimator_config(
+                {**base, **(fn(level, current_direction_deg) if f == "current"
+                            else fn(level))}, estimator_config)
             jobs += make_jobs(controllers, ["truth", "filtered"], estimators, seeds, env_id,
                               kwargs, {"task": task, "factor": f, "level": level,
                                        **plant_labels(kwargs, always=f == "plant")},
@@ -212,7 +215,7 @@ def sweep(factors, controllers, estimators=("kf",), n_seeds: int = 5,
           env_id: str = "Kambara-DepthHeading-v0", levels=None, out="results/sweep",
           workers: int = 2, backend: str = "local", address: str | None = None,
           metric: str = "return", seed: int = 0, controller_config=None, log=print,
-          plant=None, current=None, current_direction_deg=0.0):
+          plant=None, current=None, current_direction_deg=0.0, estimator_config=None):
     factors = [check_factor(f) for f in factors]
     if metric not in METRICS:
         raise ValueError(f"--metric {metric!r}; expected one of {list(METRICS)}")
@@ -220,7 +223,8 @@ def sweep(factors, controllers, estimators=("kf",), n_seeds: int = 5,
         raise ValueError("--levels needs exactly one --factor")
     seeds = list(range(2000 + seed, 2000 + seed + n_seeds))
     jobs = sweep_jobs(factors, controllers, estimators, seeds, env_id, levels,
-                      controller_config, plant, current, current_direction_deg)
+                      controller_config, plant, current, current_direction_deg,
+                      estimator_config)
     log(f"sweep: {len(jobs)} cells x {n_seeds} seeds on backend {backend}")
     results = run_jobs(split(jobs, max(1, (n_seeds + 1) // 2)), workers=workers,
                        backend=backend, address=address, progress=True)

@@ -150,8 +150,9 @@ def test_vector_env_runs_a_user_estimator_in_the_python_loop():
 
 @pytest.mark.parametrize("spec, message", [
     ("no_such_module:Filter", r"'no_such_module:Filter'.*cannot be imported"),
-    ("my_filter:Nope", r"'my_filter:Nope'.*no attribute 'Nope'"),
-    ("my_filter:FUSED", r"'FUSED' is a tuple, expected a class or factory"),
+    ("my_filter:Nope", r"'my_filter:Nope': module 'my_filter' has no attribute 'Nope'"),
+    ("my_filter:MyFilter.nope", r"'my_filter:MyFilter' has no attribute 'nope'$"),
+    ("my_filter:FUSED", r"'FUSED' is of type tuple, expected a class or factory"),
     ("my_filter:NoUpdate", r"'my_filter:NoUpdate' lacks protocol member\(s\) \['update\(\)'\]"),
     ("pf", r"'estimator' = 'pf'; expected one of \['kf', 'ekf', 'ukf', 'complementary'\]"),
 ])
@@ -161,7 +162,9 @@ def test_bad_estimator_specs(spec, message):
 
 
 @pytest.mark.parametrize("spec, message", [
-    ("my_filter:GoesNaN", r"x became non-finite \(NaN/inf in state\(s\) \[4\]\)"),
+    ("my_filter:GoesNaN", r"x became non-finite \(NaN/inf in state\(s\) \[4\]\)$"),
+    ("my_filter:PGoesNaN", r"x became non-finite .*; P was already non-finite in state\(s\) "
+                           r"\[.*\b4\b.*\] \(P is checked at the end of each env step"),
     ("my_filter:NotPSD", r"P is not positive semi-definite"),
     ("my_filter:Raises", r"raised ZeroDivisionError: my filter's own bug"),
     ("my_filter:WrongResult", r"returned bool, expected an UpdateResult"),
@@ -174,13 +177,34 @@ def test_estimators_that_fail_mid_episode(spec, message):
             env.step(np.zeros(5))
 
 
+def test_vector_env_names_the_vehicle_whose_estimator_failed():
+    vec = KambaraVectorEnv(num_envs=2, estimator="my_filter:Raises")
+    vec.reset(seed=0)
+    with pytest.raises(EstimatorError, match=r"^vehicle 0: estimator 'my_filter:Raises', "
+                       r"env step \d+, .*ZeroDivisionError"):
+        for _ in range(10):
+            vec.step(np.zeros((2, 5)))
+
+
+def test_a_failing_job_names_its_episode():
+    from agents.evaluate import Job, run_job
+
+    job = Job("zero", "filtered", "my_filter:Raises", "Kambara-DepthHeading-v0", [5, 6],
+              {"sensors": "thesis"}, {"task": "DepthHeading", "factor": "noise_scale"})
+    with pytest.raises(EstimatorError, match=r"^Kambara-DepthHeading-v0 seed 5 \(controller "
+                       r"zero, observation filtered, factor noise_scale\): estimator "
+                       r"'my_filter:Raises', env step \d+"):
+        run_job(job)
+
+
 def test_sweep_jobs_run_a_user_estimator():
     from agents.evaluate import run_job
     from agents.sweep import sweep_jobs
 
     jobs = sweep_jobs(["noise_scale"], ["zero"], ["my_filter:MyFilter"], [0],
-                      "Kambara-DepthHeading-v0", levels=[2.0])
+                      "Kambara-DepthHeading-v0", levels=[2.0], estimator_config={"q": 2e-3})
     job = next(j for j in jobs if j.observation == "filtered")
+    assert job.env_kwargs["estimator_config"] == {"q": 2e-3}
     row = run_job(job)["rows"][0]
     assert row["estimator"] == "my_filter:MyFilter" and row["level"] == 2.0
     assert row["steps"] == 600 and np.isfinite(row["nees"]) and np.isfinite(row["nis"])
@@ -207,6 +231,26 @@ def test_kambara_evaluate_with_a_user_estimator(tmp_path):
                "--no-plots", "--out", str(tmp_path / "broken"), cwd=tmp_path)
     assert bad.returncode == 2
     assert "estimator 'my_filter:Raises'" in bad.stderr and "ZeroDivisionError" in bad.stderr
+    # the estimator's failure is no command-line mistake: no usage text; the episode named
+    assert "usage:" not in bad.stderr and "seed 0 (controller zero" in bad.stderr
     assert not (tmp_path / "broken").exists()  # nothing half-written
     unknown = _cli("evaluate", "--estimator", "nowhere:X", "--seeds", "1", cwd=tmp_path)
     assert unknown.returncode == 2 and "'nowhere:X'" in unknown.stderr
+    # --estimator-config reaches the user's factory: Raises never breaks with this one
+    ok = _cli("evaluate", "--controller", "zero", "--observation", "filtered",
+              "--estimator", "my_filter:Raises", "--estimator-config", "{after: 100000000}",
+              "--seeds", "1", "--workers", "1", "--no-plots", "--out", str(tmp_path / "cfg"),
+              cwd=tmp_path)
+    assert ok.returncode == 0, ok.stderr
+
+
+def test_cli_finds_an_estimator_in_the_current_folder():
+    """The ``kambara`` console script, unlike ``python -m``, has no current folder on
+    sys.path; the CLI adds it (last) so that ``--estimator my_module:Class`` is found."""
+    code = ("import sys; sys.path.remove(''); from agents.cli import main; "
+            "raise SystemExit(main(['evaluate', '--estimator', 'my_filter:NoUpdate']))")
+    env = {**os.environ, "PYTHONPATH": str(ROOT), "OPENBLAS_NUM_THREADS": "1"}
+    res = subprocess.run([sys.executable, "-c", code], cwd=USER_DIR, env=env,
+                         capture_output=True, text=True, timeout=600)
+    assert res.returncode == 2
+    assert "'my_filter:NoUpdate' lacks protocol member(s) ['update()']" in res.stderr

@@ -143,6 +143,16 @@ def _rewrite(path: Path, table: pa.Table) -> None:
     pq.write_table(table, path)
 
 
+def test_a_failing_estimator_names_the_recording_and_the_episode(kf_logs, monkeypatch):
+    from kambara_env.fusion.hosted import EstimatorError
+
+    monkeypatch.syspath_prepend(str(HERE / "user_estimators"))
+    where = re.escape(f"{kf_logs[0]}, episode ") + r"\d+ \(seed 3\): "
+    with pytest.raises(EstimatorError, match=where + r"estimator 'my_filter:Raises', env "
+                       r"step \d+, .*raised ZeroDivisionError"):
+        replay(kf_logs[0], ["my_filter:Raises"])
+
+
 def test_bad_logs_are_named(kf_logs, tmp_path):
     import shutil
 

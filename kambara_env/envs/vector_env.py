@@ -186,7 +186,10 @@ class KambaraVectorEnv(VectorEnv):
         for i, (env, s) in enumerate(zip(self.envs, seeds, strict=True)):
             if self.compiled:
                 self._rows.flush(i)
-            self._obs[i], info = env.reset(seed=s, options=options)
+            try:
+                self._obs[i], info = env.reset(seed=s, options=options)
+            except (ValueError, RuntimeError) as err:
+                raise _for_vehicle(err, i) from err
             if self.compiled:
                 self._load(i)
             infos = self._add_info(infos, info, i)
@@ -206,19 +209,26 @@ class KambaraVectorEnv(VectorEnv):
         truncated = np.zeros(self.num_envs, np.bool_)
         infos: dict[str, Any] = {}
         for i, env in enumerate(self.envs):
-            if self._autoreset[i]:
-                # NEXT_STEP: the step after an episode ends resets and ignores the action.
-                self._obs[i], info = env.reset()
-                self._elapsed[i] = 0
-            else:
-                self._obs[i], rewards[i], terminated[i], _, info = env.step(actions[i])
-                self._elapsed[i] += 1
-                truncated[i] = (self.max_episode_steps is not None
-                                and self._elapsed[i] >= self.max_episode_steps
-                                and not terminated[i])
+            try:
+                info = self._step_vehicle(i, env, actions[i], rewards, terminated, truncated)
+            except (ValueError, RuntimeError) as err:
+                raise _for_vehicle(err, i) from err
             infos = self._add_info(infos, info, i)
         self._autoreset = terminated | truncated
         return self._obs.copy(), rewards, terminated, truncated, infos
+
+    def _step_vehicle(self, i: int, env, action, rewards, terminated, truncated) -> dict:
+        """Vehicle ``i``'s part of the Python loop's step, its ``info``; the step after
+        its episode ended resets it instead and ignores the action (NEXT_STEP)."""
+        if self._autoreset[i]:
+            self._obs[i], info = env.reset()
+            self._elapsed[i] = 0
+            return info
+        self._obs[i], rewards[i], terminated[i], _, info = env.step(action)
+        self._elapsed[i] += 1
+        truncated[i] = (self.max_episode_steps is not None
+                        and self._elapsed[i] >= self.max_episode_steps and not terminated[i])
+        return info
 
     def _step_compiled(self, actions):
         N, rows = self.num_envs, self._rows
@@ -292,7 +302,7 @@ class KambaraVectorEnv(VectorEnv):
         try:
             self.envs[i]._raise_code(int(self._rows.rec["code"][i]))
         except (ValueError, RuntimeError) as err:
-            raise type(err)(f"vehicle {i}: {err}") from None
+            raise _for_vehicle(err, i) from None
 
     def render(self):
         if self.render_mode is None:
@@ -303,3 +313,13 @@ class KambaraVectorEnv(VectorEnv):
         for env in self.envs:
             env.close()
 
+
+def _for_vehicle(err: Exception, i: int) -> Exception:
+    """``err`` (a ValueError or RuntimeError, e.g. an
+    :class:`~kambara_env.fusion.hosted.EstimatorError`) of the same type with its
+    message prefixed by ``vehicle i: `` (the base type if its constructor wants more)."""
+    message = f"vehicle {i}: {err}"
+    try:
+        return type(err)(message)
+    except TypeError:
+        return ValueError(message) if isinstance(err, ValueError) else RuntimeError(message)

@@ -63,13 +63,14 @@ def resolve_factory(spec):
     except ImportError as exc:
         raise ValueError(f"estimator = {spec!r}: module {module_name!r} cannot be imported "
                          f"({exc}); is its folder on sys.path?") from None
-    for part in attr.split("."):
+    owner = f"module {module_name!r}"
+    for k, part in enumerate(parts := attr.split(".")):
         if not hasattr(obj, part):
-            raise ValueError(f"estimator = {spec!r}: module {module_name!r} has no "
-                             f"attribute {attr!r}")
+            raise ValueError(f"estimator = {spec!r}: {owner} has no attribute {part!r}")
         obj = getattr(obj, part)
+        owner = repr(f"{module_name}:{'.'.join(parts[:k + 1])}")
     if not callable(obj):
-        raise ValueError(f"estimator = {spec!r}: {attr!r} is a {type(obj).__name__}, "
+        raise ValueError(f"estimator = {spec!r}: {attr!r} is of type {type(obj).__name__}, "
                          "expected a class or factory")
     return obj
 
@@ -253,7 +254,8 @@ class HostedEstimator:
         if not full:
             if not np.isfinite(np.sum(x)):
                 raise self._error(what, "x became non-finite (NaN/inf in state(s) "
-                                  f"{np.flatnonzero(~np.isfinite(x)).tolist()})")
+                                  f"{np.flatnonzero(~np.isfinite(x)).tolist()})"
+                                  + _bad_covariance_note(self.impl.P))
             return
         x = np.array(x, dtype=np.float64)
         P = np.array(self.impl.P, dtype=np.float64)
@@ -281,6 +283,20 @@ def _flatten(objs):
             yield from o
         else:
             yield o
+
+
+def _bad_covariance_note(P) -> str:
+    """Where ``P`` is non-finite, for an error about ``x`` (P is checked only at the end
+    of an env step, so a P that went bad earlier in the step shows up in ``x`` first)."""
+    try:
+        P = np.asarray(P, dtype=np.float64)
+        bad = sorted({int(i) for i in np.argwhere(~np.isfinite(P))[:, 0]})
+    except (TypeError, ValueError, IndexError):
+        return ""
+    if not bad:
+        return ""
+    return (f"; P was already non-finite in state(s) {bad} (P is checked at the end of "
+            "each env step, x after every call: an earlier call of this step set it)")
 
 
 def covariance_problem(P: np.ndarray) -> str | None:

@@ -100,6 +100,11 @@ class NotPSD(_Breaks):
         self.P[4, 4] = -1.0
 
 
+class PGoesNaN(_Breaks):
+    def breaks(self):
+        self.P[4, 4] = np.nan
+
+
 class Raises(_Breaks):
     def breaks(self):
         raise ZeroDivisionError("my filter's own bug")

@@ -13,18 +13,27 @@ For seeded fault-free episodes of one (task, suite, controller) with
   (:func:`agents.stats.gated_nis_mean`), k the sample's dof;
 * e^2 / P of the accelerometer's bias states, e the estimate minus the plant's drift, at
   the end of each control step after ``--settle-s`` (the step's last accelerometer sample
-  set both).
+  set both);
+* with ``--split``, each output's innovation before quantisation, nu = z_pre - h(x_prior)
+  (z_pre the reading before it is rounded to its grid), split into the reading's white
+  noise n and the state part nu - n (the true value and drift minus the prediction):
+  nu^2 / s (the interval NIS has its mean), n^2 / r, (nu - n)^2 / s against the filter's
+  H P H' / s, and 2 n (nu - n) / s, with r the white-noise variance and s = H P H' + r.
+  A consistent filter has n^2 / r = 1 and (nu - n)^2 / s = H P H' / s, less the gate's
+  share (it drops the largest nu, mostly noise). The noise comes from the suite's own
+  normal draws (:class:`NoiseTap`), so n^2 / r is the luck of the episodes' draws.
 
 It wraps the filter's update and reads the suite's drift, so it runs the Python
-``complementary`` only. Run from the checkout root::
+``complementary`` only, on fault-free suites without latency. Run from the checkout root::
 
     OPENBLAS_NUM_THREADS=1 python scripts/complementary_nis.py --task Waypoint \\
-        --suite thesis --controller pid --seeds 20
+        --suite thesis --controller pid --seeds 20 --split
 """
 
 from __future__ import annotations
 
 import argparse
+import copy
 import math
 import sys
 from collections import defaultdict
@@ -34,9 +43,100 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+SPLIT = ("nu^2/s", "n^2/r", "(nu-n)^2/s", "HPH'/s", "2n(nu-n)/s")
 
-def episode(task: str, suite: str, controller: str, seed: int, settle_s: float):
-    """({sensor: (sum of per-output NIS (dim,), accepted samples)}, mean bias e^2/P (3,))."""
+
+class NoiseTap:
+    """Wraps ``suite.step_arrays``: each delivered sample's (true value + drift, white
+    noise, reading before quantisation) in :attr:`parts`, keyed by (sensor, time).
+
+    The true value comes from a copy of the suite run on the same nodes with no noise,
+    drift or quantisation; the drift's steps and the white noise from the normals the
+    suite's kernel consumed (``_add_errors``: per sample, per output, a drift normal then
+    a noise normal). Checked on every sample: the reconstruction rounded to the grid is
+    the delivered reading, and the normals counted are the ones the kernel used."""
+
+    def __init__(self, suite):
+        from kambara_env.sensors import _kernels as kernels
+
+        self.suite, self.k, self.parts = suite, kernels, {}
+        self.step = suite.step_arrays
+        if np.any(suite._lvl[:, kernels.L_LATENCY] > 0):
+            raise ValueError("NoiseTap: a suite with latency is not supported")
+        suite.step_arrays = self
+
+    def __call__(self, t0, dt, nodes, derivs, thrust, rng):
+        from kambara_env.sensors.suite import SensorSuite
+
+        s, k = self.suite, self.k
+        if dt != s._dt_cache:
+            s._prepare(dt)
+        start = s._pos[0] if s._pos[0] + s._need[1] <= len(s._normals) else 0  # refill?
+        counted, drift = s._counters[:, k.K_SAMPLES].copy(), s._drift.copy()
+        clean = copy.deepcopy(s, {id(self): self})  # the copy's step_arrays: this tap
+        clean.noise_scale, clean._comp[:, k.C_Q, :], clean._drift[:] = 0.0, 0.0, 0.0
+        SensorSuite.step_arrays(clean, t0, dt, nodes, derivs, thrust,
+                                np.random.default_rng(0))
+        n = self.step(t0, dt, nodes, derivs, thrust, rng)
+        draws, pos = [], start
+        for i in range(len(s.names)):
+            rows = []
+            for _ in range(int(s._counters[i, k.K_SAMPLES] - counted[i])):
+                noise, pos = self._errors(i, drift, pos)
+                rows.append((drift[i, :s._dims[i]].copy(), noise))
+            draws.append(iter(rows))
+        if pos != s._pos[0]:
+            raise RuntimeError(f"NoiseTap: counted {pos - start} normals, the kernel used "
+                               f"{s._pos[0] - start} (spikes or faults in the suite?)")
+        for r in range(n):
+            i, m = int(s.out_sensor[r]), int(s._dims[int(s.out_sensor[r])])
+            dr, noise = next(draws[i])
+            truth = clean.out_value[r, :m] + dr
+            if s.out_valid[r]:
+                pre = truth + noise
+                rounded = [k._finish_component(pre[j], s._comp[i], j)[0] for j in range(m)]
+                if not np.allclose(rounded, s.out_value[r, :m], rtol=0.0, atol=1e-12):
+                    raise RuntimeError(f"NoiseTap: {s.names[i]} at t = {s.out_t[r]}: "
+                                       f"rebuilt {rounded}, delivered {s.out_value[r, :m]}")
+                self.parts[s.names[i], float(s.out_t[r])] = (truth, noise, pre)
+        return n
+
+    def _errors(self, i, drift, pos):
+        """One sample's drift steps (into ``drift``) and white noise, as the kernel's."""
+        s, k = self.suite, self.k
+        ci, a, noise = s._comp[i], s._lvl[i, k.L_DRIFT_A], np.zeros(int(s._dims[i]))
+        for j in range(len(noise)):
+            qd = ci[k.C_DRIFT_Q, j]
+            if qd > 0.0 or a < 1.0:
+                b = a * drift[i, j]
+                if qd > 0.0:
+                    b, pos = b + qd * s.noise_scale * s._normals[pos], pos + 1
+                lim = ci[k.C_LIMIT, j]
+                drift[i, j] = min(max(b, -lim), lim) if lim > 0.0 else b
+            if ci[k.C_NOISE, j] > 0.0:
+                noise[j], pos = ci[k.C_NOISE, j] * s.noise_scale * s._normals[pos], pos + 1
+        return noise, pos
+
+
+def split_terms(d, y, S, z, parts) -> np.ndarray:
+    """The :data:`SPLIT` terms (5, dim) of one sample: ``y``, ``S`` the filter's white
+    innovation and H P H' + R, ``parts`` the tap's (truth + drift, noise, pre-rounding)."""
+    from estimators.angles import wrap_angle
+
+    truth, noise, pre = parts
+    zhat = np.asarray(z, dtype=np.float64) - y
+    nu, state = pre - zhat, truth - zhat
+    for j in d.angle_components:
+        nu[j], state[j] = wrap_angle(nu[j]), wrap_angle(state[j])
+    r = d.noise_var
+    s = np.diag(S) - np.diag(d.R) + r
+    return np.array([nu**2 / s, noise**2 / r, state**2 / s, (s - r) / s, 2 * noise * state / s])
+
+
+def episode(task: str, suite: str, controller: str, seed: int, settle_s: float,
+            split: bool = False):
+    """({sensor: (sum of per-output NIS (dim,), accepted samples)}, mean bias e^2/P (3,),
+    {sensor: mean :data:`SPLIT` terms (5, dim)} (empty without ``split``))."""
     import gymnasium as gym
 
     import kambara_env  # noqa: F401
@@ -50,19 +150,25 @@ def episode(task: str, suite: str, controller: str, seed: int, settle_s: float):
     ctrl = make_controller(controller, env)
     obs, info = env.reset(seed=seed)
     ctrl.reset(seed)
+    tap = NoiseTap(u.suite) if split else None
     f = u.estimator.impl  # the ComplementaryFilter behind the env's protocol host
-    sums, last = defaultdict(lambda: [0.0, 0]), {}
+    sums, last, terms = defaultdict(lambda: [0.0, 0]), {}, defaultdict(list)
     interval, update = f._interval, f.update
 
     def read(d, y, S):  # y, S: the white innovation and H P H' + R, before the interval
-        last[d.name] = interval_nis_per_output(y, S, d.R, d.resolution, d.noise_var)
+        last[d.name] = (interval_nis_per_output(y, S, d.R, d.resolution, d.noise_var),
+                        y.copy(), S.copy())
         return interval(d, y, S)
 
     def recorded(sensor, z, t):
         result = update(sensor, z, t)
+        parts = tap.parts.pop((sensor, float(t))) if tap is not None else None
         if result.accepted:
-            sums[sensor][0] = sums[sensor][0] + last[sensor]
+            nis, y, S = last[sensor]
+            sums[sensor][0] = sums[sensor][0] + nis
             sums[sensor][1] += 1
+            if parts is not None:
+                terms[sensor].append(split_terms(f.sensors[sensor], y, S, z, parts))
         return result
 
     f._interval, f.update = read, recorded
@@ -78,7 +184,14 @@ def episode(task: str, suite: str, controller: str, seed: int, settle_s: float):
         if terminated or truncated:
             break
     env.close()
-    return dict(sums), np.mean(bias, axis=0)
+    return dict(sums), np.mean(bias, axis=0), {k: np.mean(v, axis=0) for k, v in terms.items()}
+
+
+def _cells(v: np.ndarray, digits: int = 4) -> str:
+    """Per column of the episodes' values ``v``: mean +- its standard error."""
+    se = v.std(axis=0, ddof=1) / math.sqrt(len(v))
+    return ", ".join(f"{m:.{digits}f} +- {s:.{digits}f}"
+                     for m, s in zip(v.mean(axis=0), se, strict=True))
 
 
 def main() -> None:
@@ -91,26 +204,29 @@ def main() -> None:
     ap.add_argument("--first-seed", type=int, default=0)
     ap.add_argument("--settle-s", type=float, default=20.0,
                     help="the bias e^2/P counts the control steps after this time [s]")
+    ap.add_argument("--split", action="store_true",
+                    help="also split each innovation into the reading's noise and the "
+                         "state part (module docstring; about 3 times slower)")
     a = ap.parse_args()
     if a.seeds < 2 or a.first_seed < 0:
         ap.error(f"--seeds {a.seeds} must be >= 2 and --first-seed {a.first_seed} >= 0")
-    per_seed, bias = defaultdict(list), []
+    per_seed, bias, split = defaultdict(list), [], defaultdict(list)
     for seed in range(a.first_seed, a.first_seed + a.seeds):
-        sums, b = episode(a.task, a.suite, a.controller, seed, a.settle_s)
+        sums, b, terms = episode(a.task, a.suite, a.controller, seed, a.settle_s, a.split)
         for name, (total, n) in sums.items():
             per_seed[name].append(total / n)
+        for name, v in terms.items():
+            split[name].append(v)
         bias.append(b)
     print(f"{a.task} / {a.suite} / {a.controller}, complementary (COMPLEMENTARY_DERIVED), "
           f"seeds {a.first_seed}..{a.first_seed + a.seeds - 1}; mean +- s.e. over episodes")
     for name, rows in per_seed.items():
-        v = np.asarray(rows)
-        se = v.std(axis=0, ddof=1) / math.sqrt(len(v))
-        cells = ", ".join(f"{m:.4f} +- {s:.4f}" for m, s in zip(v.mean(axis=0), se, strict=True))
-        print(f"  {name:14s} NIS per output: {cells}")
-    b = np.asarray(bias)
-    print("  accelerometer bias e^2/P per axis: " + ", ".join(
-        f"{m:.3f} +- {s:.3f}" for m, s in zip(b.mean(axis=0), b.std(axis=0, ddof=1)
-                                           / math.sqrt(len(b)), strict=True)))
+        print(f"  {name:14s} NIS per output: {_cells(np.asarray(rows))}")
+    print(f"  accelerometer bias e^2/P per axis: {_cells(np.asarray(bias), 3)}")
+    for name, rows in split.items():
+        v = np.asarray(rows)  # (episodes, 5, dim)
+        for k, label in enumerate(SPLIT):
+            print(f"  {name:14s} {label:11s} {_cells(v[:, k])}")
 
 
 if __name__ == "__main__":

@@ -22,12 +22,26 @@ def _estimator_config(text: str | None) -> dict | None:
         return None
     if text.upper() in settings.PRESETS:
         return dict(settings.PRESETS[text.upper()])
+    return _yaml_mapping(text, "--estimator-config", "a mapping of estimator_config keys or "
+                         f"one of the presets {sorted(settings.PRESETS)}")
+
+
+def _yaml_mapping(text: str, flag: str, expected: str) -> dict:
+    """The mapping of a YAML option: a file's contents if ``text`` names a file, else
+    ``text`` itself; errors name ``flag`` and the value."""
     import yaml
 
-    data = yaml.safe_load(Path(text).read_text()) if Path(text).is_file() else yaml.safe_load(text)
+    try:
+        is_file = Path(text).is_file()
+    except OSError:  # e.g. an inline mapping longer than a file name may be
+        is_file = False
+    try:
+        data = yaml.safe_load(Path(text).read_text() if is_file else text)
+    except yaml.YAMLError as exc:
+        problem = str(exc).replace("\n", " ")
+        raise ValueError(f"{flag} {text!r}: not valid YAML ({problem})") from None
     if not isinstance(data, dict):
-        raise ValueError(f"--estimator-config {text!r}: expected a mapping of estimator_config "
-                         f"keys or one of the presets {sorted(settings.PRESETS)}")
+        raise ValueError(f"{flag} {text!r}: expected {expected}")
     return data
 
 
@@ -64,14 +78,8 @@ def _record(parser, args, check_env_id) -> None:
 
 
 def _env_kwargs(text: str | None) -> dict:
-    import yaml
-
-    if text is None:
-        return {}
-    data = yaml.safe_load(Path(text).read_text()) if Path(text).is_file() else yaml.safe_load(text)
-    if not isinstance(data, dict):
-        raise ValueError(f"--env-kwargs {text!r}: expected a mapping of env kwargs")
-    return data
+    return {} if text is None else _yaml_mapping(text, "--env-kwargs",
+                                                 "a mapping of env kwargs")
 
 
 def _replay(args) -> None:

@@ -108,7 +108,12 @@ def ray_map(fn, items, address: str | None = None, on_done=None) -> list:
         done, pending = ray.wait(pending, num_returns=1)
         if on_done is not None:
             on_done()
-    return ray.get(refs)
+    try:
+        return ray.get(refs)
+    except ray.exceptions.RayTaskError as exc:  # the task's own error, not Ray's wrapper
+        if isinstance(getattr(exc, "cause", None), Exception):
+            raise exc.cause from None
+        raise
 
 
 class _NoBar:

@@ -24,7 +24,8 @@ For seeded fault-free episodes of one (task, suite, controller) with
   normal draws (:class:`NoiseTap`), so n^2 / r is the luck of the episodes' draws.
 
 It wraps the filter's update and reads the suite's drift, so it runs the Python
-``complementary`` only, on fault-free suites without latency. Run from the checkout root::
+``complementary`` only; ``--split`` needs a suite without latency, spikes or dropouts (the
+thesis suite; :func:`tap_problem`). Run from the checkout root::
 
     OPENBLAS_NUM_THREADS=1 python scripts/complementary_nis.py --task Waypoint \\
         --suite thesis --controller pid --seeds 20 --split
@@ -36,6 +37,7 @@ import argparse
 import copy
 import math
 import sys
+import types
 from collections import defaultdict
 from pathlib import Path
 
@@ -59,10 +61,11 @@ class NoiseTap:
     def __init__(self, suite):
         from kambara_env.sensors import _kernels as kernels
 
+        problem = tap_problem(suite)
+        if problem:
+            raise ValueError(f"NoiseTap: {problem}")
         self.suite, self.k, self.parts = suite, kernels, {}
         self.step = suite.step_arrays
-        if np.any(suite._lvl[:, kernels.L_LATENCY] > 0):
-            raise ValueError("NoiseTap: a suite with latency is not supported")
         suite.step_arrays = self
 
     def __call__(self, t0, dt, nodes, derivs, thrust, rng):
@@ -75,6 +78,7 @@ class NoiseTap:
         counted, drift = s._counters[:, k.K_SAMPLES].copy(), s._drift.copy()
         clean = copy.deepcopy(s, {id(self): self})  # the copy's step_arrays: this tap
         clean.noise_scale, clean._comp[:, k.C_Q, :], clean._drift[:] = 0.0, 0.0, 0.0
+        clean._comp[:, k.C_LO, :], clean._comp[:, k.C_HI, :] = -np.inf, np.inf  # unclipped
         SensorSuite.step_arrays(clean, t0, dt, nodes, derivs, thrust,
                                 np.random.default_rng(0))
         n = self.step(t0, dt, nodes, derivs, thrust, rng)
@@ -87,7 +91,7 @@ class NoiseTap:
             draws.append(iter(rows))
         if pos != s._pos[0]:
             raise RuntimeError(f"NoiseTap: counted {pos - start} normals, the kernel used "
-                               f"{s._pos[0] - start} (spikes or faults in the suite?)")
+                               f"{s._pos[0] - start} (has the kernel's order of draws changed?)")
         for r in range(n):
             i, m = int(s.out_sensor[r]), int(s._dims[int(s.out_sensor[r])])
             dr, noise = next(draws[i])
@@ -116,6 +120,20 @@ class NoiseTap:
             if ci[k.C_NOISE, j] > 0.0:
                 noise[j], pos = ci[k.C_NOISE, j] * s.noise_scale * s._normals[pos], pos + 1
         return noise, pos
+
+
+def tap_problem(suite) -> str | None:
+    """Why :class:`NoiseTap` cannot split ``suite``'s samples (a latency reorders them; a
+    spike or dropout changes or drops a reading the rebuild cannot), or None."""
+    from kambara_env.sensors import _kernels as k
+
+    for i, sensor in enumerate(suite.sensors):
+        for field, col in (("latency_s", k.L_LATENCY), ("spike_prob", k.L_SPIKE_P),
+                           ("dropout_prob", k.L_DROP_P)):
+            if suite._lvl[i, col] > 0.0:
+                return (f"sensor '{sensor.name}' has {field} = {suite._lvl[i, col]:g}; "
+                        "--split needs 0 (a suite such as thesis)")
+    return None
 
 
 def split_terms(d, y, S, z, parts) -> np.ndarray:
@@ -153,17 +171,19 @@ def episode(task: str, suite: str, controller: str, seed: int, settle_s: float,
     tap = NoiseTap(u.suite) if split else None
     f = u.estimator.impl  # the ComplementaryFilter behind the env's protocol host
     sums, last, terms = defaultdict(lambda: [0.0, 0]), {}, defaultdict(list)
-    interval, update = f._interval, f.update
 
-    def read(d, y, S):  # y, S: the white innovation and H P H' + R, before the interval
-        last[d.name] = (interval_nis_per_output(y, S, d.R, d.resolution, d.noise_var),
-                        y.copy(), S.copy())
-        return interval(d, y, S)
+    # Bound to f, so that a health probe's deep copy of the filter gets its own wrappers,
+    # which count nothing (a probe fuses nothing).
+    def read(me, d, y, S):  # y, S: the white innovation and H P H' + R, before the interval
+        if me is f:
+            last[d.name] = (interval_nis_per_output(y, S, d.R, d.resolution, d.noise_var),
+                            y.copy(), S.copy())
+        return type(me)._interval(me, d, y, S)
 
-    def recorded(sensor, z, t):
-        result = update(sensor, z, t)
-        parts = tap.parts.pop((sensor, float(t))) if tap is not None else None
-        if result.accepted:
+    def recorded(me, sensor, z, t):
+        result = type(me).update(me, sensor, z, t)
+        parts = tap.parts.pop((sensor, float(t)), None) if tap is not None else None
+        if me is f and result.accepted:
             nis, y, S = last[sensor]
             sums[sensor][0] = sums[sensor][0] + nis
             sums[sensor][1] += 1
@@ -171,7 +191,7 @@ def episode(task: str, suite: str, controller: str, seed: int, settle_s: float,
                 terms[sensor].append(split_terms(f.sensors[sensor], y, S, z, parts))
         return result
 
-    f._interval, f.update = read, recorded
+    f._interval, f.update = types.MethodType(read, f), types.MethodType(recorded, f)
     accel = u.suite.names.index("accelerometer")
     ch, states, _ = f._bias["accelerometer"]
     bias, t = [], 0.0
@@ -206,10 +226,16 @@ def main() -> None:
                     help="the bias e^2/P counts the control steps after this time [s]")
     ap.add_argument("--split", action="store_true",
                     help="also split each innovation into the reading's noise and the "
-                         "state part (module docstring; about 3 times slower)")
+                         "state part (module docstring; about 1.4 times the CPU time)")
     a = ap.parse_args()
     if a.seeds < 2 or a.first_seed < 0:
         ap.error(f"--seeds {a.seeds} must be >= 2 and --first-seed {a.first_seed} >= 0")
+    if a.split:
+        from kambara_env.sensors.suite import SensorSuite
+
+        problem = tap_problem(SensorSuite(a.suite))
+        if problem:
+            ap.error(f"--split --suite {a.suite}: {problem}")
     per_seed, bias, split = defaultdict(list), [], defaultdict(list)
     for seed in range(a.first_seed, a.first_seed + a.seeds):
         sums, b, terms = episode(a.task, a.suite, a.controller, seed, a.settle_s, a.split)

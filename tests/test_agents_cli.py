@@ -61,6 +61,26 @@ def test_bad_controller_config(capsys, tmp_path):
     assert str(path) in err and "pid key 'depth' = 'fast'" in err
 
 
+@pytest.mark.parametrize("argv, message", [
+    (["evaluate", "--estimator-config", "{q: [1"],
+     r"--estimator-config '\{q: \[1': not valid YAML"),
+    (["record", "--env-kwargs", "{sensors: [", "--seeds", "1"], r"--env-kwargs .*not valid YAML"),
+])
+def test_malformed_yaml_options_name_the_option(argv, message, capsys, tmp_path,
+                                                 monkeypatch):
+    import re
+
+    monkeypatch.chdir(tmp_path)  # nothing may be written, and nowhere near the checkout
+    assert re.search(message, _fails(argv, capsys))
+
+
+def test_a_long_inline_yaml_option_is_read_as_yaml_not_as_a_path():
+    from agents.cli import _estimator_config
+
+    text = "{q_linear: 1.0e-3, note: " + "x" * 300 + "}"  # longer than a file name may be
+    assert _estimator_config(text) == {"q_linear": 1e-3, "note": "x" * 300}
+
+
 def test_nonpositive_seeds(capsys):
     assert "--seeds = 0" in _fails(["evaluate", "--seeds", "0"], capsys)
 

@@ -163,8 +163,8 @@ def test_bad_estimator_specs(spec, message):
 
 @pytest.mark.parametrize("spec, message", [
     ("my_filter:GoesNaN", r"x became non-finite \(NaN/inf in state\(s\) \[4\]\)$"),
-    ("my_filter:PGoesNaN", r"x became non-finite .*; P was already non-finite in state\(s\) "
-                           r"\[.*\b4\b.*\] \(P is checked at the end of each env step"),
+    ("my_filter:PGoesNaN", r"x became non-finite .*; P is non-finite too, in state\(s\) "
+                           r"\[.*\b4\b.*\] \(P is checked only at the end of each env step"),
     ("my_filter:NotPSD", r"P is not positive semi-definite"),
     ("my_filter:Raises", r"raised ZeroDivisionError: my filter's own bug"),
     ("my_filter:WrongResult", r"returned bool, expected an UpdateResult"),
@@ -178,12 +178,23 @@ def test_estimators_that_fail_mid_episode(spec, message):
 
 
 def test_vector_env_names_the_vehicle_whose_estimator_failed():
-    vec = KambaraVectorEnv(num_envs=2, estimator="my_filter:Raises")
+    vec = KambaraVectorEnv(num_envs=3, estimator="my_filter:Raises")
     vec.reset(seed=0)
-    with pytest.raises(EstimatorError, match=r"^vehicle 0: estimator 'my_filter:Raises', "
-                       r"env step \d+, .*ZeroDivisionError"):
-        for _ in range(10):
-            vec.step(np.zeros((2, 5)))
+    vec.envs[0].estimator.impl.after = vec.envs[2].estimator.impl.after = 10**9
+    vec.envs[1].estimator.impl.after = 0  # only vehicle 1's filter breaks
+    with pytest.raises(EstimatorError, match=r"^vehicle 1: estimator 'my_filter:Raises', "
+                       r"env step 1, .*ZeroDivisionError"):
+        vec.step(np.zeros((3, 5)))
+
+
+def test_compiled_vector_env_names_the_vehicle_of_a_bad_action():
+    vec = KambaraVectorEnv(num_envs=3)
+    assert vec.compiled
+    vec.reset(seed=0)
+    actions = np.zeros((3, 5))
+    actions[2, 3] = np.nan
+    with pytest.raises(ValueError, match=r"^vehicle 2: action has non-finite entries"):
+        vec.step(actions)
 
 
 def test_a_failing_job_names_its_episode():

@@ -51,6 +51,7 @@ from kambara_env.envs import step_buffers
 from kambara_env.envs.env import KambaraEnv
 from kambara_env.envs.step_kernel import COUNTER_NAMES, V_OK, step_parallel, step_serial
 from kambara_env.fusion.health import health_batch
+from kambara_env.fusion.hosted import EstimatorError
 from kambara_env.vehicle.thrusters import check_command
 
 
@@ -186,9 +187,9 @@ class KambaraVectorEnv(VectorEnv):
         for i, (env, s) in enumerate(zip(self.envs, seeds, strict=True)):
             if self.compiled:
                 self._rows.flush(i)
-            try:
+            try:  # (bad options are every vehicle's: their error is not prefixed)
                 self._obs[i], info = env.reset(seed=s, options=options)
-            except (ValueError, RuntimeError) as err:
+            except EstimatorError as err:
                 raise _for_vehicle(err, i) from err
             if self.compiled:
                 self._load(i)
@@ -235,8 +236,11 @@ class KambaraVectorEnv(VectorEnv):
         cmds = np.ascontiguousarray(actions, dtype=np.float64)
         if not math.isfinite(float(np.einsum("ij,ij->", cmds, cmds))):
             bad = np.flatnonzero(~np.isfinite(cmds).all(axis=1))
-            if bad.size:  # the single env's message
-                check_command(cmds[bad[0]], "action")
+            if bad.size:  # the single env's message, naming the vehicle
+                try:
+                    check_command(cmds[bad[0]], "action")
+                except ValueError as err:
+                    raise _for_vehicle(err, int(bad[0])) from None
         resetting = self._autoreset.copy()
         active = ~resetting
         rows.refill_rng(active)

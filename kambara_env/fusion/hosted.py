@@ -287,7 +287,7 @@ def _flatten(objs):
 
 def _bad_covariance_note(P) -> str:
     """Where ``P`` is non-finite, for an error about ``x`` (P is checked only at the end
-    of an env step, so a P that went bad earlier in the step shows up in ``x`` first)."""
+    of an env step, so a P that went bad earlier in the step may show up in ``x`` first)."""
     try:
         P = np.asarray(P, dtype=np.float64)
         bad = sorted({int(i) for i in np.argwhere(~np.isfinite(P))[:, 0]})
@@ -295,8 +295,9 @@ def _bad_covariance_note(P) -> str:
         return ""
     if not bad:
         return ""
-    return (f"; P was already non-finite in state(s) {bad} (P is checked at the end of "
-            "each env step, x after every call: an earlier call of this step set it)")
+    return (f"; P is non-finite too, in state(s) {bad} (P is checked only at the end of "
+            "each env step, x after every call: this call or an earlier one of the step "
+            "set it)")
 
 
 def covariance_problem(P: np.ndarray) -> str | None:

@@ -22,6 +22,8 @@ For seeded fault-free episodes of one (task, suite, controller) with
   A consistent filter has n^2 / r = 1 and (nu - n)^2 / s = H P H' / s, less the gate's
   share (it drops the largest nu, mostly noise). The noise comes from the suite's own
   normal draws (:class:`NoiseTap`), so n^2 / r is the luck of the episodes' draws.
+  The state part and H P H'/s are printed once more over the samples after
+  ``--settle-s`` only: at the start H P H'/s is large, so the first seconds weigh most.
 
 It wraps the filter's update and reads the suite's drift, so it runs the Python
 ``complementary`` only; ``--split`` needs a suite without latency, spikes or dropouts (the
@@ -154,7 +156,8 @@ def split_terms(d, y, S, z, parts) -> np.ndarray:
 def episode(task: str, suite: str, controller: str, seed: int, settle_s: float,
             split: bool = False):
     """({sensor: (sum of per-output NIS (dim,), accepted samples)}, mean bias e^2/P (3,),
-    {sensor: mean :data:`SPLIT` terms (5, dim)} (empty without ``split``))."""
+    {sensor: mean :data:`SPLIT` terms (2, 5, dim), over all the samples and over those
+    after ``settle_s``} (empty without ``split``))."""
     import gymnasium as gym
 
     import kambara_env  # noqa: F401
@@ -188,7 +191,8 @@ def episode(task: str, suite: str, controller: str, seed: int, settle_s: float,
             sums[sensor][0] = sums[sensor][0] + nis
             sums[sensor][1] += 1
             if parts is not None:
-                terms[sensor].append(split_terms(f.sensors[sensor], y, S, z, parts))
+                terms[sensor, t > settle_s].append(
+                    split_terms(f.sensors[sensor], y, S, z, parts))
         return result
 
     f._interval, f.update = types.MethodType(read, f), types.MethodType(recorded, f)
@@ -204,7 +208,11 @@ def episode(task: str, suite: str, controller: str, seed: int, settle_s: float,
         if terminated or truncated:
             break
     env.close()
-    return dict(sums), np.mean(bias, axis=0), {k: np.mean(v, axis=0) for k, v in terms.items()}
+    means = {}  # (2, 5, dim): over all the samples, over those after settle_s
+    for name in dict.fromkeys(name for name, _ in terms):  # in the order first seen
+        early, late = terms.get((name, False), []), terms.get((name, True), [])
+        means[name] = np.stack([np.mean(early + late, axis=0), np.mean(late, axis=0)])
+    return dict(sums), np.mean(bias, axis=0), means
 
 
 def _cells(v: np.ndarray, digits: int = 4) -> str:
@@ -250,9 +258,11 @@ def main() -> None:
         print(f"  {name:14s} NIS per output: {_cells(np.asarray(rows))}")
     print(f"  accelerometer bias e^2/P per axis: {_cells(np.asarray(bias), 3)}")
     for name, rows in split.items():
-        v = np.asarray(rows)  # (episodes, 5, dim)
+        v = np.asarray(rows)  # (episodes, 2, 5, dim)
         for k, label in enumerate(SPLIT):
-            print(f"  {name:14s} {label:11s} {_cells(v[:, k])}")
+            print(f"  {name:14s} {label:11s} {_cells(v[:, 0, k])}")
+        for k in (2, 3):
+            print(f"  {name:14s} {SPLIT[k]:11s} {_cells(v[:, 1, k])} (after {a.settle_s:g} s)")
 
 
 if __name__ == "__main__":

@@ -24,6 +24,12 @@ For seeded fault-free episodes of one (task, suite, controller) with
   normal draws (:class:`NoiseTap`), so n^2 / r is the luck of the episodes' draws.
   The state part and H P H'/s are printed once more over the samples after
   ``--settle-s`` only: at the start H P H'/s is large, so the first seconds weigh most.
+  Last, every term pooled over all the accepted degrees of freedom of an episode (each
+  output's mean weighted by its samples, so 200 depth, 300 accelerometer and 60 compass
+  dof per second on the thesis suite), beside the gate's mean for a consistent filter's
+  accepted samples pooled the same way, and the state part minus H P H'/s: the pooled
+  NIS is about n^2/r plus that difference plus the cross term (as s = H P H' + r), so the
+  three lines say how much of a shortfall is the draws' and how much the filter's.
 
 It wraps the filter's update and reads the suite's drift, so it runs the Python
 ``complementary`` only; ``--split`` needs a suite without latency, spikes or dropouts (the
@@ -222,6 +228,33 @@ def _cells(v: np.ndarray, digits: int = 4) -> str:
                      for m, s in zip(v.mean(axis=0), se, strict=True))
 
 
+def _pooled(sums: dict, means: dict) -> np.ndarray:
+    """(6,): the :data:`SPLIT` terms of one episode pooled over its accepted degrees of
+    freedom (each output's mean over all its samples weighted by their number), then the
+    gate's mean for a consistent filter's accepted samples pooled the same way."""
+    from agents.stats import gated_nis_mean
+    from kambara_env.fusion.complementary_settings import ComplementarySettings
+    from kambara_env.fusion.settings import COMPLEMENTARY_DERIVED
+
+    gate_p = ComplementarySettings.from_config(dict(COMPLEMENTARY_DERIVED)).gate_probability
+    total, dof, gate = np.zeros(len(SPLIT)), 0, 0.0
+    for name, m in means.items():
+        n, dim = sums[name][1], m.shape[2]
+        total += m[0].sum(axis=1) * n
+        dof += dim * n
+        gate += gated_nis_mean(dim, gate_p) * dim * n
+    return np.append(total / dof, gate / dof)
+
+
+def _print_pooled(v: np.ndarray, suite: str) -> None:
+    """The pooled lines of ``--split`` (module docstring), ``v`` (episodes, 6)."""
+    for k, label in enumerate(SPLIT):
+        print(f"  {'all outputs':14s} {label:11s} {_cells(v[:, k:k + 1])} (pooled per dof)")
+    print(f"  {'all outputs':14s} {'state part - HPH/s':18s} {_cells(v[:, 2:3] - v[:, 3:4])}")
+    print(f"  {'all outputs':14s} {'gate':11s} {v[0, 5]:.5f} (a consistent filter's "
+          f"accepted chi-square samples, pooled the same way; {suite} suite)")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--task", default="Waypoint",
@@ -244,13 +277,15 @@ def main() -> None:
         problem = tap_problem(SensorSuite(a.suite))
         if problem:
             ap.error(f"--split --suite {a.suite}: {problem}")
-    per_seed, bias, split = defaultdict(list), [], defaultdict(list)
+    per_seed, bias, split, pooled = defaultdict(list), [], defaultdict(list), []
     for seed in range(a.first_seed, a.first_seed + a.seeds):
         sums, b, terms = episode(a.task, a.suite, a.controller, seed, a.settle_s, a.split)
         for name, (total, n) in sums.items():
             per_seed[name].append(total / n)
         for name, v in terms.items():
             split[name].append(v)
+        if terms:
+            pooled.append(_pooled(sums, terms))
         bias.append(b)
     print(f"{a.task} / {a.suite} / {a.controller}, complementary (COMPLEMENTARY_DERIVED), "
           f"seeds {a.first_seed}..{a.first_seed + a.seeds - 1}; mean +- s.e. over episodes")
@@ -263,6 +298,8 @@ def main() -> None:
             print(f"  {name:14s} {label:11s} {_cells(v[:, 0, k])}")
         for k in (2, 3):
             print(f"  {name:14s} {SPLIT[k]:11s} {_cells(v[:, 1, k])} (after {a.settle_s:g} s)")
+    if pooled:
+        _print_pooled(np.asarray(pooled), a.suite)
 
 
 if __name__ == "__main__":

@@ -14,12 +14,9 @@ import pytest
 from scipy.linalg import solve_discrete_lyapunov
 
 from kambara_env.envs.env import KambaraEnv
-from kambara_env.fusion.complementary import (
-    ComplementaryFilter,
-    alpha_beta,
-    alpha_beta_variance,
-)
+from kambara_env.fusion.complementary import ComplementaryFilter, alpha_beta
 from kambara_env.fusion.protocol import SensorDescription
+from kambara_env.fusion.steady_gains import alpha_beta_variance
 from kambara_env.vehicle.params import VehicleParams
 
 Z, PSI = 4, 10

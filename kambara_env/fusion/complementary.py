@@ -109,14 +109,6 @@ def alpha_beta(period: float, tau: float) -> tuple[float, float]:
     return a, a * a / (2.0 - a)
 
 
-def alpha_beta_variance(alpha: float, beta: float, r: float) -> tuple[float, float]:
-    """Steady-state (value, rate*T) error variances of the alpha-beta filter on white
-    measurement noise of variance ``r`` (no process noise; Kalata 1984). The rate's
-    variance in (unit/s)^2 is the second entry over T^2."""
-    d = alpha * (4.0 - 2.0 * alpha - beta)
-    return (r * (2 * alpha**2 + 2 * beta - 3 * alpha * beta) / d, r * 2 * beta**2 / d)
-
-
 def startup_gains(k: int, second_order: bool) -> tuple[float, float]:
     """(alpha_k, beta_k) of the least-squares (expanding-memory) fit of the first ``k``
     samples: a line, ``2 (2k - 1) / (k (k + 1))`` and ``6 / (k (k + 1))`` (beta 0 at
@@ -348,7 +340,7 @@ class ComplementaryFilter:
         for d in sensors:
             period = 1.0 / d.rate_hz
             for rows, cols, kind, _tau, Jb in self._corrections(d, x0):
-                M = np.linalg.pinv(Jb)
+                M = _least_squares_map(Jb)
                 r = np.diag(M @ d.R[np.ix_(rows, rows)] @ M.T)
                 for k, col in enumerate(cols):
                     dof = col // 2
@@ -372,10 +364,7 @@ class ComplementaryFilter:
         K = np.zeros((self.n, d.dim))
         period = 1.0 / d.rate_hz
         for rows, cols, kind, tau, Jb in self._corrections(d, x):
-            if Jb.shape[0] == Jb.shape[1]:
-                M = _EYE3 if Jb is _EYE3 else np.linalg.inv(Jb)
-            else:
-                M = np.linalg.solve(Jb.T @ Jb, Jb.T)
+            M = _least_squares_map(Jb)
             for k, col in enumerate(cols):
                 c = col // 2
                 steady = self._steady.get((d.name, col))
@@ -395,6 +384,16 @@ class ComplementaryFilter:
 
 
 _EYE3 = np.eye(3)
+
+
+def _least_squares_map(Jb: np.ndarray) -> np.ndarray:
+    """M = (J'J)^-1 J' (k, m) of a correction's Jacobian block J (m, k): the channels'
+    least-squares reading of an innovation; J^-1 when square, I for the identity block."""
+    if Jb is _EYE3:
+        return _EYE3
+    if Jb.shape[0] == Jb.shape[1]:
+        return np.linalg.inv(Jb)
+    return np.linalg.solve(Jb.T @ Jb, Jb.T)
 
 
 def _euler_rate_map(x) -> np.ndarray:

@@ -84,3 +84,11 @@ def steady_alpha(period: float, r: float, q: float) -> float:
     ``period`` s with noise variance ``r`` (module docstring)."""
     lam = tracking_index(period, r, q, False)
     return 2.0 * lam / (math.sqrt(lam * lam + 4.0) + lam)
+
+
+def alpha_beta_variance(alpha: float, beta: float, r: float) -> tuple[float, float]:
+    """Steady-state (value, rate*T) error variances of the alpha-beta filter on white
+    measurement noise of variance ``r`` (no process noise; Kalata 1984). The rate's
+    variance in (unit/s)^2 is the second entry over T^2."""
+    d = alpha * (4.0 - 2.0 * alpha - beta)
+    return (r * (2 * alpha**2 + 2 * beta - 3 * alpha * beta) / d, r * 2 * beta**2 / d)

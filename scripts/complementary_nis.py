@@ -251,7 +251,7 @@ def _print_pooled(v: np.ndarray, suite: str) -> None:
     for k, label in enumerate(SPLIT):
         print(f"  {'all outputs':14s} {label:11s} {_cells(v[:, k:k + 1])} (pooled per dof)")
     print(f"  {'all outputs':14s} {'state part - HPH/s':18s} {_cells(v[:, 2:3] - v[:, 3:4])}")
-    print(f"  {'all outputs':14s} {'gate':11s} {v[0, 5]:.5f} (a consistent filter's "
+    print(f"  {'all outputs':14s} {'gate':11s} {v[:, 5].mean():.5f} (a consistent filter's "
           f"accepted chi-square samples, pooled the same way; {suite} suite)")
 
 

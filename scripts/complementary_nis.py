@@ -217,8 +217,10 @@ def episode(task: str, suite: str, controller: str, seed: int, settle_s: float,
     means = {}  # (2, 5, dim): over all the samples, over those after settle_s
     for name in dict.fromkeys(name for name, _ in terms):  # in the order first seen
         early, late = terms.get((name, False), []), terms.get((name, True), [])
-        means[name] = np.stack([np.mean(early + late, axis=0), np.mean(late, axis=0)])
-    return dict(sums), np.mean(bias, axis=0), means
+        every = np.mean(early + late, axis=0)  # late is empty if the episode ends first
+        means[name] = np.stack([every, np.mean(late, axis=0) if late else every * np.nan])
+    bias_mean = np.mean(bias, axis=0) if bias else np.full(len(states), np.nan)
+    return dict(sums), bias_mean, means
 
 
 def _cells(v: np.ndarray, digits: int = 4) -> str:
@@ -228,15 +230,20 @@ def _cells(v: np.ndarray, digits: int = 4) -> str:
                      for m, s in zip(v.mean(axis=0), se, strict=True))
 
 
-def _pooled(sums: dict, means: dict) -> np.ndarray:
+def _gate_probability() -> float:
+    """The ``gate_probability`` of the filter the script runs (COMPLEMENTARY_DERIVED)."""
+    from kambara_env.fusion.complementary_settings import ComplementarySettings
+    from kambara_env.fusion.settings import COMPLEMENTARY_DERIVED
+
+    return ComplementarySettings.from_config(dict(COMPLEMENTARY_DERIVED)).gate_probability
+
+
+def _pooled(sums: dict, means: dict, gate_p: float) -> np.ndarray:
     """(6,): the :data:`SPLIT` terms of one episode pooled over its accepted degrees of
     freedom (each output's mean over all its samples weighted by their number), then the
     gate's mean for a consistent filter's accepted samples pooled the same way."""
     from agents.stats import gated_nis_mean
-    from kambara_env.fusion.complementary_settings import ComplementarySettings
-    from kambara_env.fusion.settings import COMPLEMENTARY_DERIVED
 
-    gate_p = ComplementarySettings.from_config(dict(COMPLEMENTARY_DERIVED)).gate_probability
     total, dof, gate = np.zeros(len(SPLIT)), 0, 0.0
     for name, m in means.items():
         n, dim = sums[name][1], m.shape[2]
@@ -264,7 +271,8 @@ def main() -> None:
     ap.add_argument("--seeds", type=int, default=20)
     ap.add_argument("--first-seed", type=int, default=0)
     ap.add_argument("--settle-s", type=float, default=20.0,
-                    help="the bias e^2/P counts the control steps after this time [s]")
+                    help="the bias e^2/P and the after-settle rows count the samples after this "
+                         "time [s] (nan where an episode ends before it)")
     ap.add_argument("--split", action="store_true",
                     help="also split each innovation into the reading's noise and the "
                          "state part (module docstring; about 1.4 times the CPU time)")
@@ -278,6 +286,7 @@ def main() -> None:
         if problem:
             ap.error(f"--split --suite {a.suite}: {problem}")
     per_seed, bias, split, pooled = defaultdict(list), [], defaultdict(list), []
+    gate_p = _gate_probability()
     for seed in range(a.first_seed, a.first_seed + a.seeds):
         sums, b, terms = episode(a.task, a.suite, a.controller, seed, a.settle_s, a.split)
         for name, (total, n) in sums.items():
@@ -285,7 +294,7 @@ def main() -> None:
         for name, v in terms.items():
             split[name].append(v)
         if terms:
-            pooled.append(_pooled(sums, terms))
+            pooled.append(_pooled(sums, terms, gate_p))
         bias.append(b)
     print(f"{a.task} / {a.suite} / {a.controller}, complementary (COMPLEMENTARY_DERIVED), "
           f"seeds {a.first_seed}..{a.first_seed + a.seeds - 1}; mean +- s.e. over episodes")
